@@ -51,12 +51,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .central_axis import _central_axis, _cross, _project, _subpoint, _wrench_at_cop, ground_basis, norm
+from .central_axis import _central_axis, _cross, _project, _subpoint, ground_basis, norm
 from .ddcs import DDCSFrame, boundary_points, nearest_in_convex
 from .energy import EnergyFrame, FootJacobians
 from .errors import ModelError
 from .model import Model
-from .support import HullDistance, Support, SupportConfig, classify, convex_hull_2d, convex_hull_indices
+from .kernel import solve_frames
+from .support import Support, SupportConfig, convex_hull_2d
 from .weights import default_weights
 
 LEFT, RIGHT = 0, 1
@@ -198,32 +199,14 @@ class _Frame:
     low: dict  #: side → lowest sole point within the contact height
     planted: bool  #: both feet planted together
     c: np.ndarray | None
+    H: tuple = ()  #: (4, 4) foot joint placements
+    v: np.ndarray | None = None  #: Pinocchio velocity
     derivatives: np.ndarray | None = None
     hulls: dict | None = None
 
     @property
     def feet(self):  # (A, B, C, D) as the DDCS names them
         return self.heel[0], self.toe[0], self.heel[1], self.toe[1]
-
-
-@dataclass(slots=True)
-class _Loads:
-    """States and loads of a stack of frames (leading axis: frames), see ``Estimator._solve``."""
-
-    state: np.ndarray
-    force: np.ndarray
-    cop: np.ndarray
-    free_moment: np.ndarray
-    a: np.ndarray
-    k: np.ndarray
-    energy: np.ndarray
-    projected: np.ndarray
-    shift: np.ndarray
-
-
-def _finite_outputs(*arrays) -> bool:
-    """Whether every given array (None skipped) is finite."""
-    return all(x is None or bool(np.isfinite(x).all()) for x in arrays)
 
 
 def _finite(x: np.ndarray) -> bool:
@@ -292,14 +275,7 @@ class Estimator:
         self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         self._up = tuple(self.up.tolist())
         self._basis = (tuple(self._e1.tolist()), tuple(self._e2.tolist()))
-        # each sole polygon's hull vertex order in the model's neutral pose (HullDistance checks it per frame)
-        data = model.model.createData()
-        pin.forwardKinematics(model.model, data, pin.neutral(model.model))
-        self._hull_distance = []
-        for jid, local in zip(self._joint_ids, self._local):
-            M = data.oMi[jid]
-            sole = local[2:] @ M.rotation.T + M.translation
-            self._hull_distance.append(HullDistance(convex_hull_indices(self._ground2(sole))))
+        self._setup_kernel()
 
     # ------------------------------------------------------------------ set-up
     def _setup_energy(self, weights: Mapping[str, float]):
@@ -413,102 +389,17 @@ class Estimator:
         arr = np.array
         return _Frame(f, com, arr(tau_com), tau_origin, tau0, tuple(J), tuple(arr(o) for o in origin),
                       tuple(arr(p) for p in heel), tuple(arr(p) for p in toe), tuple(arr(p) for p in soles),
-                      arr(p_axis), arr(T), arr(s2), low, planted, c)
+                      arr(p_axis), arr(T), arr(s2), low, planted, c,
+                      tuple(data.oMi[j].homogeneous for j in self._joint_ids), v)
 
-    def classify(self, fr: _Frame, distances: Mapping[str, float] | None = None) -> Support:
-        """Support state of a prepared frame (§3, :func:`cfmest.support.classify`); ``distances``:
-        the subpoint's distance to each sole polygon when already known."""
-        if distances is None:
-            distances = _Distances(self, fr)
-        f0, f1, f2 = fr.f.tolist()
-        u0, u1, u2 = self._up
-        return classify(f0 * u0 + f1 * u1 + f2 * u2, self._flight, fr.s2, None, fr.low, fr.planted, distances=distances)
-
-    def _sole_distances(self, frs: list, side: str) -> np.ndarray:
-        """Distances of the subpoints of frames ``frs`` to their ``side`` sole polygons
-        (:class:`~cfmest.support.HullDistance`: as arrays over many frames, on floats for a few)."""
-        k = SIDE_INDEX[side]
-        hd = self._hull_distance[k]
-        if len(frs) < hd.min_frames:
-            return np.array([self._sole_distance(fr, k) for fr in frs])
-        return hd(self._ground2(np.array([fr.soles[k] for fr in frs])), np.array([fr.s2 for fr in frs]))
-
-    def _sole_distance(self, fr: _Frame, k: int) -> float:
-        """One frame's subpoint distance to sole polygon ``k``, on floats (:meth:`HullDistance.single`)."""
-        u0, u1, u2 = self._up
-        (a0, a1, a2), (b0, b1, b2) = self._basis
-        pts = []
-        for x0, x1, x2 in fr.soles[k].tolist():  # self._plane2, inlined
-            t = (x0 * u0 + x1 * u1 + x2 * u2) - self.h
-            p0, p1, p2 = x0 - t * u0, x1 - t * u1, x2 - t * u2
-            pts.append((p0 * a0 + p1 * a1 + p2 * a2, p0 * b0 + p1 * b1 + p2 * b2))
-        return self._hull_distance[k].single(pts, *fr.s2.tolist())
+    def classify(self, fr: _Frame) -> Support:
+        """Support state of a prepared frame (§3), as :meth:`step` finds it (the kernel's rule)."""
+        return Support(int(self._solve([fr]).state[0]))
 
     def _hulls(self, fr: _Frame) -> dict:
         if fr.hulls is None:
             fr.hulls = {s: convex_hull_2d(self._ground2(fr.soles[k])) for s, k in SIDE_INDEX.items()}
         return fr.hulls
-
-    def _loads(self, fr: _Frame, state: Support, double):
-        """Loads of one frame in its support state (§4, eq. 4), as Python lists.
-
-        Single support: the whole wrench at the foot's centre of pressure with a free moment (exact);
-        double support: ``double`` = this frame's :meth:`_double` row, ``(solved, force, cop, a, k,
-        E, projected, shift)``; if unsolved, the foot nearer the subpoint carries it, flagged.
-
-        Returns:
-            ``(state, force, cop, free_moment, a, k, E, projected, shift)``.
-        """
-        nan = math.nan
-        force, cop, free = [[0.0] * 3, [0.0] * 3], [[nan] * 3, [nan] * 3], [[0.0] * 3, [0.0] * 3]
-        a = k = E = nan
-        projected, shift = False, [0.0] * 3
-        single = None
-        if state in (Support.LEFT, Support.RIGHT):
-            single = LEFT if state == Support.LEFT else RIGHT
-        elif state == Support.DOUBLE:
-            solved, f2, cop2, a, k, E, projected, shift = double
-            if not solved:
-                if self.config.infeasible == "skip":
-                    state = Support.INVALID
-                hulls, s2 = self._hulls(fr), fr.s2
-                single = int(np.argmin([np.linalg.norm(s2 - hulls[s].mean(axis=0)) for s in ("left", "right")]))
-                projected, shift = True, [0.0] * 3
-            else:
-                force, cop, shift = f2.tolist(), cop2.tolist(), shift.tolist()
-                a, k, E, projected = float(a), float(k), float(E), bool(projected)
-        if single is not None:
-            force[single] = fr.f.tolist()
-            p, m = _wrench_at_cop(force[single], fr.tau_com, fr.com, self._up, self.h)
-            cop[single], free[single] = list(p), list(m)
-        return state, force, cop, free, a, k, E, projected, shift
-
-    def _finish(self, fr: _Frame, force, cop, free):
-        """Residual moment and joint moments (§6) of one frame with its loads.
-
-        Returns:
-            ``(residual, joint_moments or None)``: the residual is the total moment minus the feet's
-            (a tuple); joint moments ``τ0 − Σ_feet J_footᵀ w_foot`` on the model's coordinates.
-        """
-        total = [0.0, 0.0, 0.0]
-        tau = fr.tau0
-        for i in (LEFT, RIGHT):
-            F, P, M = force[i], cop[i], free[i]
-            if not (F[0] or F[1] or F[2]):
-                continue  # an unloaded foot: no force, no moment (its CoP is NaN)
-            c0, c1, c2 = _cross(*P, *F)
-            total = [total[0] + (c0 + M[0]), total[1] + (c1 + M[1]), total[2] + (c2 + M[2])]
-            if self.config.joint_moments:
-                o0, o1, o2 = fr.origin[i].tolist()
-                c0, c1, c2 = _cross(P[0] - o0, P[1] - o1, P[2] - o2, *F)
-                tau = tau - np.array((F[0], F[1], F[2], c0 + M[0], c1 + M[1], c2 + M[2])) @ fr.J[i]
-        t = fr.tau_origin.tolist()
-        residual = (t[0] - total[0], t[1] - total[1], t[2] - total[2])
-        if not self.config.joint_moments:
-            return residual, None
-        if self.model.cmap is None:
-            return residual, tau.copy() if tau is fr.tau0 else tau
-        return residual, self.model.cmap.generalized_forces(None, tau, self._derivatives([fr])[0])
 
     # ------------------------------------------------------------------ the two entry points
     def step(self, q, v, a, c=None, time: float = float("nan")) -> FrameEstimate:
@@ -518,108 +409,122 @@ class Estimator:
         q, v, a = (np.asarray(x, float) for x in (q, v, a))
         if not (_finite(q) and _finite(v) and _finite(a)):
             return self._invalid(time)
+        b = self._one
+        self._dynamics(q, v, a, b, 0)
+        b.velocity[0] = v
         if m.cmap is not None:
-            c = self._coordinates_from_q(q) if c is None else np.asarray(c, float)
-        fr = self._prepare(q, v, a, c)
-        state = self.classify(fr)
-        double = None
-        if state == Support.DOUBLE:
-            solved, rest = self._double([fr])
-            double = (solved[0],) + tuple(x[0] for x in rest)
-        state, force, cop, free, a_opt, k_opt, E_opt, projected, shift = self._loads(fr, state, double)
-        residual, jm = self._finish(fr, force, cop, free)
-        out = FrameEstimate(float(time), Support(state), np.array(force), np.array(cop), np.array(free), a_opt, k_opt,
-                            E_opt, np.array(residual), fr.f, fr.tau_origin.copy(), projected, np.array(shift), jm)
-        if not _finite_outputs(out.force, out.free_moment, out.residual, out.total_force, out.total_moment,
-                               out.shift, out.joint_moments):
-            return self._invalid(time)  # finite inputs whose dynamics overflow
-        return out
+            b.slopes[0] = m.cmap.derivatives(self._coordinates_from_q(q) if c is None else np.asarray(c, float))
+        self._run(b)
+        o = b.out
+        jm = None if o.joint_moments is None else o.joint_moments[0].copy()
+        return FrameEstimate(float(time), Support(int(o.state[0])), o.force[0].copy(), o.cop[0].copy(),
+                             o.free_moment[0].copy(), float(o.a[0]), float(o.k[0]), float(o.energy[0]),
+                             o.residual[0].copy(), o.total_force[0].copy(), o.total_moment[0].copy(),
+                             bool(o.projected[0]), o.shift[0].copy(), jm)
 
     def estimate(self, state) -> Estimate:
-        """Estimate every frame of a :class:`~cfmest.motion.MotionState` (or any object with
-        ``time, q, v, a`` and optionally ``c``): frame for frame the result of :meth:`step`.
+        """Estimate every frame of a motion (a :class:`~cfmest.motion.MotionState` or anything with
+        ``time, q, v, a`` and optionally ``c``): frame for frame what :meth:`step` returns.
 
-        The frames go through the same steps; the sole distances and the double-support search
-        run over all frames of a block (:attr:`block_frames`) at once.
+        The Pinocchio calls run frame by frame; the kernel (:func:`cfmest.kernel.solve_frames`) then
+        runs once over each block of :attr:`block_frames` frames.
         """
         m = self.model
         c_all = getattr(state, "c", None)
         Q, V, A = (np.asarray(x, float) for x in (state.q, state.v, state.a))
         time = np.asarray(state.time, float)
-        n = len(time)
-        nc = len(m.coordinates) if m.cmap is not None else m.nv  # free-flyer models: generalised forces on v
-        out = Estimate(time.copy(), np.full(n, int(Support.INVALID)), np.zeros((n, 2, 3)), np.full((n, 2, 3), np.nan),
-                       np.zeros((n, 2, 3)), np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan),
-                       np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, bool), np.zeros((n, 3)),
-                       np.zeros((n, nc)) if self.config.joint_moments else None, tuple(m.coordinates))
+        out = self._invalid_estimate(time)
         valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
         C = None
         if m.cmap is not None:
             C = self._coordinates_from_q(Q) if c_all is None else np.asarray(c_all, float)
+        b = _Buffers(self, min(self.block_frames, max(len(valid), 1)))
         for start in range(0, len(valid), self.block_frames):
             idx = valid[start:start + self.block_frames]
-            frs = [self._prepare(Q[i], V[i], A[i], None if C is None else C[i]) for i in idx]
-            if C is not None:  # all slopes at once (bit-identical to step's one-frame path)
-                for fr, d in zip(frs, m.cmap.derivatives(C[idx])):
-                    fr.derivatives = d
-            rows = self._solve_rows(frs)
-            fin = [self._finish(fr, r[1], r[2], r[3]) for fr, r in zip(frs, rows)]
-            loads = self._stack_rows(rows)
-            for name in ("state", "force", "cop", "free_moment", "a", "k", "energy", "projected", "shift"):
-                getattr(out, name)[idx] = getattr(loads, name)
-            out.residual[idx] = [r for r, _ in fin]
-            out.total_force[idx] = [fr.f for fr in frs]
-            out.total_moment[idx] = [fr.tau_origin for fr in frs]
-            if out.joint_moments is not None:
-                out.joint_moments[idx] = [jm for _, jm in fin]
-        bad = ~(np.isfinite(out.force).all(axis=(1, 2)) & np.isfinite(out.free_moment).all(axis=(1, 2))
-                & np.isfinite(out.residual).all(axis=1) & np.isfinite(out.total_force).all(axis=1)
-                & np.isfinite(out.total_moment).all(axis=1) & np.isfinite(out.shift).all(axis=1))
-        if out.joint_moments is not None:
-            bad |= ~np.isfinite(out.joint_moments).all(axis=1)
-        if bad.any():  # as step: overflowing frames are INVALID with zero loads
-            inv = self._invalid(np.nan)
-            for name in ("force", "cop", "free_moment", "a", "k", "energy", "residual", "total_force",
-                         "total_moment", "projected", "shift"):
-                getattr(out, name)[bad] = getattr(inv, name)
-            out.state[bad] = int(Support.INVALID)
-            if out.joint_moments is not None:
-                out.joint_moments[bad] = 0.0
+            nb = len(idx)
+            for j, i in enumerate(idx):
+                self._dynamics(Q[i], V[i], A[i], b, j)
+            b.velocity[:nb] = V[idx]
+            if C is not None:
+                b.slopes[:nb] = m.cmap.derivatives(C[idx])
+            self._run(b, nb)
+            for name in _Outputs.names:
+                dst = getattr(out, name)
+                if dst is not None:
+                    dst[idx] = getattr(b.out, name)[:nb]
         return out
 
-    def _solve(self, frs: list) -> _Loads:
-        """States and loads of prepared frames (what :meth:`step` finds for each), as arrays."""
-        return self._stack_rows(self._solve_rows(frs))
+    # ------------------------------------------------------------------ the kernel's inputs and outputs
+    def _setup_kernel(self):
+        """The kernel's constant arguments (:func:`cfmest.kernel.solve_frames`)."""
+        cfg, m = self.config, self.model
+        K = max(len(p) for p in self._local)
+        local = np.zeros((2, K, 3))
+        for k, p in enumerate(self._local):
+            local[k, :len(p)] = p
+        if self._local[0].shape[0] != self._local[1].shape[0]:  # unequal soles: pad with the last point
+            for k, p in enumerate(self._local):
+                local[k, len(p):] = p[-1]
+        source = (np.asarray(m.cmap.source, np.int64) if m.cmap is not None else np.zeros(0, np.int64))
+        self._const = (local, np.array([len(p) for p in self._local], np.int64),
+                       np.concatenate([self.up, [self.h], self._e1, self._e2]).astype(float),
+                       np.array([self._flight, cfg.support.max_contact_height, cfg.support.max_relative_speed,
+                                 cfg.shrink], float),
+                       np.array([cfg.refine_rounds if cfg.refine else 0, cfg.infeasible == "project",
+                                 bool(cfg.joint_moments)], np.int64),
+                       self._w, self._G_rows.astype(np.int64), self._G_cols.astype(np.int64),
+                       self._G_joints.astype(np.int64), source, self._unit_grid, self._unit_refine)
+        self._nc = len(m.coordinates) if m.cmap is not None else m.nv  # free-flyer models: forces on v
+        self._one = _Buffers(self, 1)
 
-    def _solve_rows(self, frs: list) -> list:
-        """:meth:`_loads` of each prepared frame, its support state and double-support search found
-        together with the others'."""
-        return [self._loads(fr, s, d) for fr, s, d in zip(frs, *self._states_and_doubles(frs))]
+    def _dynamics(self, q, v, a, b: "_Buffers", j: int):
+        """The Pinocchio calls of one frame into row ``j`` of ``b``: one RNEA (its root joints'
+        force is the total ground wrench, eq. 1: ``ḣ − m g`` mapped to the world origin) and one
+        pass of the joint Jacobians (with the placements)."""
+        model, data = self.model.model, self.model.data
+        b.tau0[j] = pin.rnea(model, data, q, v, a)
+        pin.computeJointJacobians(model, data, q)  # RNEA leaves data.oMi alone
+        roots = self._roots
+        wrench = data.oMi[roots[0]].act(data.f[roots[0]])
+        for r in roots[1:]:
+            wrench = wrench + data.oMi[r].act(data.f[r])
+        b.wrench[j] = wrench.vector
+        for k, jid in enumerate(self._joint_ids):
+            b.placement[j, k] = data.oMi[jid].homogeneous
+            b.jacobian[j, k] = pin.getJointJacobian(model, data, jid, self._lwa)
 
-    @staticmethod
-    def _stack_rows(rows: list) -> _Loads:
-        state, force, cop, free, a, k, E, projected, shift = zip(*rows)
-        return _Loads(np.array([int(x) for x in state], int), np.array(force, float), np.array(cop, float),
-                      np.array(free, float), np.array(a, float), np.array(k, float), np.array(E, float),
-                      np.array(projected, bool), np.array(shift, float))
+    def _run(self, b: "_Buffers", n: int = 1):
+        """The kernel on the first ``n`` rows of ``b``."""
+        o = b.out
+        jm = o.joint_moments if o.joint_moments is not None else b.no_moments
+        solve_frames(b.wrench[:n], b.placement[:n], b.jacobian[:n], b.velocity[:n], b.tau0[:n], b.slopes[:n],
+                     *self._const, o.state[:n], o.force[:n], o.cop[:n], o.free_moment[:n], b.akE[:n],
+                     o.projected[:n], o.shift[:n], o.residual[:n], b.total[:n], jm[:n])
+        o.a[:n], o.k[:n], o.energy[:n] = b.akE[:n, 0], b.akE[:n, 1], b.akE[:n, 2]
+        o.total_force[:n], o.total_moment[:n] = b.total[:n, :3], b.total[:n, 3:]
 
-    def _states_and_doubles(self, frs: list):
-        """Support states of prepared frames and the :meth:`_double` rows of those in double support."""
-        n = len(frs)
-        free = [i for i, fr in enumerate(frs) if not fr.planted]  # the support rule may need sole distances
-        dist = np.full((n, 2), np.nan)
-        if free:
-            for k, side in enumerate(("left", "right")):
-                dist[free, k] = self._sole_distances([frs[i] for i in free], side)
-        states = [self.classify(fr, {"left": dist[i, 0], "right": dist[i, 1]}) for i, fr in enumerate(frs)]
-        ds = [i for i, s in enumerate(states) if s == Support.DOUBLE]
-        doubles = [None] * n
-        for start in range(0, len(ds), self.batch_frames):
-            chunk = ds[start:start + self.batch_frames]
-            solved, rest = self._double([frs[i] for i in chunk])
-            for j, i in enumerate(chunk):
-                doubles[i] = (solved[j],) + tuple(x[j] for x in rest)
-        return states, doubles
+    def _invalid_estimate(self, time) -> "Estimate":
+        n = len(time)
+        return Estimate(np.array(time, float), np.full(n, int(Support.INVALID)), np.zeros((n, 2, 3)),
+                        np.full((n, 2, 3), np.nan), np.zeros((n, 2, 3)), np.full(n, np.nan), np.full(n, np.nan),
+                        np.full(n, np.nan), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, bool),
+                        np.zeros((n, 3)), np.zeros((n, self._nc)) if self.config.joint_moments else None,
+                        tuple(self.model.coordinates))
+
+    def _solve(self, frs: list) -> "Estimate":
+        """States and loads of prepared frames (:meth:`_prepare`, possibly with another total
+        wrench in ``f``/``tau_origin``), by the kernel, as arrays."""
+        b = _Buffers(self, len(frs))
+        for j, fr in enumerate(frs):
+            b.tau0[j] = fr.tau0
+            b.wrench[j, :3], b.wrench[j, 3:] = fr.f, fr.tau_origin
+            b.placement[j] = fr.H
+            b.jacobian[j] = fr.J
+            b.velocity[j] = fr.v
+        if self.model.cmap is not None:
+            b.slopes[:] = self._derivatives(frs)
+        self._run(b, len(frs))
+        return b.out
 
     # ------------------------------------------------------------------ over stacks of frames
     def _derivatives(self, frs: list) -> np.ndarray:
@@ -694,63 +599,6 @@ class Estimator:
             ok[redo] = cand.feasible.any(axis=-1)
         return x, en, passes, ok, shift, projected
 
-    def _double(self, frs: list):
-        """Double support of frames (§4–5): grid search of ``E*(a)`` over the DDCS candidates,
-        refined in the best cell, then the loads at the optimum; as arrays over frames × candidates.
-
-        The loads are those of the optimum's candidate in the last evaluation (a refinement round
-        evaluates its centre, the current best, too: it is only excluded from the argmin).
-
-        Returns:
-            ``(solved, (force, cop, a, k, E, projected, shift))``, each with a leading frame axis.
-        """
-        m = len(frs)
-        x, en, passes, solved, shift, projected = self._candidate_passes(frs)
-        out = (np.zeros((m, 2, 3)), np.full((m, 2, 3), np.nan), np.full(m, np.nan), np.full(m, np.nan),
-               np.full(m, np.nan), projected, shift)
-        first = np.ones(m, bool)  # frames solved from the first pass (the retried: from their last)
-        if len(passes) > 1:
-            first[passes[-1][0]] = False
-        for p, (rows, dd, grid, cand, k, E) in enumerate(passes):
-            keep = solved[rows] & (True if p else first)
-            rows, keep = rows[keep], np.flatnonzero(keep)
-            if not len(rows):
-                continue
-            i = np.argmin(E[keep], axis=1)
-            if not (self.config.refine and self.config.refine_rounds):
-                self._pick(out, rows, cand, k, E, keep, i)
-                continue
-            best_a, best_E = grid[keep, i], E[keep, i]
-            dd, en_r = dd.take(keep), en.take(rows)
-            L = norm(x.B[rows] - x.A[rows])
-            da, r = L / (self.config.grid_points - 1), np.arange(len(rows))
-            centre = self.config.refine_points // 2  # unit_refine[centre] = 0: the current best
-            for _ in range(self.config.refine_rounds):
-                fine = np.clip(best_a[:, None] + self._unit_refine * da[:, None], 0.0, L[:, None])
-                cand_f = dd.candidates(fine)
-                k_f, E_f = en_r.minimum(cand_f)
-                Ef = np.where(fine != best_a[:, None], E_f, np.inf)  # the best is not a candidate
-                j = np.argmin(Ef, axis=1)
-                better = Ef[r, j] < best_E
-                best_a = np.where(better, fine[r, j], best_a)
-                best_E = np.where(better, Ef[r, j], best_E)
-                final = np.where(better, j, centre)
-                da = da * (2.0 / (self.config.refine_points - 1))
-            self._pick(out, rows, cand_f, k_f, E_f, r, final)
-        return solved, out
-
-    @staticmethod
-    def _pick(out, rows, cand, k, E, frames, cols):
-        """Loads of candidates ``cols`` of stack frames ``frames`` into rows ``rows`` of ``out``."""
-        force, cop, a, k_out, E_out = out[:5]
-        kk = k[frames, cols][:, None]
-        d = cand.d[frames, cols]
-        force[rows, 0] = cand.c_left[frames, cols] + kk * d
-        force[rows, 1] = cand.c_right[frames, cols] - kk * d
-        cop[rows, 0] = cand.A[frames, 0] + cand.a[frames, cols][:, None] * cand.u[frames, 0]
-        cop[rows, 1] = cand.C[frames, 0] + cand.s[frames, cols][:, None] * cand.w[frames, 0]
-        a[rows], k_out[rows], E_out[rows] = cand.a[frames, cols], kk[:, 0], E[frames, cols]
-
     # ------------------------------------------------------------------ one frame's internals (calibration, plots)
     def _candidates(self, fr: _Frame):
         """Feasible DDCS candidates of a prepared frame treated as double support, moving the
@@ -797,13 +645,30 @@ class Estimator:
                              np.zeros(nc) if self.config.joint_moments else None)
 
 
-class _Distances(dict):
-    """The subpoint's distance to each sole polygon of one frame, computed on first lookup."""
+class _Outputs:
+    """Output arrays of the kernel for ``n`` frames (the fields of :class:`Estimate`)."""
 
-    def __init__(self, est: Estimator, fr: _Frame):
-        super().__init__()
-        self._est, self._fr = est, fr
+    names = ("state", "force", "cop", "free_moment", "a", "k", "energy", "residual", "total_force",
+             "total_moment", "projected", "shift", "joint_moments")
 
-    def __missing__(self, side):
-        d = self[side] = self._est._sole_distance(self._fr, SIDE_INDEX[side])
-        return d
+    def __init__(self, n: int, nc: int, joint_moments: bool):
+        self.state = np.empty(n, np.int64)
+        self.force, self.cop, self.free_moment = np.empty((n, 2, 3)), np.empty((n, 2, 3)), np.empty((n, 2, 3))
+        self.a, self.k, self.energy = np.empty(n), np.empty(n), np.empty(n)
+        self.residual, self.total_force, self.total_moment = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        self.projected, self.shift = np.empty(n, np.bool_), np.empty((n, 3))
+        self.joint_moments = np.empty((n, nc)) if joint_moments else None
+
+
+class _Buffers:
+    """The kernel's per-frame inputs and outputs for up to ``n`` frames, allocated once."""
+
+    def __init__(self, est: Estimator, n: int):
+        m = est.model
+        nv = m.nv
+        self.wrench, self.tau0, self.velocity = np.empty((n, 6)), np.empty((n, nv)), np.empty((n, nv))
+        self.placement, self.jacobian = np.empty((n, 2, 4, 4)), np.empty((n, 2, 6, nv))
+        self.slopes = np.empty((n, m.cmap.nq if m.cmap is not None else 0))
+        self.akE, self.total = np.empty((n, 3)), np.empty((n, 6))
+        self.no_moments = np.empty((n, 0))
+        self.out = _Outputs(n, est._nc, est.config.joint_moments)

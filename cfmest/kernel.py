@@ -1,0 +1,591 @@
+"""The estimator's per-frame core, compiled (Numba): §2–6 of docs/method.md for a stack of frames.
+
+:meth:`cfmest.estimator.Estimator.step` (a stack of one frame) and
+:meth:`~cfmest.estimator.Estimator.estimate` (all frames of a motion) make the
+Pinocchio calls and then run :func:`solve_frames` on what they return, so both
+entry points share one implementation of everything after the dynamics:
+
+* the feet (sole points in the world, the lowest point and its velocity), the
+  *planted together* test and the support rule (§3, :mod:`cfmest.support`);
+* the central axis, pitch moment and subpoint (§2, :mod:`cfmest.central_axis`);
+* single support: the whole wrench at the foot's centre of pressure (eq. 4);
+* double support: the DDCS of each candidate ``a`` (eqs. 5–9,
+  :mod:`cfmest.ddcs`), the closed-form ``k*`` and ``E*(a)`` (eqs. 10–11,
+  :mod:`cfmest.energy`) on the grid plus the two boundary candidates, the
+  refinement rounds in the best cell, and the move of the central axis into the
+  soles' quadrilateral for frames with no feasible candidate;
+* the residual moment and the joint moments with the estimated loads (§6).
+
+The NumPy modules named above state the same equations vectorised over
+candidates and frames; they are the reference the tests hold this kernel to
+(``tests/test_kernel.py``) and what the analysis tools (calibration, the energy
+profile, the distributor comparison) use. Here every quantity is a scalar or a
+3-tuple inside one compiled loop, because the per-frame work is a few thousand
+flops: as NumPy calls it costs ~100× more in call overhead than in arithmetic
+(docs/performance.md).
+
+Arithmetic is IEEE double (``error_model="numpy"``: division by zero gives
+±inf/NaN as in NumPy, no ``fastmath``). The first call compiles the kernel
+(~10–20 s); the result is cached on disk next to this file (or in the user's
+cache directory) and reused by later processes.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_jit = njit(cache=True, error_model="numpy", nogil=True)
+
+#: support states, as :class:`cfmest.support.Support`
+FLIGHT, LEFT, RIGHT, DOUBLE, INVALID = 0, 1, 2, 3, -1
+
+_EPS = 1e-12
+_S_TOL = 1e-10  # rounding allowance on 0 <= s <= 1 (the boundary candidates sit exactly on it)
+
+# ---------------------------------------------------------------------------- 3-vectors as tuples
+
+
+@_jit
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@_jit
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@_jit
+def _scale(s, a):
+    return (s * a[0], s * a[1], s * a[2])
+
+
+@_jit
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@_jit
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@_jit
+def _vec(x, i):
+    """Row ``i`` of an (n, 3) array as a tuple."""
+    return (x[i, 0], x[i, 1], x[i, 2])
+
+
+@_jit
+def _project(x, up, h):
+    """Orthogonal projection on the ground plane ``u·x = h``."""
+    return _sub(x, _scale(_dot(x, up) - h, up))
+
+
+# ---------------------------------------------------------------------------- 2-D convex hulls
+
+
+@_jit
+def _hull(px, py, n, out):
+    """Counter-clockwise convex hull (Andrew's monotone chain, as :func:`cfmest.support.convex_hull_2d`)
+    of ``n`` points; writes vertex indices into ``out`` and returns their number."""
+    order = np.empty(n, np.int64)
+    for i in range(n):  # insertion sort, lexicographic (x, y): stable, as Python's sorted
+        j = i
+        while j > 0 and (px[order[j - 1]] > px[i] or (px[order[j - 1]] == px[i] and py[order[j - 1]] > py[i])):
+            order[j] = order[j - 1]
+            j -= 1
+        order[j] = i
+    chain = np.empty(2 * n + 2, np.int64)
+    m = 0
+    for direction in range(2):
+        start = m
+        for t in range(n):
+            p = order[t] if direction == 0 else order[n - 1 - t]
+            while m - start >= 2:
+                o, a = chain[m - 2], chain[m - 1]
+                turn = (px[a] - px[o]) * (py[p] - py[o]) - (py[a] - py[o]) * (px[p] - px[o])
+                if not turn <= 0.0:
+                    break
+                m -= 1
+            chain[m] = p
+            m += 1
+        m -= 1  # the last point of each chain starts the other
+    for i in range(m):
+        out[i] = chain[i]
+    return m
+
+
+@_jit
+def _distance(hx, hy, m, sx, sy):
+    """Distance from ``(sx, sy)`` to the convex polygon of ``m`` vertices (0 inside, as
+    :func:`cfmest.support.distance_to_convex`)."""
+    finite = math.isfinite(sx) and math.isfinite(sy)
+    if finite and m >= 3:
+        inside = True
+        for i in range(m):
+            j = (i + 1) % m
+            ex, ey = hx[j] - hx[i], hy[j] - hy[i]
+            if not ex * (sy - hy[i]) - ey * (sx - hx[i]) >= -1e-12:
+                inside = False
+                break
+        if inside:
+            return 0.0
+    if not finite or m == 0:
+        return math.inf
+    best = math.inf
+    for i in range(m):
+        j = (i + 1) % m
+        ex, ey = hx[j] - hx[i], hy[j] - hy[i]
+        t = min(max(((sx - hx[i]) * ex + (sy - hy[i]) * ey) / max(ex * ex + ey * ey, 1e-24), 0.0), 1.0)
+        dx, dy = hx[i] + t * ex - sx, hy[i] + t * ey - sy
+        best = min(best, dx * dx + dy * dy)
+    return math.sqrt(best)
+
+
+@_jit
+def _polygon(px, py, n):
+    """Hull vertices ``(hx, hy, m)`` of ``n`` points."""
+    idx = np.empty(2 * n + 2, np.int64)
+    m = _hull(px, py, n, idx)
+    hx, hy = np.empty(max(m, 1)), np.empty(max(m, 1))
+    for i in range(m):
+        hx[i], hy[i] = px[idx[i]], py[idx[i]]
+    return hx, hy, m
+
+
+@_jit
+def _nearest_inside(hx, hy, m, sx, sy, shrink):
+    """Nearest point of a convex polygon to ``(sx, sy)``, moved ``shrink`` towards the vertices' mean
+    when outside (:func:`cfmest.ddcs.nearest_in_convex`)."""
+    if m >= 3 and _distance(hx, hy, m, sx, sy) == 0.0:
+        return sx, sy
+    bx, by, best_d = math.nan, math.nan, math.inf
+    found = False
+    for i in range(m):
+        j = (i + 1) % m
+        ex, ey = hx[j] - hx[i], hy[j] - hy[i]
+        t = min(max(((sx - hx[i]) * ex + (sy - hy[i]) * ey) / max(ex * ex + ey * ey, _EPS), 0.0), 1.0)
+        qx, qy = hx[i] + t * ex, hy[i] + t * ey
+        d = (qx - sx) ** 2 + (qy - sy) ** 2
+        if d < best_d or not found:
+            bx, by, best_d, found = qx, qy, d, True
+    cx, cy = 0.0, 0.0
+    for i in range(m):
+        cx += hx[i]
+        cy += hy[i]
+    vx, vy = cx / m - bx, cy / m - by
+    dist = math.sqrt(vx * vx + vy * vy)
+    if shrink > 0 and dist > 0:
+        g = min(shrink, 0.5 * dist) / dist
+        bx, by = bx + vx * g, by + vy * g
+    return bx, by
+
+
+# ---------------------------------------------------------------------------- DDCS and energy of one candidate
+
+
+@_jit
+def _ddcs(a, dd):
+    """The DDCS of candidate ``a`` (eqs. 5–9, :class:`cfmest.ddcs.DDCSFrame`): ``(feasible, s, c_L, d)``.
+
+    ``dd`` is the candidate-independent part of the frame (:func:`_ddcs_frame`).
+    """
+    f, T, u, w, r0, n0, n1, den0, den1, num0, num1, f_T = dd
+    den = den0 + a * den1
+    s = (num0 + a * num1) / den
+    MN = _sub(_add(r0, _scale(s, w)), _scale(a, u))
+    m = _cross(MN, f)
+    mm = _dot(m, m)
+    mu = -(_dot(n0, m) + a * _dot(n1, m)) / mm
+    ell2 = _dot(MN, MN)
+    ell = math.sqrt(ell2)
+    feasible = (abs(den) > _EPS and mm > _EPS and ell > 1e-9 and s >= -_S_TOL and s <= 1.0 + _S_TOL
+                and mu > 0.0 and mu < 1.0)
+    if not feasible:
+        return False, s, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    rm = math.sqrt(mm)
+    g, tz = _dot(MN, f), _dot(MN, T)
+    inv = 1.0 / (ell * rm)
+    TZ = (tz * g - f_T * ell2) * inv  # Z·T
+    FLZ = (1.0 - mu) * (-rm / ell)  # (1 − μ) Z·f
+    cL = _sub(_sub(_scale(FLZ * g * inv, MN), _scale(TZ / ell * (1.0 / rm), m)), _scale(FLZ * ell2 * inv, f))
+    d = _scale(g / ell2, MN)  # F_X X
+    return True, s, cL, d
+
+
+@_jit
+def _ddcs_frame(f, p, T, A, B, C, D):
+    """Candidate-independent DDCS terms: with ``M = A + a u``, ``n = (M − p) × f = n0 + a n1``."""
+    AB = _sub(B, A)
+    L = math.sqrt(_dot(AB, AB))
+    u = _scale(1.0 / L, AB)
+    w = _sub(D, C)
+    n0, n1 = _cross(_sub(A, p), f), _cross(u, f)
+    pC = _sub(p, C)
+    return (f, T, u, w, _sub(C, A), n0, n1, _dot(n0, w), _dot(n1, w), _dot(n0, pC), _dot(n1, pC), _dot(f, T)), L
+
+
+@_jit
+def _boundary(f, p, A, B, P, L):
+    """The ``a`` at which ``N`` reaches ``P`` (``C`` or ``D``), NaN outside ``[0, L]``
+    (:func:`cfmest.ddcs.boundary_points`)."""
+    AB = _sub(B, A)
+    w0 = _cross(_sub(A, p), f)
+    w1 = _cross(_scale(1.0 / L, AB), f)
+    r = _sub(P, p)
+    den = _dot(w1, r)
+    a = -_dot(w0, r) / den
+    if abs(den) > _EPS and a >= 0.0 and a <= L:
+        return a
+    return math.nan
+
+
+@_jit
+def _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights):
+    """``(k*, E*)`` of one candidate (eqs. 10–11, :class:`cfmest.energy.EnergyFrame`).
+
+    ``JL``, ``JR``: (nsel, 6) ``G J_footᵀ`` of each foot (its world-aligned joint Jacobian at the
+    joint origin ``o``), so that a force ``F`` at ``P`` gives ``JL @ (F, (P − o) × F)``.
+    """
+    cR = _sub(f, cL)
+    rM = _sub(_add(A, _scale(a, u)), oL)
+    rN = _sub(_add(C, _scale(s, w)), oR)
+    mL, mR = _cross(rM, cL), _cross(rN, cR)
+    dL, dR = _cross(rM, d), _cross(rN, d)
+    e0 = e1 = e2 = 0.0
+    for j in range(tau0s.shape[0]):
+        l0, l1, l2, l3, l4, l5 = JL[j, 0], JL[j, 1], JL[j, 2], JL[j, 3], JL[j, 4], JL[j, 5]
+        r0, r1, r2, r3, r4, r5 = JR[j, 0], JR[j, 1], JR[j, 2], JR[j, 3], JR[j, 4], JR[j, 5]
+        c = (tau0s[j] - (l0 * cL[0] + l1 * cL[1] + l2 * cL[2] + l3 * mL[0] + l4 * mL[1] + l5 * mL[2])
+             - (r0 * cR[0] + r1 * cR[1] + r2 * cR[2] + r3 * mR[0] + r4 * mR[1] + r5 * mR[2]))
+        delta = ((r0 * d[0] + r1 * d[1] + r2 * d[2] + r3 * dR[0] + r4 * dR[1] + r5 * dR[2])
+                 - (l0 * d[0] + l1 * d[1] + l2 * d[2] + l3 * dL[0] + l4 * dL[1] + l5 * dL[2]))
+        wj = weights[j]
+        e0 += wj * delta * delta
+        e1 += wj * delta * c
+        e2 += wj * c * c
+    e1 *= 2.0
+    if e0 <= 1e-12 * max(abs(e2), 1.0):  # k has no effect
+        k = 0.5
+    else:
+        k = -e1 / (2.0 * e0)
+    return k, e0 * k * k + e1 * k + e2
+
+
+# ---------------------------------------------------------------------------- the double-support search
+
+
+@_jit
+def _evaluate(a, dd, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights):
+    """``(E*, k*, s, c_L, d)`` of candidate ``a``; ``E* = inf`` where infeasible."""
+    ok, s, cL, d = _ddcs(a, dd)
+    if not ok or not math.isfinite(a):
+        return math.inf, math.nan, s, cL, d
+    k, E = _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
+    return E, k, s, cL, d
+
+
+@_jit
+def _search(f, p, T, A, B, C, D, oL, oR, JL, JR, tau0s, weights, unit_grid, unit_refine, rounds):
+    """Minimum of ``E*(a)`` over the grid on the left sole segment plus the two boundary candidates,
+    refined ``rounds`` times in the best cell (§5).
+
+    Returns:
+        ``(solved, a, k, E, s, c_L, d)`` at the optimum.
+    """
+    dd, L = _ddcs_frame(f, p, T, A, B, C, D)
+    u, w = dd[2], dd[3]
+    best_E, best_a, best = math.inf, math.nan, (math.nan, math.nan, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    ng = unit_grid.shape[0]
+    for i in range(ng + 2):  # argmin: the first of equal minima, as np.argmin
+        if i < ng:
+            a = unit_grid[i] * L
+        else:
+            a = _boundary(f, p, A, B, C if i == ng else D, L)
+        E, k, s, cL, d = _evaluate(a, dd, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
+        if E < best_E:
+            best_E, best_a, best = E, a, (k, s, cL, d)
+    if not best_E < math.inf:
+        return False, math.nan, math.nan, math.nan, math.nan, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    da = L / (ng - 1)
+    nr = unit_refine.shape[0]
+    for _ in range(rounds):  # the best so far is not a candidate of the next round
+        round_E, round_a, round_best = math.inf, math.nan, best
+        for j in range(nr):
+            a = min(max(best_a + unit_refine[j] * da, 0.0), L)
+            if a == best_a:
+                continue
+            E, k, s, cL, d = _evaluate(a, dd, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
+            if E < round_E:
+                round_E, round_a, round_best = E, a, (k, s, cL, d)
+        if round_E < best_E:
+            best_E, best_a, best = round_E, round_a, round_best
+        da = da * (2.0 / (nr - 1))
+    k, s, cL, d = best
+    return True, best_a, k, best_E, s, cL, d
+
+
+# ---------------------------------------------------------------------------- one foot carries the wrench
+
+
+@_jit
+def _wrench_at_cop(f, tau_O, O, up, h):
+    """Force ``f`` at its centre of pressure plus a free moment about ``u`` (eq. 4,
+    :func:`cfmest.central_axis.wrench_at_cop`); ``tau_O`` is the moment about ``O``."""
+    q = _project(O, up, h)
+    t = _sub(tau_O, _cross(_sub(q, O), f))
+    fu = _dot(f, up)
+    p = _add(q, _scale(1.0 / fu, _cross(up, t)))
+    m = _dot(_sub(t, _cross(_sub(p, q), f)), up)
+    return p, _scale(m, up)
+
+
+# ---------------------------------------------------------------------------- frames
+
+@_jit
+def _foot(H, J, v, local, n_local, up, h, e1, e2, max_height, px, py):
+    """One foot in the world: ``(heel, toe, origin, low, velocity of the lowest sole point)``, the
+    heel and toe projected on the ground; the sole points' ground-plane coordinates go to ``px, py``."""
+    o = (H[0, 3], H[1, 3], H[2, 3])
+    heel = toe = lowest = o
+    best_height = math.inf
+    for r in range(n_local):
+        x, y, z = local[r, 0], local[r, 1], local[r, 2]
+        P = (H[0, 0] * x + H[0, 1] * y + H[0, 2] * z + o[0], H[1, 0] * x + H[1, 1] * y + H[1, 2] * z + o[1],
+             H[2, 0] * x + H[2, 1] * y + H[2, 2] * z + o[2])
+        if r == 0:
+            heel = _project(P, up, h)
+        elif r == 1:
+            toe = _project(P, up, h)
+        else:
+            height = _dot(P, up) - h
+            if height < best_height or r == 2:  # the first lowest point
+                lowest, best_height = P, height
+            g = _project(P, up, h)
+            px[r - 2], py[r - 2] = _dot(g, e1), _dot(g, e2)
+    # velocity of the lowest sole point: v_o + ω × (p − o), (v_o, ω) = J v
+    t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+    for col in range(v.shape[0]):
+        vc = v[col]
+        t0 += J[0, col] * vc
+        t1 += J[1, col] * vc
+        t2 += J[2, col] * vc
+        t3 += J[3, col] * vc
+        t4 += J[4, col] * vc
+        t5 += J[5, col] * vc
+    vel = _add((t0, t1, t2), _cross((t3, t4, t5), _sub(lowest, o)))
+    return heel, toe, o, best_height <= max_height, vel
+
+
+
+@_jit
+def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
+                 local, n_local, geometry, thresholds, options, weights, G_rows, G_cols, G_joints,
+                 source, unit_grid, unit_refine,
+                 state, force, cop, free, akE, projected, shift, residual, total, joint_moments):
+    """Support state, foot loads, residual and joint moments of ``n`` frames (§2–6).
+
+    Args:
+        wrench: (n, 6) total ground wrench ``(f, τ_O)`` about the world origin (eq. 1).
+        placement: (n, 2, 4, 4) world placements of the left and right foot joints.
+        jacobian: (n, 2, 6, nv) their world-aligned joint Jacobians (linear rows first).
+        velocity: (n, nv) Pinocchio ``v``.
+        tau0: (n, nv) RNEA without ground loads.
+        slopes: (n, nq) coordinate-map slopes ``f_j'(c)`` (converted models; (n, 0) otherwise).
+        local: (2, 2 + K, 3) heel, toe and sole points of each foot in its joint's frame.
+        n_local: (2,) number of rows of ``local`` used by each foot.
+        geometry: ``(u0, u1, u2, h, e1…, e2…)``: up axis, ground height, ground-plane basis.
+        thresholds: ``(flight force, max contact height, max relative speed, shrink)``.
+        options: ``(refine rounds, project infeasible, joint moments)``.
+        weights: (nsel,) energy weights; ``G_rows``, ``G_cols``, ``G_joints``: the energy's selection
+            ``G[row, col] = slopes[joint]`` (1 where ``joint < 0``).
+        source: (nq,) coordinate of each joint (joint moments ``τ_c = Φ'ᵀ τ``), empty: ``τ`` itself.
+        unit_grid: (G,) grid on [0, 1]; unit_refine: (R,) refinement grid on [−1, 1].
+
+    Outputs (written in place, one row per frame): ``state``; ``force``, ``cop``, ``free``
+    (n, 2, 3); ``akE`` (n, 3) the optimum's ``a, k, E``; ``projected``; ``shift``, ``residual``
+    (n, 3); ``total`` (n, 6) the total wrench; ``joint_moments`` (n, nc). A frame whose outputs are not all finite is ``INVALID``
+    with zero loads.
+    """
+    n = wrench.shape[0]
+    up = (geometry[0], geometry[1], geometry[2])
+    h = geometry[3]
+    e1 = (geometry[4], geometry[5], geometry[6])
+    e2 = (geometry[7], geometry[8], geometry[9])
+    flight, max_height, max_speed, shrink = thresholds[0], thresholds[1], thresholds[2], thresholds[3]
+    rounds, project, want_jm = options[0], options[1] != 0, options[2] != 0
+    nsel, nv = weights.shape[0], tau0.shape[1]
+    K = local.shape[1] - 2
+    px, py = np.empty((2, K)), np.empty((2, K))
+    JL, JR = np.empty((nsel, 6)), np.empty((nsel, 6))
+    tau0s = np.empty(nsel)
+    tau = np.empty(nv)
+    for i in range(n):
+        f = (wrench[i, 0], wrench[i, 1], wrench[i, 2])
+        tau_O = (wrench[i, 3], wrench[i, 4], wrench[i, 5])
+        # ---- the feet (world points, projections, lowest sole point and its velocity)
+        heel0, toe0, o0, low0, vel0 = _foot(placement[i, 0], jacobian[i, 0], velocity[i], local[0], n_local[0],
+                                           up, h, e1, e2, max_height, px[0], py[0])
+        heel1, toe1, o1, low1, vel1 = _foot(placement[i, 1], jacobian[i, 1], velocity[i], local[1], n_local[1],
+                                           up, h, e1, e2, max_height, px[1], py[1])
+        nsole = (n_local[0] - 2, n_local[1] - 2)
+        rel = _sub(vel0, vel1)
+        rel = _sub(rel, _scale(_dot(rel, up), up))
+        planted = low0 and low1 and math.sqrt(_dot(rel, rel)) < max_speed
+        # ---- central axis and subpoint (reference point: the left foot joint's origin)
+        ref = o0
+        tau_ref = _sub(tau_O, _cross(ref, f))
+        ff = _dot(f, f)
+        if ff > 0:
+            p_axis = _add(ref, _scale(1.0 / ff, _cross(f, tau_ref)))
+            T = _scale(_dot(f, tau_ref) / ff, f)
+        else:
+            p_axis, T = ref, (0.0, 0.0, 0.0)
+        lam = (h - _dot(p_axis, up)) / _dot(f, up)
+        S = _add(p_axis, _scale(lam, f))
+        sx, sy = _dot(S, e1), _dot(S, e2)
+        # ---- support state (cfmest.support.classify)
+        fz = _dot(f, up)
+        if not math.isfinite(fz):
+            st = INVALID
+        elif fz < flight:
+            st = FLIGHT
+        elif planted:
+            st = DOUBLE
+        elif low0 != low1:
+            st = LEFT if low0 else RIGHT
+        else:
+            hx, hy, m = _polygon(px[0], py[0], nsole[0])
+            dl = _distance(hx, hy, m, sx, sy)
+            hx, hy, m = _polygon(px[1], py[1], nsole[1])
+            dr = _distance(hx, hy, m, sx, sy)
+            if dl == 0.0 and dr == 0.0:
+                st = DOUBLE
+            else:
+                st = RIGHT if dr < dl else LEFT
+        # ---- loads
+        for side in range(2):
+            for x in range(3):
+                force[i, side, x], cop[i, side, x], free[i, side, x] = 0.0, math.nan, 0.0
+        akE[i, 0], akE[i, 1], akE[i, 2] = math.nan, math.nan, math.nan
+        projected[i] = False
+        shift[i, 0], shift[i, 1], shift[i, 2] = 0.0, 0.0, 0.0
+        single = -1
+        if st == LEFT or st == RIGHT:
+            single = st - 1
+        elif st == DOUBLE:
+            A, B, C, D = heel0, toe0, heel1, toe1
+            # energy rows: G J_footᵀ (nsel × 6) and G τ0
+            for r in range(nsel):
+                tau0s[r] = 0.0
+                for x in range(6):
+                    JL[r, x], JR[r, x] = 0.0, 0.0
+            for e in range(G_rows.shape[0]):
+                r, col, jn = G_rows[e], G_cols[e], G_joints[e]
+                gval = slopes[i, jn] if jn >= 0 else 1.0
+                tau0s[r] += gval * tau0[i, col]
+                for x in range(6):
+                    JL[r, x] += gval * jacobian[i, 0, x, col]
+                    JR[r, x] += gval * jacobian[i, 1, x, col]
+            solved, a, k, E, s, cL, d = _search(f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s,
+                                                weights, unit_grid, unit_refine, rounds)
+            moved = (0.0, 0.0, 0.0)
+            if not solved and project:
+                # move the central axis parallel to itself: its subpoint to the nearest point of the
+                # soles' quadrilateral, ``shrink`` inside
+                qx, qy = np.empty(4), np.empty(4)
+                for c, P in enumerate((A, B, C, D)):
+                    qx[c], qy[c] = _dot(P, e1), _dot(P, e2)
+                hx, hy, m = _polygon(qx, qy, 4)
+                nx, ny = _nearest_inside(hx, hy, m, sx, sy, shrink)
+                moved = _add(_scale(nx - sx, e1), _scale(ny - sy, e2))
+                solved, a, k, E, s, cL, d = _search(f, _add(p_axis, moved), T, A, B, C, D, o0, o1,
+                                                    JL, JR, tau0s, weights, unit_grid, unit_refine, rounds)
+                projected[i] = True
+            if solved:
+                AB = _sub(B, A)
+                u = _scale(1.0 / math.sqrt(_dot(AB, AB)), AB)
+                M, N = _add(A, _scale(a, u)), _add(C, _scale(s, _sub(D, C)))
+                fL = _add(cL, _scale(k, d))
+                fR = _sub(_sub(f, cL), _scale(k, d))
+                for x in range(3):
+                    force[i, 0, x], force[i, 1, x] = fL[x], fR[x]
+                    cop[i, 0, x], cop[i, 1, x] = M[x], N[x]
+                    shift[i, x] = moved[x]
+                akE[i, 0], akE[i, 1], akE[i, 2] = a, k, E
+            else:
+                # unsolved: the foot whose sole polygon's centre is nearer the subpoint carries it
+                if not project:
+                    st = INVALID
+                near = math.inf
+                for side in range(2):
+                    hx, hy, m = _polygon(px[side], py[side], nsole[side])
+                    cx, cy = hx[:m].mean() - sx, hy[:m].mean() - sy
+                    dc = math.sqrt(cx * cx + cy * cy)
+                    if dc < near or side == 0:
+                        near, single = dc, side
+                projected[i] = True
+        if single >= 0:
+            p_cop, m_free = _wrench_at_cop(f, tau_ref, ref, up, h)
+            for x in range(3):
+                force[i, single, x], cop[i, single, x], free[i, single, x] = f[x], p_cop[x], m_free[x]
+        # ---- residual and joint moments (§6)
+        feet_moment = (0.0, 0.0, 0.0)
+        for x in range(nv):
+            tau[x] = tau0[i, x]
+        for side in range(2):
+            F = (force[i, side, 0], force[i, side, 1], force[i, side, 2])
+            if not (F[0] != 0.0 or F[1] != 0.0 or F[2] != 0.0):
+                continue  # an unloaded foot: no force, no moment (its CoP is NaN)
+            P = (cop[i, side, 0], cop[i, side, 1], cop[i, side, 2])
+            Mf = (free[i, side, 0], free[i, side, 1], free[i, side, 2])
+            feet_moment = _add(feet_moment, _add(_cross(P, F), Mf))
+            if want_jm:
+                mo = _add(_cross(_sub(P, o0 if side == 0 else o1), F), Mf)
+                wr = (F[0], F[1], F[2], mo[0], mo[1], mo[2])
+                for col in range(nv):
+                    acc = 0.0
+                    for x in range(6):
+                        acc += wr[x] * jacobian[i, side, x, col]
+                    tau[col] -= acc
+        res = _sub(tau_O, feet_moment)
+        for x in range(3):
+            residual[i, x] = res[x]
+        if want_jm:
+            nc = joint_moments.shape[1]
+            for x in range(nc):
+                joint_moments[i, x] = 0.0
+            if source.shape[0] == 0:
+                for x in range(nv):
+                    joint_moments[i, x] = tau[x]
+            else:
+                for j in range(source.shape[0]):
+                    joint_moments[i, source[j]] += slopes[i, j] * tau[j]
+        # ---- frames whose dynamics overflow: INVALID with zero loads
+        finite = math.isfinite(res[0]) and math.isfinite(res[1]) and math.isfinite(res[2])
+        for side in range(2):
+            for x in range(3):
+                finite = finite and math.isfinite(force[i, side, x]) and math.isfinite(free[i, side, x])
+        for x in range(3):
+            finite = finite and math.isfinite(shift[i, x]) and math.isfinite(wrench[i, x]) and math.isfinite(wrench[i, 3 + x])
+        if want_jm:
+            for x in range(joint_moments.shape[1]):
+                finite = finite and math.isfinite(joint_moments[i, x])
+        if not finite:
+            st = INVALID
+            for side in range(2):
+                for x in range(3):
+                    force[i, side, x], cop[i, side, x], free[i, side, x] = 0.0, math.nan, 0.0
+            for x in range(3):
+                residual[i, x], shift[i, x] = 0.0, 0.0
+            akE[i, 0], akE[i, 1], akE[i, 2] = math.nan, math.nan, math.nan
+            projected[i] = False
+            if want_jm:
+                for x in range(joint_moments.shape[1]):
+                    joint_moments[i, x] = 0.0
+        for x in range(6):
+            total[i, x] = wrench[i, x] if finite else 0.0
+        state[i] = st
