@@ -414,13 +414,12 @@ class Estimator:
         b.velocity[0] = v
         if m.cmap is not None:
             b.slopes[0] = m.cmap.derivatives(self._coordinates_from_q(q) if c is None else np.asarray(c, float))
-        self._run(b)
-        o = b.out
-        jm = None if o.joint_moments is None else o.joint_moments[0].copy()
-        return FrameEstimate(float(time), Support(int(o.state[0])), o.force[0].copy(), o.cop[0].copy(),
-                             o.free_moment[0].copy(), float(o.a[0]), float(o.k[0]), float(o.energy[0]),
-                             o.residual[0].copy(), o.total_force[0].copy(), o.total_moment[0].copy(),
-                             bool(o.projected[0]), o.shift[0].copy(), jm)
+        o = _Outputs(1, self._nc, self.config.joint_moments)  # fresh arrays: the result owns them
+        solve_frames(*b.inputs, *self._const, *o.args)
+        return FrameEstimate(float(time), Support(int(o.state[0])), o.force[0], o.cop[0], o.free_moment[0],
+                             float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
+                             o.total_moment[0], bool(o.projected[0]), o.shift[0],
+                             None if o.joint_moments is None else o.joint_moments[0])
 
     def estimate(self, state) -> Estimate:
         """Estimate every frame of a motion (a :class:`~cfmest.motion.MotionState` or anything with
@@ -482,26 +481,22 @@ class Estimator:
         force is the total ground wrench, eq. 1: ``ḣ − m g`` mapped to the world origin) and one
         pass of the joint Jacobians (with the placements)."""
         model, data = self.model.model, self.model.data
-        b.tau0[j] = pin.rnea(model, data, q, v, a)
+        pin.rnea(model, data, q, v, a)
+        b.tau0[j] = data.tau
         pin.computeJointJacobians(model, data, q)  # RNEA leaves data.oMi alone
-        roots = self._roots
-        wrench = data.oMi[roots[0]].act(data.f[roots[0]])
+        oMi, forces, roots = data.oMi, data.f, self._roots
+        wrench = oMi[roots[0]].act(forces[roots[0]])
         for r in roots[1:]:
-            wrench = wrench + data.oMi[r].act(data.f[r])
+            wrench = wrench + oMi[r].act(forces[r])
         b.wrench[j] = wrench.vector
+        placement, jacobian = b.placement[j], b.jacobian[j]
         for k, jid in enumerate(self._joint_ids):
-            b.placement[j, k] = data.oMi[jid].homogeneous
-            b.jacobian[j, k] = pin.getJointJacobian(model, data, jid, self._lwa)
+            placement[k] = oMi[jid].np
+            jacobian[k] = pin.getJointJacobian(model, data, jid, self._lwa)
 
-    def _run(self, b: "_Buffers", n: int = 1):
+    def _run(self, b: "_Buffers", n: int):
         """The kernel on the first ``n`` rows of ``b``."""
-        o = b.out
-        jm = o.joint_moments if o.joint_moments is not None else b.no_moments
-        solve_frames(b.wrench[:n], b.placement[:n], b.jacobian[:n], b.velocity[:n], b.tau0[:n], b.slopes[:n],
-                     *self._const, o.state[:n], o.force[:n], o.cop[:n], o.free_moment[:n], b.akE[:n],
-                     o.projected[:n], o.shift[:n], o.residual[:n], b.total[:n], jm[:n])
-        o.a[:n], o.k[:n], o.energy[:n] = b.akE[:n, 0], b.akE[:n, 1], b.akE[:n, 2]
-        o.total_force[:n], o.total_moment[:n] = b.total[:n, :3], b.total[:n, 3:]
+        solve_frames(*(x[:n] for x in b.inputs), *self._const, *(x[:n] for x in b.out.args))
 
     def _invalid_estimate(self, time) -> "Estimate":
         n = len(time)
@@ -658,6 +653,10 @@ class _Outputs:
         self.residual, self.total_force, self.total_moment = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
         self.projected, self.shift = np.empty(n, np.bool_), np.empty((n, 3))
         self.joint_moments = np.empty((n, nc)) if joint_moments else None
+        #: in :func:`~cfmest.kernel.solve_frames`'s order
+        self.args = (self.state, self.force, self.cop, self.free_moment, self.a, self.k, self.energy, self.projected,
+                     self.shift, self.residual, self.total_force, self.total_moment,
+                     np.empty((n, 0)) if self.joint_moments is None else self.joint_moments)
 
 
 class _Buffers:
@@ -669,6 +668,6 @@ class _Buffers:
         self.wrench, self.tau0, self.velocity = np.empty((n, 6)), np.empty((n, nv)), np.empty((n, nv))
         self.placement, self.jacobian = np.empty((n, 2, 4, 4)), np.empty((n, 2, 6, nv))
         self.slopes = np.empty((n, m.cmap.nq if m.cmap is not None else 0))
-        self.akE, self.total = np.empty((n, 3)), np.empty((n, 6))
-        self.no_moments = np.empty((n, 0))
         self.out = _Outputs(n, est._nc, est.config.joint_moments)
+        #: in :func:`~cfmest.kernel.solve_frames`'s order
+        self.inputs = (self.wrench, self.placement, self.jacobian, self.velocity, self.tau0, self.slopes)

@@ -196,14 +196,15 @@ def _ddcs(a, dd):
     f, T, u, w, r0, n0, n1, den0, den1, num0, num1, f_T = dd
     den = den0 + a * den1
     s = (num0 + a * num1) / den
+    if not (abs(den) > _EPS and s >= -_S_TOL and s <= 1.0 + _S_TOL):  # N off the right segment
+        return False, s, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     MN = _sub(_add(r0, _scale(s, w)), _scale(a, u))
     m = _cross(MN, f)
     mm = _dot(m, m)
     mu = -(_dot(n0, m) + a * _dot(n1, m)) / mm
     ell2 = _dot(MN, MN)
     ell = math.sqrt(ell2)
-    feasible = (abs(den) > _EPS and mm > _EPS and ell > 1e-9 and s >= -_S_TOL and s <= 1.0 + _S_TOL
-                and mu > 0.0 and mu < 1.0)
+    feasible = mm > _EPS and ell > 1e-9 and mu > 0.0 and mu < 1.0
     if not feasible:
         return False, s, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     rm = math.sqrt(mm)
@@ -279,53 +280,50 @@ def _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights):
 
 
 @_jit
-def _evaluate(a, dd, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights):
-    """``(E*, k*, s, c_L, d)`` of candidate ``a``; ``E* = inf`` where infeasible."""
-    ok, s, cL, d = _ddcs(a, dd)
-    if not ok or not math.isfinite(a):
-        return math.inf, math.nan, s, cL, d
-    k, E = _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
-    return E, k, s, cL, d
-
-
-@_jit
 def _search(f, p, T, A, B, C, D, oL, oR, JL, JR, tau0s, weights, unit_grid, unit_refine, rounds):
     """Minimum of ``E*(a)`` over the grid on the left sole segment plus the two boundary candidates,
-    refined ``rounds`` times in the best cell (§5).
+    refined ``rounds`` times in the best cell (§5). Ties go to the first candidate, as ``np.argmin``.
 
     Returns:
         ``(solved, a, k, E, s, c_L, d)`` at the optimum.
     """
     dd, L = _ddcs_frame(f, p, T, A, B, C, D)
     u, w = dd[2], dd[3]
-    best_E, best_a, best = math.inf, math.nan, (math.nan, math.nan, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    zero = (0.0, 0.0, 0.0)
+    best_E, best_a, best_k, best_s, best_cL, best_d = math.inf, math.nan, math.nan, math.nan, zero, zero
     ng = unit_grid.shape[0]
-    for i in range(ng + 2):  # argmin: the first of equal minima, as np.argmin
+    for i in range(ng + 2):
         if i < ng:
             a = unit_grid[i] * L
         else:
             a = _boundary(f, p, A, B, C if i == ng else D, L)
-        E, k, s, cL, d = _evaluate(a, dd, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
-        if E < best_E:
-            best_E, best_a, best = E, a, (k, s, cL, d)
+            if not math.isfinite(a):
+                continue
+        ok, s, cL, d = _ddcs(a, dd)
+        if ok:
+            k, E = _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
+            if E < best_E:
+                best_E, best_a, best_k, best_s, best_cL, best_d = E, a, k, s, cL, d
     if not best_E < math.inf:
-        return False, math.nan, math.nan, math.nan, math.nan, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        return False, math.nan, math.nan, math.nan, math.nan, zero, zero
     da = L / (ng - 1)
     nr = unit_refine.shape[0]
     for _ in range(rounds):  # the best so far is not a candidate of the next round
-        round_E, round_a, round_best = math.inf, math.nan, best
+        centre = best_a
+        round_E, round_a, round_k, round_s, round_cL, round_d = math.inf, math.nan, math.nan, math.nan, zero, zero
         for j in range(nr):
-            a = min(max(best_a + unit_refine[j] * da, 0.0), L)
-            if a == best_a:
+            a = min(max(centre + unit_refine[j] * da, 0.0), L)
+            if a == centre:
                 continue
-            E, k, s, cL, d = _evaluate(a, dd, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
-            if E < round_E:
-                round_E, round_a, round_best = E, a, (k, s, cL, d)
+            ok, s, cL, d = _ddcs(a, dd)
+            if ok:
+                k, E = _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
+                if E < round_E:
+                    round_E, round_a, round_k, round_s, round_cL, round_d = E, a, k, s, cL, d
         if round_E < best_E:
-            best_E, best_a, best = round_E, round_a, round_best
+            best_E, best_a, best_k, best_s, best_cL, best_d = round_E, round_a, round_k, round_s, round_cL, round_d
         da = da * (2.0 / (nr - 1))
-    k, s, cL, d = best
-    return True, best_a, k, best_E, s, cL, d
+    return True, best_a, best_k, best_E, best_s, best_cL, best_d
 
 
 # ---------------------------------------------------------------------------- one foot carries the wrench
@@ -385,7 +383,8 @@ def _foot(H, J, v, local, n_local, up, h, e1, e2, max_height, px, py):
 def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
                  local, n_local, geometry, thresholds, options, weights, G_rows, G_cols, G_joints,
                  source, unit_grid, unit_refine,
-                 state, force, cop, free, akE, projected, shift, residual, total, joint_moments):
+                 state, force, cop, free, a_opt, k_opt, E_opt, projected, shift, residual, total_force, total_moment,
+                 joint_moments):
     """Support state, foot loads, residual and joint moments of ``n`` frames (§2–6).
 
     Args:
@@ -406,9 +405,9 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
         unit_grid: (G,) grid on [0, 1]; unit_refine: (R,) refinement grid on [−1, 1].
 
     Outputs (written in place, one row per frame): ``state``; ``force``, ``cop``, ``free``
-    (n, 2, 3); ``akE`` (n, 3) the optimum's ``a, k, E``; ``projected``; ``shift``, ``residual``
-    (n, 3); ``total`` (n, 6) the total wrench; ``joint_moments`` (n, nc). A frame whose outputs are not all finite is ``INVALID``
-    with zero loads.
+    (n, 2, 3); ``a_opt``, ``k_opt``, ``E_opt`` (n,) the double-support optimum; ``projected``;
+    ``shift``, ``residual``, ``total_force``, ``total_moment`` (n, 3); ``joint_moments`` (n, nc).
+    A frame whose outputs are not all finite is ``INVALID`` with zero loads.
     """
     n = wrench.shape[0]
     up = (geometry[0], geometry[1], geometry[2])
@@ -470,7 +469,7 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
         for side in range(2):
             for x in range(3):
                 force[i, side, x], cop[i, side, x], free[i, side, x] = 0.0, math.nan, 0.0
-        akE[i, 0], akE[i, 1], akE[i, 2] = math.nan, math.nan, math.nan
+        a_opt[i], k_opt[i], E_opt[i] = math.nan, math.nan, math.nan
         projected[i] = False
         shift[i, 0], shift[i, 1], shift[i, 2] = 0.0, 0.0, 0.0
         single = -1
@@ -515,7 +514,7 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
                     force[i, 0, x], force[i, 1, x] = fL[x], fR[x]
                     cop[i, 0, x], cop[i, 1, x] = M[x], N[x]
                     shift[i, x] = moved[x]
-                akE[i, 0], akE[i, 1], akE[i, 2] = a, k, E
+                a_opt[i], k_opt[i], E_opt[i] = a, k, E
             else:
                 # unsolved: the foot whose sole polygon's centre is nearer the subpoint carries it
                 if not project:
@@ -545,12 +544,10 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
             feet_moment = _add(feet_moment, _add(_cross(P, F), Mf))
             if want_jm:
                 mo = _add(_cross(_sub(P, o0 if side == 0 else o1), F), Mf)
-                wr = (F[0], F[1], F[2], mo[0], mo[1], mo[2])
+                Jm = jacobian[i, side]
                 for col in range(nv):
-                    acc = 0.0
-                    for x in range(6):
-                        acc += wr[x] * jacobian[i, side, x, col]
-                    tau[col] -= acc
+                    tau[col] -= (F[0] * Jm[0, col] + F[1] * Jm[1, col] + F[2] * Jm[2, col]
+                                 + mo[0] * Jm[3, col] + mo[1] * Jm[4, col] + mo[2] * Jm[5, col])
         res = _sub(tau_O, feet_moment)
         for x in range(3):
             residual[i, x] = res[x]
@@ -581,11 +578,12 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
                     force[i, side, x], cop[i, side, x], free[i, side, x] = 0.0, math.nan, 0.0
             for x in range(3):
                 residual[i, x], shift[i, x] = 0.0, 0.0
-            akE[i, 0], akE[i, 1], akE[i, 2] = math.nan, math.nan, math.nan
+            a_opt[i], k_opt[i], E_opt[i] = math.nan, math.nan, math.nan
             projected[i] = False
             if want_jm:
                 for x in range(joint_moments.shape[1]):
                     joint_moments[i, x] = 0.0
-        for x in range(6):
-            total[i, x] = wrench[i, x] if finite else 0.0
+        for x in range(3):
+            total_force[i, x] = wrench[i, x] if finite else 0.0
+            total_moment[i, x] = wrench[i, 3 + x] if finite else 0.0
         state[i] = st
