@@ -14,9 +14,13 @@ One frame (docs/method.md):
 6. joint moments with the estimated loads (§6).
 
 :meth:`Estimator.step` does one frame (a controller's call: no look-ahead, the
-Pinocchio ``Data`` is allocated once); :meth:`Estimator.estimate` does a whole
-motion with the same functions and returns, frame for frame, what ``step``
-returns. There is one implementation.
+Pinocchio ``Data`` and the kernel's input buffers are allocated once);
+:meth:`Estimator.estimate` does a whole motion and returns, frame for frame,
+exactly what ``step`` returns. Both make the Pinocchio calls of each frame
+(:meth:`Estimator._dynamics`: one RNEA, whose root joint force is the total
+ground wrench, and one pass of the joint Jacobians) and hand them to the same
+compiled kernel, :func:`cfmest.kernel.solve_frames`, which does steps 2–6
+(``step``: a stack of one frame; ``estimate``: blocks of frames).
 
 Frames with no feasible ``a`` (the subpoint outside the quadrilateral of the two
 sole segments — real feet are wider than segments) are solved after moving the
@@ -24,23 +28,11 @@ central axis parallel to itself so that its subpoint is the nearest point of
 that quadrilateral (2 mm inside): the least change of the moment that makes the
 DDCS feasible. That change is reported in the residual moment and flagged.
 
-How the work is arranged (docs/performance.md):
-
-* per frame (:meth:`Estimator._prepare`, :meth:`Estimator.classify`,
-  :meth:`Estimator._loads`, :meth:`Estimator._finish`): one RNEA (its root
-  joint force is the total ground wrench) and one pass of the joint Jacobians
-  (with the placements and the centre of mass from them), then the feet, the
-  central axis, the support rule, the loads of single support, the residual
-  and the joint moments, on Python floats (a handful of flops each: array
-  calls would cost more than the arithmetic);
-* over a stack of frames (``step``: a stack of one; ``estimate``: all frames
-  of a block): the subpoint's distance to the sole polygons
-  (:class:`~cfmest.support.HullDistance`) and the double-support search
-  (:meth:`Estimator._double`, as arrays over frames × candidates).
-
-Work a frame does not need is skipped: sole distances only where the support
-rule reaches them, the energy's Jacobian products and the coordinate-map
-derivatives only in double support or for joint moments.
+The NumPy path of the same equations (:meth:`Estimator._prepare`,
+:meth:`Estimator._candidates`, :meth:`Estimator.energy_profile`) serves the
+analysis tools that need the intermediate quantities (calibration, the energy
+profile of Figure 7c, the distributor comparison); ``tests/test_kernel.py``
+holds the kernel to it.
 """
 from __future__ import annotations
 
@@ -245,10 +237,8 @@ class Estimator:
         >>> result = est.estimate(state)           # a whole motion (cfmest.motion.MotionState)
     """
 
-    #: frames prepared, then finished together, by :meth:`estimate` (bounds its memory)
+    #: frames whose Pinocchio results :meth:`estimate` buffers before each kernel call (bounds its memory)
     block_frames = 2048
-    #: double-support frames whose grids are searched together (bounds the grid arrays to a few MB)
-    batch_frames = 32
 
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
         self.model = model

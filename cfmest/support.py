@@ -76,13 +76,7 @@ def convex_hull_2d(pts: np.ndarray) -> np.ndarray:
     return np.array(_hull(P) if len(P) > 2 else sorted(map(tuple, P)))
 
 
-def convex_hull_indices(pts: np.ndarray) -> list[int]:
-    """Indices of the points on the counter-clockwise convex hull (:func:`convex_hull_2d`'s order)."""
-    P = np.asarray(pts, float).tolist()
-    return _hull(P, indices=True)
-
-
-def _hull(P: list, indices: bool = False) -> list:
+def _hull(P: list) -> list:
     """Andrew's monotone chain on Python floats (the same IEEE arithmetic as NumPy's, without its
     per-call overhead: ~10x faster for the six sole points of a foot), from the smallest point."""
     order = sorted(range(len(P)), key=P.__getitem__)
@@ -98,8 +92,7 @@ def _hull(P: list, indices: bool = False) -> list:
                 chain.pop()
             chain.append(p)
         chains.append(chain[:-1])
-    chain = chains[0] + chains[1]
-    return chain if indices else [P[i] for i in chain]
+    return [P[i] for i in chains[0] + chains[1]]
 
 
 def _distance(hull: list, sx: float, sy: float) -> float:
@@ -135,89 +128,6 @@ def inside_convex(hull: np.ndarray, s: np.ndarray) -> bool:
 def distance_to_convex(hull: np.ndarray, s: np.ndarray) -> float:
     """Distance from 2-D ``s`` to a convex polygon (0 inside)."""
     return _distance(np.asarray(hull, float).tolist(), float(s[0]), float(s[1]))
-
-
-class HullDistance:
-    """Distances of points to the convex hull of a few 2-D points per frame, for stacks of frames.
-
-    The hull's vertex order is fixed in advance (``order``, e.g. the sole polygon's hull in a
-    reference pose). For each frame the polygon ``P[order]`` is checked to be that frame's
-    hull — every point off an edge strictly to its left, so it is the same polygon
-    :func:`convex_hull_2d` returns, up to the starting vertex — and the distance is taken from
-    it with the arithmetic of :func:`distance_to_convex`; frames failing the check use
-    :func:`convex_hull_2d` and :func:`distance_to_convex`. Either way the result is the same.
-    """
-
-    def __init__(self, order):
-        order = np.asarray(order, int)
-        self.order = order
-        self.next = np.roll(order, -1)
-        self.usable = len(order) >= 3
-        self.inner = None  #: indices of the points off the reference hull (set on first call)
-        self._order = order.tolist()
-
-    #: below this many frames the per-frame path is faster than the array operations
-    min_frames = 8
-
-    def __call__(self, P: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """Distances (n,) from ``s`` (n, 2) to the hulls of ``P`` (n, K, 2)."""
-        n, K = P.shape[0], P.shape[1]
-        self._set_inner(K)
-        out = np.empty(n)
-        fast = np.zeros(n, bool)
-        if self.usable and n >= self.min_frames:
-            k = np.arange(K)
-            incident = (k == self.order[:, None]) | (k == self.next[:, None])
-            a = P[:, self.order]
-            e = P[:, self.next] - a
-            ax, ay, ex, ey = a[..., 0], a[..., 1], e[..., 0], e[..., 1]  # (n, Kh)
-            # every point off an edge strictly left of it: P[order] is the hull, vertices in order
-            side = ex[..., None] * (P[:, None, :, 1] - ay[..., None]) - ey[..., None] * (P[:, None, :, 0] - ax[..., None])
-            fast = ((side > 0.0) | incident).all(axis=(1, 2))
-            # inside_convex and distance_to_convex, operation for operation
-            rx, ry = s[:, :1] - ax, s[:, 1:] - ay
-            inside = (ex * ry - ey * rx >= -1e-12).all(axis=1)
-            with np.errstate(invalid="ignore"):
-                t = ((rx * ex + ry * ey) / np.maximum(ex * ex + ey * ey, 1e-24)).clip(0.0, 1.0)
-            dx, dy = ax + t * ex - s[:, :1], ay + t * ey - s[:, 1:]
-            out[:] = np.sqrt((dx * dx + dy * dy).min(axis=1))
-            out[inside] = 0.0
-            out[~np.isfinite(s).all(axis=1)] = np.inf
-        for i in np.flatnonzero(~fast):
-            out[i] = _distance(_hull(P[i].tolist()), float(s[i, 0]), float(s[i, 1]))
-        return out
-
-    def _set_inner(self, K: int):
-        if self.inner is None:
-            self.inner = [i for i in range(K) if i not in set(self.order.tolist())]
-
-    def single(self, points: list, sx: float, sy: float) -> float:
-        """One frame on Python floats: ``distance_to_convex(convex_hull_2d(points), s)``.
-
-        ``points[order]`` is that frame's hull when it turns strictly left at every vertex, winds
-        once (its edge direction passes the +x direction once) and every other point is strictly
-        left of every edge; then its edges are the hull's.
-        """
-        self._set_inner(len(points))
-        if self.usable:
-            hull = [points[i] for i in self._order]
-            (px, py), edges, ok, passes = hull[-1], [], True, 0
-            ex0, ey0 = hull[0][0] - px, hull[0][1] - py  # the closing edge, last → first
-            up0 = ey0 > 0 or (ey0 == 0 and ex0 > 0)
-            pex, pey, pup = ex0, ey0, up0
-            for (ax, ay), (bx, by) in zip(hull, hull[1:] + hull[:1]):
-                ex, ey = bx - ax, by - ay
-                up = ey > 0 or (ey == 0 and ex > 0)
-                if not pex * ey - pey * ex > 0:
-                    ok = False
-                    break
-                passes += (not pup) and up
-                edges.append((ax, ay, ex, ey))
-                pex, pey, pup = ex, ey, up
-            if ok and passes == 1 and all(ex * (p[1] - ay) - ey * (p[0] - ax) > 0
-                                          for p in (points[i] for i in self.inner) for ax, ay, ex, ey in edges):
-                return _distance_edges(edges, sx, sy)
-        return _distance(_hull(points), sx, sy)
 
 
 def classify(fz: float, threshold: float, s2: np.ndarray, hulls: dict[str, np.ndarray] | None,

@@ -1,0 +1,158 @@
+"""The compiled kernel (cfmest.kernel) against the NumPy reference modules that state the same
+equations (ddcs, energy, central_axis, support), piece by piece and on whole motions."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cfmest import kernel as K
+from cfmest.central_axis import wrench_at_cop
+from cfmest.ddcs import boundary_points, ddcs, nearest_in_convex
+from cfmest.energy import EnergyFrame, FootJacobians
+from cfmest.estimator import Estimator
+from cfmest.kinematics import FilterSpec
+from cfmest.model import Model
+from cfmest.motion import motion_kinematics
+from cfmest.support import Support, classify, convex_hull_2d, distance_to_convex
+from conftest import GAIT, HAMNER, need
+
+def t3(x):
+    return tuple(float(v) for v in x)
+
+
+def random_frame(rng, feasible=False):
+    """A double-support-like wrench and two sole segments (metres, newtons); ``feasible``: drawn
+    until some candidate on a 61-point grid is feasible."""
+    while True:
+        frame = _draw(rng)
+        f, p, T, A, B, C, D = frame
+        if not feasible or ddcs(np.linspace(0, np.linalg.norm(B - A), 61), *frame).feasible.any():
+            return frame
+
+
+def _draw(rng):
+    A = np.array([rng.uniform(-0.1, 0.1), 0.0, rng.uniform(-0.2, -0.05)])
+    B = A + np.array([rng.uniform(0.15, 0.25), 0.0, rng.uniform(-0.03, 0.03)])
+    C = np.array([rng.uniform(0.1, 0.5), 0.0, rng.uniform(0.05, 0.2)])
+    D = C + np.array([rng.uniform(0.15, 0.25), 0.0, rng.uniform(-0.03, 0.03)])
+    f = np.array([rng.normal(0, 60), rng.uniform(400, 900), rng.normal(0, 30)])
+    S = (A + B + C + D) / 4 + np.array([rng.normal(0, 0.05), 0.0, rng.normal(0, 0.05)])
+    p = S + rng.uniform(0.5, 1.0) * f / np.linalg.norm(f)  # a point of the axis above the subpoint
+    T = rng.normal(0, 2.0) * f / np.linalg.norm(f)
+    return f, p, T, A, B, C, D
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_ddcs_candidates_equal_reference(seed):
+    rng = np.random.default_rng(seed)
+    while True:  # a frame with feasible and infeasible candidates: both branches exercised
+        f, p, T, A, B, C, D = random_frame(rng)
+        L = np.linalg.norm(B - A)
+        a = np.concatenate([np.linspace(0, L, 97), boundary_points(f, p, A, B, C, D)])
+        ref = ddcs(a, f, p, T, A, B, C, D)
+        if ref.feasible.any() and not ref.feasible.all():
+            break
+    dd, L_k = K._ddcs_frame(t3(f), t3(p), t3(T), t3(A), t3(B), t3(C), t3(D))
+    assert L_k == pytest.approx(L, rel=1e-15)
+    for j, aj in enumerate(a):
+        if not np.isfinite(aj):
+            continue
+        ok, s, cL, d = K._ddcs(float(aj), dd)
+        assert ok == bool(ref.feasible[j]), j
+        if ok:
+            assert s == pytest.approx(ref.s[j], rel=1e-12, abs=1e-14)
+            np.testing.assert_allclose(cL, ref.c_left[j], rtol=1e-11, atol=1e-9)
+            np.testing.assert_allclose(d, ref.d[j], rtol=1e-11, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_boundary_candidates_equal_reference(seed):
+    f, p, T, A, B, C, D = random_frame(np.random.default_rng(100 + seed))
+    L = float(np.linalg.norm(B - A))
+    ref = boundary_points(f, p, A, B, C, D)
+    for P, r in zip((C, D), ref):
+        got = K._boundary(t3(f), t3(p), t3(A), t3(B), t3(P), L)
+        assert (np.isnan(got) and np.isnan(r)) or got == pytest.approx(r, rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_energy_minimum_equals_reference(seed):
+    rng = np.random.default_rng(200 + seed)
+    f, p, T, A, B, C, D = random_frame(rng, feasible=True)
+    nsel = 8
+    JvL, JwL, JvR, JwR = (rng.normal(size=(nsel, 3)) for _ in range(4))
+    oL, oR = A + rng.normal(0, 0.05, 3), C + rng.normal(0, 0.05, 3)
+    tau0s, w = rng.normal(0, 50, nsel), rng.uniform(0.1, 2.1, nsel)
+    L = np.linalg.norm(B - A)
+    a = np.linspace(0, L, 61)
+    cand = ddcs(a, f, p, T, A, B, C, D)
+    left, right = FootJacobians(JvL, JwL, oL), FootJacobians(JvR, JwR, oR)
+    k_ref, E_ref = EnergyFrame(tau0s, left, right, cand.A, cand.u, cand.C, cand.w, w).minimum(cand)
+    JL, JR = np.hstack([JvL, JwL]), np.hstack([JvR, JwR])
+    u, ww = t3(cand.u[0]), t3(cand.w[0])
+    checked = 0
+    for j in np.flatnonzero(cand.feasible):
+        k, E = K._energy(float(a[j]), float(cand.s[j]), t3(cand.c_left[j]), t3(cand.d[j]), t3(f), t3(A), u, t3(C), ww,
+                         t3(oL), t3(oR), JL, JR, tau0s, w)
+        assert k == pytest.approx(k_ref[j], rel=1e-9, abs=1e-12)
+        assert E == pytest.approx(E_ref[j], rel=1e-10)
+        checked += 1
+    assert checked > 0
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_hull_and_distance_equal_reference(seed):
+    rng = np.random.default_rng(300 + seed)
+    n = int(rng.integers(1, 9))
+    P = rng.normal(0, 0.1, (n, 2))
+    if seed % 3 == 0 and n >= 3:  # duplicated and collinear points
+        P[1] = P[0]
+        P[2] = 0.5 * (P[0] + P[-1])
+    hx, hy, m = K._polygon(P[:, 0].copy(), P[:, 1].copy(), n)
+    ref = convex_hull_2d(P)
+    if n > 2:
+        np.testing.assert_array_equal(np.c_[hx[:m], hy[:m]], ref)
+    for s in list(rng.normal(0, 0.15, (10, 2))) + [P.mean(axis=0), np.array([np.nan, 0.0])]:
+        got = K._distance(hx, hy, m, float(s[0]), float(s[1]))
+        if n > 2:
+            assert got == distance_to_convex(ref, s)
+        if n > 2:
+            nx, ny = K._nearest_inside(hx, hy, m, float(s[0]), float(s[1]), 0.002)
+            if np.all(np.isfinite(s)):
+                np.testing.assert_allclose([nx, ny], nearest_in_convex(ref, s, 0.002), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_wrench_at_cop_equals_reference(seed):
+    rng = np.random.default_rng(400 + seed)
+    up = rng.normal(size=3)
+    up /= np.linalg.norm(up)
+    f, tau, O, h = rng.normal(0, 300, 3) + 500 * up, rng.normal(0, 50, 3), rng.normal(0, 1, 3), rng.normal(0, 0.1)
+    p_ref, m_ref = wrench_at_cop(f, tau, O, up, h)
+    p, m = K._wrench_at_cop(t3(f), t3(tau), t3(O), t3(up), float(h))
+    np.testing.assert_allclose(p, p_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(m, m_ref, rtol=1e-12, atol=1e-10)
+
+
+@pytest.mark.parametrize("trial", ["walk1", "walk1_ik", "run"])
+def test_support_states_equal_the_reference_rule(trial, gait_adjusted):
+    """The kernel's support state of every frame is :func:`cfmest.support.classify` applied to the
+    frame's feet and subpoint as the estimator's NumPy preparation computes them (walking, walking
+    from noisier IK kinematics, running with flight)."""
+    if trial == "run":
+        model = Model.from_osim(need(f"{HAMNER}/subject02_RRA_Adjusted.osim"))
+        state = motion_kinematics(model, need(f"{HAMNER}/rra_run_1_Kinematics_q.sto"), FilterSpec(None))
+    else:
+        model = gait_adjusted
+        name = "subject01_walk1_RRA_full_Kinematics_q.sto" if trial == "walk1" else "subject01_walk1_ik.mot"
+        state = motion_kinematics(model, need(f"{GAIT}/{name}"), FilterSpec(None if trial == "walk1" else 6.0))
+    est = Estimator(model)
+    result = est.estimate(state)
+    counts = {}
+    for i in range(len(state.time)):
+        fr = est._prepare(state.q[i], state.v[i], state.a[i], state.c[i])
+        ref = classify(float(np.asarray(fr.f) @ est.up), est._flight, fr.s2, est._hulls(fr), fr.low, fr.planted)
+        assert result.state[i] == int(ref), i
+        counts[ref] = counts.get(ref, 0) + 1
+    assert counts.get(Support.LEFT, 0) > 0 and counts.get(Support.RIGHT, 0) > 0
+    assert counts.get(Support.FLIGHT if trial == "run" else Support.DOUBLE, 0) > 0
