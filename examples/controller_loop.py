@@ -63,7 +63,8 @@ def main(argv=None):
     ap.add_argument("--rate", type=float, default=1000.0, help="loop rate (Hz, default 1000)")
     ap.add_argument("--seconds", type=float, default=1.0, help="how long to run (s, default 1)")
     ap.add_argument("--exo", help="exoskeleton spec (TOML) strapped to the generic human's bodies")
-    ap.add_argument("--grid", type=int, default=50, help="estimator grid points (default 50: faster than 200)")
+    ap.add_argument("--grid", type=int, default=EstimatorConfig.grid_points,
+                    help=f"estimator grid points (default {EstimatorConfig.grid_points})")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     model, motion, label = synthetic_hardware(args.seconds, args.rate)
@@ -77,6 +78,8 @@ def main(argv=None):
     obs = ImuStateObserver(model, mount, dt, ObserverConfig(), hw.base_position[0])
     est = Estimator(model, EstimatorConfig(grid_points=args.grid))
     n = min(len(hw), int(round(args.seconds * args.rate)))
+    # start-up, before the loop: the first step loads the compiled kernel (compiles it on first use)
+    est.step(pin.neutral(model.model), np.zeros(model.nv), np.zeros(model.nv))
     print(f"{label}: {model.name}, {model.total_mass:.1f} kg, {len(obs.encoder_names)} encoders, IMU on "
           f"{mount.body}; {n} ticks at {args.rate:g} Hz")
     print("   t (s)  state    left Fy (N)  right Fy (N)")
