@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -237,8 +238,8 @@ class Estimator:
         >>> result = est.estimate(state)           # a whole motion (cfmest.motion.MotionState)
     """
 
-    #: frames whose Pinocchio results :meth:`estimate` buffers before each kernel call (bounds its memory)
-    block_frames = 2048
+    #: frames whose Pinocchio results :meth:`estimate` buffers before each kernel call (two buffers)
+    block_frames = 256
 
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
         self.model = model
@@ -415,8 +416,10 @@ class Estimator:
         """Estimate every frame of a motion (a :class:`~cfmest.motion.MotionState` or anything with
         ``time, q, v, a`` and optionally ``c``): frame for frame what :meth:`step` returns.
 
-        The Pinocchio calls run frame by frame; the kernel (:func:`cfmest.kernel.solve_frames`) then
-        runs once over each block of :attr:`block_frames` frames.
+        Frames go in blocks of :attr:`block_frames`: the Pinocchio calls of a block run frame by
+        frame, then the kernel (:func:`cfmest.kernel.solve_frames`) runs once over the block, in a
+        worker thread (it releases the GIL) while the next block's Pinocchio calls run, in two
+        alternating buffers.
         """
         m = self.model
         c_all = getattr(state, "c", None)
@@ -427,20 +430,32 @@ class Estimator:
         C = None
         if m.cmap is not None:
             C = self._coordinates_from_q(Q) if c_all is None else np.asarray(c_all, float)
-        b = _Buffers(self, min(self.block_frames, max(len(valid), 1)))
-        for start in range(0, len(valid), self.block_frames):
-            idx = valid[start:start + self.block_frames]
-            nb = len(idx)
-            for j, i in enumerate(idx):
-                self._dynamics(Q[i], V[i], A[i], b, j)
-            b.velocity[:nb] = V[idx]
-            if C is not None:
-                b.slopes[:nb] = m.cmap.derivatives(C[idx])
-            self._run(b, nb)
+        blocks = [valid[s:s + self.block_frames] for s in range(0, len(valid), self.block_frames)]
+        size = min(self.block_frames, max(len(valid), 1))
+        buffers = [_Buffers(self, size) for _ in range(min(len(blocks), 2))]
+
+        def collect(job):  # wait for a block's kernel, then copy its rows out
+            future, idx, b = job
+            future.result()
             for name in _Outputs.names:
                 dst = getattr(out, name)
                 if dst is not None:
-                    dst[idx] = getattr(b.out, name)[:nb]
+                    dst[idx] = getattr(b.out, name)[:len(idx)]
+
+        with ThreadPoolExecutor(max_workers=1) as worker:
+            jobs = []
+            for k, idx in enumerate(blocks):
+                b = buffers[k % 2]
+                if len(jobs) == 2:  # this buffer's previous block must be done
+                    collect(jobs.pop(0))
+                for j, i in enumerate(idx):
+                    self._dynamics(Q[i], V[i], A[i], b, j)
+                b.velocity[:len(idx)] = V[idx]
+                if C is not None:
+                    b.slopes[:len(idx)] = m.cmap.derivatives(C[idx])
+                jobs.append((worker.submit(self._run, b, len(idx)), idx, b))
+            for job in jobs:
+                collect(job)
         return out
 
     # ------------------------------------------------------------------ the kernel's inputs and outputs
