@@ -156,3 +156,24 @@ def test_support_states_equal_the_reference_rule(trial, gait_adjusted):
         counts[ref] = counts.get(ref, 0) + 1
     assert counts.get(Support.LEFT, 0) > 0 and counts.get(Support.RIGHT, 0) > 0
     assert counts.get(Support.FLIGHT if trial == "run" else Support.DOUBLE, 0) > 0
+
+
+def test_estimate_equals_step_bit_for_bit(gait_adjusted):
+    """``estimate`` (blocks, kernel in a worker thread) returns exactly what ``step`` returns for
+    every frame, whatever the block size (one block, blocks of 7 with a short last one)."""
+    state = motion_kinematics(gait_adjusted, need(f"{GAIT}/subject01_walk1_ik.mot"), FilterSpec(6.0))
+    est = Estimator(gait_adjusted)
+    est.block_frames = 2048
+    whole = est.estimate(state)
+    est.block_frames = 7
+    blocked = est.estimate(state)
+    fields = ("state", "force", "cop", "free_moment", "a", "k", "energy", "residual", "total_force", "total_moment",
+              "projected", "shift", "joint_moments")
+    for name in fields:
+        np.testing.assert_array_equal(getattr(blocked, name), getattr(whole, name), err_msg=name)
+    for i in range(len(state.time)):
+        e = est.step(state.q[i], state.v[i], state.a[i], state.c[i], state.time[i])
+        for name in fields:
+            got = int(e.state) if name == "state" else getattr(e, name)
+            np.testing.assert_array_equal(got, getattr(whole, name)[i], err_msg=f"{name} at frame {i}")
+    assert len(set(whole.state.tolist())) >= 3
