@@ -96,14 +96,15 @@ def calibrate(est: Estimator, state, measured_force: dict, frames=None, q0: floa
             continue
         (left, right), tau0s = est._jacobians(fr)
         cc, delta = torque_terms(cand, tau0s, left, right)
-        t_d2, t_cd, t_c2 = energy_coefficients_per_joint(cc, delta)
-        e0, e1, e2 = t_d2 @ W.T, t_cd @ W.T, t_c2 @ W.T  # (G, S)
+        feasible = np.flatnonzero(cand.feasible)  # only these can be chosen
+        t_d2, t_cd, t_c2 = energy_coefficients_per_joint(cc[feasible], delta[feasible])
+        e0, e1, e2 = t_d2 @ W.T, t_cd @ W.T, t_c2 @ W.T  # (G feasible, S)
         with np.errstate(divide="ignore", invalid="ignore"):
             k = np.where(e0 > 1e-12 * np.maximum(np.abs(e2), 1.0), -e1 / (2 * e0), 0.5)
         E = e0 * k * k + e1 * k + e2
-        E[~cand.feasible] = np.inf
-        j = np.argmin(E, axis=0)  # (S,) chosen candidate per weight set
-        kj = k[j, np.arange(W.shape[0])]
+        pick = np.argmin(E, axis=0)  # (S,) chosen feasible candidate per weight set
+        kj = k[pick, np.arange(W.shape[0])]
+        j = feasible[pick]
         fL = cand.c_left[j] + kj[:, None] * cand.d[j]
         fR = cand.c_right[j] - kj[:, None] * cand.d[j]
         sq += ((fL - measured_force["left"][i]) ** 2).sum(1) + ((fR - measured_force["right"][i]) ** 2).sum(1)
