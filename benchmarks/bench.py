@@ -340,10 +340,13 @@ def machine():
                 break
     except OSError:
         pass
+    import numba
+
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     return {"nproc": os.cpu_count(), "cpu": cpu or platform.processor(), "python": platform.python_version(),
-            "numpy": np.__version__, "pinocchio": pin.__version__, "cfmest": getattr(cfmest, "__version__", ""),
-            "loadavg_at_start": load}
+            "numpy": np.__version__, "pinocchio": pin.__version__, "numba": numba.__version__,
+            "cfmest": getattr(cfmest, "__version__", ""), "loadavg_at_start": load,
+            }
 
 
 def main(argv=None):
@@ -387,6 +390,9 @@ def main(argv=None):
         if name == "gait" and not args.skip_calibration:
             res["calibration"] = c = bench_calibration(model, state)
             print(f"   calibration ({c['weight_sets']} weight sets, {c['frames']} frames): {c['seconds']:.1f} s")
+    if hasattr(os, "getloadavg"):  # other jobs on the machine inflate every figure: say so
+        res["machine"]["loadavg_at_end"] = os.getloadavg()
+        print(f"load average at start {res['machine']['loadavg_at_start'][0]:.2f}, at end {os.getloadavg()[0]:.2f}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=2))
     print(f"wrote {args.out}")
