@@ -30,28 +30,28 @@ from .functions import Composite, Constant, Function, Linear, Multiplier, _Piece
 
 
 def scalar_kernel(fn: Function):
-    """``x ↦ (f(x), f'(x))`` on a Python float, repeating ``fn``'s own arithmetic operation by
-    operation (so the results are bit-identical); for a type without a kernel, ``fn`` itself is called."""
+    """``x ↦ (f(x), f'(x), f''(x))`` on a Python float, repeating ``fn``'s own arithmetic operation
+    by operation (so the results are bit-identical); for a type without a kernel, ``fn`` itself is called."""
     if isinstance(fn, Linear):
         slope, icpt = fn.slope, fn.intercept
-        return lambda x: (slope * x + icpt, slope)
+        return lambda x: (slope * x + icpt, slope, 0.0)
     if isinstance(fn, Constant):
         value = fn.value
-        return lambda x: (0.0 + value, 0.0)
+        return lambda x: (0.0 + value, 0.0, 0.0)
     if isinstance(fn, Multiplier):
         inner, scale = scalar_kernel(fn.function), fn.scale
 
         def multiplier(x):
-            f, df = inner(x)
-            return scale * f, scale * df
+            f, df, ddf = inner(x)
+            return scale * f, scale * df, scale * ddf
         return multiplier
     if isinstance(fn, Composite):
         inner, outer = scalar_kernel(fn.inner), scalar_kernel(fn.outer)
 
         def composite(x):
-            g, dg = inner(x)
-            f, df = outer(g)
-            return f, df * dg
+            g, dg, ddg = inner(x)
+            f, df, ddf = outer(g)
+            return f, df * dg, ddf * dg * dg + df * ddg
         return composite
     if isinstance(fn, _PiecewiseCubic):
         xs, ys = fn.x.tolist(), fn.y.tolist()
@@ -60,17 +60,18 @@ def scalar_kernel(fn: Function):
 
         def piecewise(x):
             if x < xs[0]:
-                return ys[0] + (x - xs[0]) * b[0], b[0]
+                return ys[0] + (x - xs[0]) * b[0], b[0], 0.0
             if x > xs[-1]:
-                return ys[-1] + (x - xs[-1]) * b[-1], b[-1]
+                return ys[-1] + (x - xs[-1]) * b[-1], b[-1], 0.0
             i = min(max(bisect_right(xs, x) - 1, 0), last)
             d = x - xs[i]
-            return ys[i] + d * (b[i] + d * (c[i] + d * e[i])), b[i] + d * (2 * c[i] + 3 * d * e[i])
+            return (ys[i] + d * (b[i] + d * (c[i] + d * e[i])), b[i] + d * (2 * c[i] + 3 * d * e[i]),
+                    2 * c[i] + 6 * d * e[i])
         return piecewise
 
     def generic(x):
-        f, df, _ = fn(x)
-        return float(f), float(df)
+        f, df, ddf = fn(x)
+        return float(f), float(df), float(ddf)
     return generic
 
 
@@ -154,6 +155,8 @@ class CoordinateMap:
             ``q`` alone, or ``(q, v, a)`` when ``cd`` is given (``a`` needs ``cdd``).
         """
         c = np.asarray(c, dtype=float)
+        if c.ndim == 1 and cd is not None and cdd is not None:  # one frame: Python floats (bit-identical)
+            return self._map_one(c, np.asarray(cd, float), np.asarray(cdd, float))
         shape = c.shape[:-1] + (self.nq,)
         q = np.empty(shape)
         v = np.empty(shape) if cd is not None else None
@@ -175,6 +178,20 @@ class CoordinateMap:
                 a[..., j] = df * cdd[..., k] + ddf * cd[..., k] ** 2
         if v is None:
             return q
+        return q, v, a
+
+    def _map_one(self, c, cd, cdd):
+        """:meth:`map` of one frame, the non-linear functions through :func:`scalar_kernel`."""
+        L = self._lin
+        q, v, a = np.empty(self.nq), np.empty(self.nq), np.empty(self.nq)
+        src = self.source[L]
+        q[L] = self._slope * c[src] + self._icpt
+        v[L] = self._slope * cd[src]
+        a[L] = self._slope * cdd[src]
+        cl, cdl, cddl = c.tolist(), cd.tolist(), cdd.tolist()
+        for j, k, kernel in self._kernels:
+            f, df, ddf = kernel(cl[k])
+            q[j], v[j], a[j] = f, df * cdl[k], df * cddl[k] + ddf * cdl[k] ** 2
         return q, v, a
 
     def jacobian(self, c) -> np.ndarray:

@@ -12,32 +12,40 @@ causally (no look-ahead, one call per sample), the Pinocchio state that
 
 Each sample (docs/exoskeleton.md §3 for the reasoning and the measured cost of each option):
 
-1. joint angles, rates and accelerations from a steady-state **Kalman filter**
-   (:class:`KalmanDifferentiator`: white-jerk model, bandwidth ``angle_cutoff``); with encoder
-   velocities, the angles are used as read and the rates and accelerations come from the
-   velocities' filter (``velocity_cutoff``), one differentiation fewer;
-2. base orientation ``R_b = R_imu R_mountᵀ R_rel(q)ᵀ`` and angular velocity (the
-   gyro minus the joints' contribution when the IMU is not on the base body); base
-   angular acceleration from the same filter on the base angular velocity (``gyro_cutoff``);
-3. base linear acceleration (what the total wrench needs), ``acceleration=``:
-
-   * ``"imu"``: from the specific force, gravity added back and the lever arm from
-     the base to the IMU (``ω̇ × r + ω × (ω × r)`` and any joint motion between them)
-     removed, computed exactly with Pinocchio: ``a_b = (R_imu f + g) − δ``, ``δ`` = the
-     IMU's acceleration when the base's is zero;
-   * ``"no_slip"`` (no accelerometer): the lowest sole point of the lower foot does
-     not accelerate (stance foot rolling without sliding), ``a_b = −δ_contact``;
-
-4. base linear velocity, ``velocity=``: ``"no_slip"`` (the contact point does not
-   move) or ``"imu"`` (integrated base acceleration, pulled to the no-slip value with
-   time constant ``leak``). The estimate does not depend on it: the total wrench, the
-   joint torques and the relative speed of the feet are Galilean-invariant given a
-   consistent acceleration (tested), so it only feeds the position;
-5. base position (never measured): vertically, the lowest sole point of the lower foot
-   is put on the ground plane (the support rule needs heights above the ground);
-   horizontally, the base velocity is integrated from ``base_position`` (leg odometry).
-   The forces do not depend on it (translation invariance); the CoP does, horizontally,
-   through the odometry drift.
+1. joint angles and rates as the encoders give them, joint accelerations from a steady-state
+   **Kalman filter** on the encoder velocities (:class:`KalmanDifferentiator`: white-jerk model,
+   bandwidth ``velocity_cutoff``); without encoder velocities, rates and accelerations from the
+   same filter on the angles (``angle_cutoff``);
+2. base orientation ``R_b = R_imu R_mountᵀ R_rel(q)ᵀ`` and angular velocity (the gyro minus the
+   joints' contribution when the IMU is not on the base body);
+3. base position (never measured): vertically, the lowest sole point of the lower foot is put on
+   the ground plane (the support rule needs heights above the ground); horizontally, the base
+   velocity is integrated from ``base_position`` (leg odometry). The forces do not depend on it
+   (translation invariance); the CoP does, horizontally, through the odometry drift;
+4. base linear velocity, ``velocity=``: ``"no_slip"`` (the contact point does not move) or
+   ``"imu"`` (integrated base acceleration, pulled to the no-slip value with time constant
+   ``leak``). The estimate does not depend on it (Galilean invariance, tested), so it only feeds
+   the position;
+5. **the six base accelerations from the centroidal momentum** (what the estimator's total wrench
+   is, ``ḣ = Σ f_ext + m g``). The sensors give the momentum without any differentiation:
+   ``y = (h_lin − m v_r + m v̂_r, h_ang)`` with ``h = A_G(q) v`` from the measured joint and base
+   rates, ``r`` a reference point of known velocity ``v̂_r`` (``acceleration="imu"``: the IMU,
+   ``v̂_r`` the integral of its acceleration ``R f + g``; ``"no_slip"``: the lowest sole point of
+   the lower foot, ``v̂_r`` the ground's velocity). One filter differentiates ``y``
+   (:class:`AdaptiveDifferentiator`) and the base accelerations are solved so that the model's
+   momentum rate ``A_G a + Ȧ_G v`` equals it. Differentiating the joint rates, the gyro and the
+   accelerometer through different filters instead (each right on its own) gives a wrench whose
+   parts are distorted differently and no longer cancel: on walk1 that inconsistency cost the
+   medio-lateral force about as much as all the sensors' noise (docs/exoskeleton.md §3);
+6. the bandwidth of that filter, per momentum component, is the **Kalman bandwidth of that
+   component**: ``f_c = (S / (σ² dt))^(1/6) / 2π``, with ``σ`` the noise that the sensors'
+   datasheet values (``config.noise``, :class:`SensorNoise`) put on ``y`` through the model
+   (computed each sample) and ``S`` the component's white-jerk intensity, measured causally from its
+   power in a band below the crossover (``adapt=True``); ``momentum_cutoff`` is the prior, the
+   value before the spectrum is known and the fixed bandwidth with ``adapt=False``;
+7. without encoder velocities, every rate in ``y`` is the angles' filter's output (the gyro and
+   ``v̂_r`` pass through the same transfer function, for the same reason as in 5) and ``y`` is
+   differentiated at ``angle_cutoff`` (its noise is not white: the rule of 6 does not apply).
 
 Signals for tests and examples are synthesised from known kinematics with
 :func:`synthesise` (white noise of :class:`SensorNoise`); :func:`run` streams a log
@@ -106,16 +114,39 @@ class ImuSample:
 
 
 @dataclass(frozen=True)
+class SensorNoise:
+    """White-noise standard deviations of the sensors (datasheet values): what :func:`synthesise` adds,
+    and what :class:`ImuStateObserver` assumes when it sets its bandwidths.
+
+    Attributes:
+        encoder: rad (0.1°). encoder_velocity: rad/s. gyro: rad/s. accel: m/s².
+        orientation: rad, per axis, of the IMU's attitude estimate.
+    """
+
+    encoder: float = float(np.deg2rad(0.1))
+    encoder_velocity: float = 0.01
+    gyro: float = 0.01
+    accel: float = 0.05
+    orientation: float = float(np.deg2rad(0.1))
+
+
+@dataclass(frozen=True)
 class ObserverConfig:
     """Options of :class:`ImuStateObserver` (module docstring).
 
     Attributes:
-        acceleration: base linear acceleration from ``"imu"`` (accelerometer) or ``"no_slip"``.
+        acceleration: reference point of the linear momentum: ``"imu"`` (its acceleration from the
+            accelerometer) or ``"no_slip"`` (the lower foot's lowest sole point moves with the ground).
         velocity: base linear velocity from ``"no_slip"`` or ``"imu"`` (leaky integration).
         angle_cutoff: Hz, bandwidth of the filter on encoder angles (used when no encoder velocities are given).
-        velocity_cutoff: Hz, bandwidth of the filter on encoder velocities.
-        gyro_cutoff: Hz, bandwidth of the filter that differentiates the base angular velocity.
-        accel_cutoff: Hz, bandwidth of the filter on the base linear acceleration (None: unfiltered).
+        velocity_cutoff: Hz, bandwidth of the filter that differentiates encoder velocities (joint accelerations).
+        momentum_cutoff: Hz, bandwidth of the filter that differentiates the centroidal momentum: the prior
+            of the adaptive bandwidth, or the fixed one (``adapt=False``). Without encoder velocities the
+            momentum is differentiated at ``angle_cutoff``.
+        adapt: set each momentum component's bandwidth from the sensor noise and its measured spectrum
+            (:class:`AdaptiveDifferentiator`).
+        adapt_time: s, averaging time of that spectrum: one stride, the period of a gait's spectrum.
+        noise: the sensors' noise (datasheet values) the adaptive bandwidth assumes.
         leak: s, time constant pulling the integrated velocity to the no-slip one (``velocity="imu"``).
         ground_velocity: m/s, world velocity of the ground surface under the feet (a treadmill belt;
             default 0), for the no-slip velocity and the odometry.
@@ -125,8 +156,10 @@ class ObserverConfig:
     velocity: str = "no_slip"
     angle_cutoff: float = 10.0
     velocity_cutoff: float = 20.0
-    gyro_cutoff: float = 20.0
-    accel_cutoff: float | None = 20.0
+    momentum_cutoff: float = 20.0
+    adapt: bool = True
+    adapt_time: float = 1.0
+    noise: SensorNoise = field(default_factory=SensorNoise)
     leak: float = 0.5
     ground_velocity: tuple = (0.0, 0.0, 0.0)
 
@@ -135,9 +168,9 @@ class ObserverConfig:
             raise InputError(f"acceleration must be 'imu' or 'no_slip', got {self.acceleration!r}")
         if self.velocity not in ("no_slip", "imu"):
             raise InputError(f"velocity must be 'no_slip' or 'imu', got {self.velocity!r}")
-        cut = [self.angle_cutoff, self.velocity_cutoff, self.gyro_cutoff] + ([] if self.accel_cutoff is None else [self.accel_cutoff])
-        if not all(c > 0 for c in cut) or not self.leak > 0:
-            raise InputError(f"cut-offs and leak must be positive: {self}")
+        cut = [self.angle_cutoff, self.velocity_cutoff, self.momentum_cutoff]
+        if not all(c > 0 for c in cut) or not self.leak > 0 or not self.adapt_time > 0:
+            raise InputError(f"cut-offs, adapt_time and leak must be positive: {self}")
         if np.asarray(self.ground_velocity, float).shape != (3,):
             raise InputError(f"ground_velocity must be 3 numbers, got {self.ground_velocity!r}")
 
@@ -156,44 +189,145 @@ class ObservedState:
     anchor: str
 
 
-# ---------------------------------------------------------------------------- causal filter
+# ---------------------------------------------------------------------------- causal filters
+def _white_jerk(dt: float, cutoff_hz: float):
+    """Transition matrix and steady-state Kalman gains of the white-jerk filter (:class:`KalmanDifferentiator`)."""
+    from scipy.linalg import solve_discrete_are
+
+    F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    q = dt * (2.0 * np.pi * cutoff_hz) ** 6
+    Q = q * np.array([[dt ** 5 / 20, dt ** 4 / 8, dt ** 3 / 6], [dt ** 4 / 8, dt ** 3 / 3, dt ** 2 / 2],
+                      [dt ** 3 / 6, dt ** 2 / 2, dt]])
+    H = np.array([[1.0, 0.0, 0.0]])
+    P = solve_discrete_are(F.T, H.T, Q, np.array([[1.0]]))
+    return F, (P @ H.T / (H @ P @ H.T + 1.0))[:, 0]
+
+
 class KalmanDifferentiator:
     """Causal estimate of a signal and its first two derivatives from noisy samples, per channel.
 
     A steady-state Kalman filter on the state ``(x, ẋ, ẍ)`` with a white-jerk process model
     (``x⃛`` white, spectral density ``S_j``) and white measurement noise of variance ``σ²``; its
     bandwidth is ``f_c = (S_j / (σ² dt))^(1/6) / 2π``, the only parameter (the gains depend on the
-    ratio alone). The gains come from the discrete Riccati equation, once. The first sample
-    initialises the value with zero derivatives.
+    ratio alone): the frequency at which the model's signal spectrum ``S_j / ω⁶`` falls to the
+    noise's ``σ² dt``. The gains come from the discrete Riccati equation, once. The first sample
+    initialises the value with zero derivatives (or ``rate``, if given).
     """
 
     def __init__(self, channels: int, dt: float, cutoff_hz: float):
-        from scipy.linalg import solve_discrete_are
-
         if not (cutoff_hz > 0 and dt > 0):
             raise InputError(f"cut-off and sample period must be positive, got {cutoff_hz!r}, {dt!r}")
-        F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
-        q = dt * (2.0 * np.pi * cutoff_hz) ** 6
-        Q = q * np.array([[dt ** 5 / 20, dt ** 4 / 8, dt ** 3 / 6], [dt ** 4 / 8, dt ** 3 / 3, dt ** 2 / 2],
-                          [dt ** 3 / 6, dt ** 2 / 2, dt]])
-        H = np.array([[1.0, 0.0, 0.0]])
-        P = solve_discrete_are(F.T, H.T, Q, np.array([[1.0]]))
-        self.F, self.K = F, (P @ H.T / (H @ P @ H.T + 1.0))[:, 0]
+        self.F, self.K = _white_jerk(dt, cutoff_hz)
         self.channels = int(channels)
         self.x = None
 
     def reset(self):
         self.x = None
 
-    def push(self, y) -> np.ndarray:
+    def _start(self, y, rate):
+        self.x = np.zeros((3, self.channels))
+        self.x[0] = y
+        if rate is not None:
+            self.x[1] = rate
+        return self.x.copy()
+
+    def push(self, y, rate=None) -> np.ndarray:
         """Add a sample (channels,); return (3, channels): value, rate, acceleration."""
         y = np.asarray(y, float)
         if self.x is None:
-            self.x = np.zeros((3, self.channels))
-            self.x[0] = y
-            return self.x.copy()
+            return self._start(y, rate)
         xp = self.F @ self.x
         self.x = xp + np.outer(self.K, y - xp[0])
+        return self.x.copy()
+
+
+class AdaptiveDifferentiator(KalmanDifferentiator):
+    """:class:`KalmanDifferentiator` whose bandwidth, per channel, is set by the channel's noise and spectrum.
+
+    The white-jerk filter is the optimal one when the signal's spectrum is ``S / ω⁶`` and the noise
+    is white, and its bandwidth is then the frequency where the two spectra cross,
+    ``f_c = (S / (σ² dt))^(1/6) / 2π``. With ``σ`` known (given each sample: the sensors' datasheet
+    noise carried to the channel), only ``S`` is unknown. It is measured where the signal is well
+    above the noise, in the band ``[0.4, 0.8] f_0`` below the prior bandwidth ``f_0`` (there the
+    prior's signal spectrum is 4 to 250 times the noise's): the mean square ``P`` of the
+    measurements through a 4th-order Butterworth band-pass (the lowest order whose skirt falls
+    faster than ``ω⁻⁶`` rises, so that the stride harmonics do not leak in) gives
+    ``S = (P − σ² Σh²) / ∫|H|² ω⁻⁶``. The sixth root makes ``f_c`` insensitive to that estimate (a
+    factor 2 on ``S`` is 12 % on ``f_c``).
+
+    * ``P`` is the running mean over ``adapt_time`` (all samples until then), started once the
+      band-pass has settled (two periods of the band's lower edge); until then ``f_c = f_0``;
+    * ``f_c`` is kept in ``[0.4 f_0, min(5 f_0, 0.1 / dt)]``: the band cannot see a crossover below
+      it, and a white-jerk filter needs its bandwidth well below the sampling rate;
+    * the gains are interpolated (in log ``f_c``) from a table computed once.
+
+    Args:
+        channels: number of channels.
+        dt: sample period (s).
+        prior_hz: ``f_0``, the bandwidth before the spectrum is known, and the one kept when ``push``
+            gets no ``sigma``.
+        adapt_time: s, averaging time of the band power.
+
+    Attributes:
+        cutoff: (channels,) the current bandwidths, Hz.
+    """
+
+    def __init__(self, channels: int, dt: float, prior_hz: float, adapt_time: float):
+        from scipy.signal import butter, sosfreqz
+
+        super().__init__(channels, dt, prior_hz)
+        if not adapt_time > 0:
+            raise InputError(f"adapt_time must be positive, got {adapt_time!r}")
+        self.dt, self.prior, self.adapt_time = float(dt), float(prior_hz), float(adapt_time)
+        lo, hi = 0.4 * prior_hz, 0.8 * prior_hz
+        self.f_min, self.f_max = lo, max(hi, min(5.0 * prior_hz, 0.1 / dt))
+        self._log_grid = np.log(np.geomspace(self.f_min, self.f_max, 160))
+        self._gains = np.array([_white_jerk(dt, f)[1] for f in np.exp(self._log_grid)])
+        self._sos = butter(4, [lo, hi], btype="band", fs=1.0 / dt, output="sos")
+        w, h = sosfreqz(self._sos, worN=1 << 16, fs=1.0 / dt)
+        h2, df = np.abs(h[1:]) ** 2, w[1] - w[0]
+        self._c_signal = 2.0 * df * np.sum(h2 / (2.0 * np.pi * w[1:]) ** 6)  # band mean square per unit S
+        self._c_noise = 2.0 * df * dt * np.sum(h2)  # band mean square per unit σ² (= Σh²)
+        self._settle = 2.0 / lo
+        self.cutoff = np.full(self.channels, self.prior)
+        self._K = self._K_cutoff = None
+
+    def reset(self):
+        super().reset()
+        self.cutoff = np.full(self.channels, self.prior)
+        self._K = self._K_cutoff = None
+
+    def push(self, y, sigma=None, rate=None) -> np.ndarray:
+        """Add a sample (channels,) with each channel's noise standard deviation (None: keep the
+        bandwidths); return (3, channels): value, rate, acceleration. ``rate``: initial rate (first sample)."""
+        y = np.asarray(y, float)
+        if self.x is None:
+            self._y0, self._zi = y.copy(), np.zeros((self._sos.shape[0], 2, self.channels))
+            self._power, self._n = np.zeros(self.channels), 0
+            return self._start(y, rate)
+        self._n += 1
+        band = y - self._y0
+        for (b0, b1, b2, _, a1, a2), z in zip(self._sos, self._zi):  # biquads, transposed direct form II
+            out = b0 * band + z[0]
+            z[0] = b1 * band - a1 * out + z[1]
+            z[1] = b2 * band - a2 * out
+            band = out
+        t = self._n * self.dt - self._settle  # time the band power has been averaged
+        if t > 0:
+            self._power += (self.dt / min(t, self.adapt_time)) * (band ** 2 - self._power)
+            if sigma is not None:
+                var = np.asarray(sigma, float) ** 2
+                S = np.maximum(self._power - self._c_noise * var, 0.0) / self._c_signal
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    fc = (S / (var * self.dt)) ** (1.0 / 6.0) / (2.0 * np.pi)
+                self.cutoff = np.clip(np.nan_to_num(fc, nan=self.prior, posinf=self.f_max), self.f_min, self.f_max)
+        if self._K is None or not np.array_equal(self._K_cutoff, self.cutoff):  # gains of the current bandwidths
+            lf = np.log(self.cutoff)
+            self._K = np.stack([np.interp(lf, self._log_grid, self._gains[:, j]) for j in range(3)])
+            self._K_cutoff = self.cutoff.copy()
+        K = self._K
+        xp = self.F @ self.x
+        self.x = xp + K * (y - xp[0])
         return self.x.copy()
 
 
@@ -203,8 +337,18 @@ class _Root:
 
     base_frame: int
     encoder_names: tuple[str, ...]
+    root_v: np.ndarray  #: indices in ``v`` of the root's six velocities
 
     def set_joints(self, th, thd, thdd):
+        raise NotImplementedError
+
+    def angular_rate_map(self) -> np.ndarray:
+        """``∂v[root_v] / ∂ω_b`` (6, 3) at the last :meth:`set_base` pose: how the base's body-frame angular
+        velocity enters the root velocities."""
+        raise NotImplementedError
+
+    def encoder_rate_map(self) -> np.ndarray:
+        """``∂v / ∂(encoder velocities)`` (nv, n_encoders) at the last pose (base rates held)."""
         raise NotImplementedError
 
     def set_base(self, R, p, v_w, w_b, a_w, al_b):
@@ -227,9 +371,17 @@ class _FreeFlyerRoot(_Root):
             raise ModelError(f"encoders need 1-DoF joints below the root; not: {', '.join(bad)}", model.source)
         self.encoder_names = tuple(pm.names[2:])
         self.q, self.v, self.a = pin.neutral(pm), np.zeros(pm.nv), np.zeros(pm.nv)
+        self.root_v = np.arange(6)
+        self._rates = np.vstack([np.zeros((6, pm.nv - 6)), np.eye(pm.nv - 6)])
 
     def set_joints(self, th, thd, thdd):
         self.q[7:], self.v[6:], self.a[6:] = th, thd, thdd
+
+    def angular_rate_map(self):
+        return np.vstack([np.zeros((3, 3)), np.eye(3)])
+
+    def encoder_rate_map(self):
+        return self._rates
 
     def set_base(self, R, p, v_w, w_b, a_w, al_b):
         vb = R.T @ v_w
@@ -293,6 +445,12 @@ class _ChainRoot(_Root):
         J = pin.computeFrameJacobian(self.pm, self.data, self.q, self.base_frame, pin.ReferenceFrame.LOCAL)
         return J[:, self.root_v]
 
+    def angular_rate_map(self):
+        return np.linalg.solve(self._jacobian(), np.vstack([np.zeros((3, 3)), np.eye(3)]))
+
+    def encoder_rate_map(self):
+        return self.model.cmap.jacobian(self.c)[:, self.enc]
+
     def set_base(self, R, p, v_w, w_b, a_w, al_b):
         pm, data, fid = self.pm, self.data, self.base_frame
         target = pin.SE3(R, np.asarray(p, float))
@@ -333,6 +491,8 @@ class ImuStateObserver:
 
     Attributes:
         encoder_names: order of the ``angles`` (and ``velocities``) arrays given to :meth:`update`.
+        momentum_cutoff: Hz, the current bandwidth of each momentum component (linear x, y, z, then
+            angular x, y, z, world axes), with encoder velocities; the prior until the spectrum is measured.
     """
 
     def __init__(self, model: Model, mount: ImuMount, dt: float, config: ObserverConfig | None = None,
@@ -358,23 +518,36 @@ class ImuStateObserver:
         self._sole_j = [f.geometry.sole @ f.placement.rotation.T + f.placement.translation for f in self._feet]
         self.g = np.asarray(pm.gravity.linear, float).copy()
         self.up = model.up
+        self.mass = float(sum(I.mass for I in pm.inertias))
         cfg = self.config
         self._nj = len(self.encoder_names)
         self._fit_q = KalmanDifferentiator(self._nj, self.dt, cfg.angle_cutoff)
         self._fit_v = KalmanDifferentiator(self._nj, self.dt, cfg.velocity_cutoff)
-        self._fit_w = KalmanDifferentiator(3, self.dt, cfg.gyro_cutoff)
-        self._fit_a = None if cfg.accel_cutoff is None else KalmanDifferentiator(3, self.dt, cfg.accel_cutoff)
+        self._fit_h = AdaptiveDifferentiator(6, self.dt, cfg.momentum_cutoff, cfg.adapt_time)
+        self._fit_hq = KalmanDifferentiator(6, self.dt, cfg.angle_cutoff)  # without encoder velocities
+        # without encoder velocities: the gyro and the reference velocity through the angles' filter too
+        self._fit_wq = KalmanDifferentiator(3, self.dt, cfg.angle_cutoff)
+        self._fit_rq = KalmanDifferentiator(3, self.dt, cfg.angle_cutoff)
         self._ground_v = np.asarray(cfg.ground_velocity, float)
+        self._adapt_every = max(1, int(round(0.01 / self.dt)))  # samples between bandwidth updates
         self.reset(base_position)
+
+    @property
+    def momentum_cutoff(self) -> np.ndarray:
+        return self._fit_h.cutoff.copy()
 
     def reset(self, base_position=None):
         """Forget the history; restart the odometry at ``base_position`` (horizontal part)."""
-        for f in (self._fit_q, self._fit_v, self._fit_w, self._fit_a):
-            if f is not None:
-                f.reset()
+        for f in (self._fit_q, self._fit_v, self._fit_h, self._fit_hq, self._fit_wq, self._fit_rq):
+            f.reset()
+        self._int = {}
+        self._ref, self._started, self._a_ref = None, False, np.zeros(3)
+        self._samples = 0
         p = np.zeros(3) if base_position is None else np.asarray(base_position, float).reshape(3)
         self._p_h = p - (p @ self.up) * self.up
         self._v_w = None
+        self._a_w = np.zeros(3)
+        self._v_ref = np.zeros(3)
         self._R_prev = np.eye(3)
 
     # -------------------------------------------------------------- kinematic helpers
@@ -398,6 +571,11 @@ class ImuStateObserver:
         acc_l = A.linear + p_j @ _skew(A.angular).T + vel_l @ _skew(w).T
         return pos, vel_l @ R.T, acc_l @ R.T
 
+    def _point_jacobian(self, q, jid, p_j):
+        """World-axes Jacobian (3, nv) of the velocity of point ``p_j`` fixed in joint ``jid``'s frame."""
+        J = pin.computeJointJacobian(self.pm, self.data, q, jid)  # LOCAL
+        return self.data.oMi[jid].rotation @ (J[:3] - _skew(p_j) @ J[3:])
+
     # -------------------------------------------------------------- one sample
     def update(self, angles, imu: ImuSample, velocities=None, time: float = float("nan")) -> ObservedState:
         """Advance by one sample.
@@ -407,16 +585,16 @@ class ImuStateObserver:
             imu: the IMU sample.
             velocities: encoder velocities in the same order, if the drives give them.
         """
-        cfg, up = self.config, self.up
+        cfg, up, pm, d = self.config, self.up, self.pm, self.data
         angles = np.asarray(angles, float)
         if angles.shape != (self._nj,):
             raise InputError(f"expected {self._nj} encoder values ({', '.join(self.encoder_names[:4])}, ...), got {angles.shape}")
+        # 1. joints: angles and rates as read, accelerations from the rates
         if velocities is None:
             th, thd, thdd = self._fit_q.push(angles)
         else:
-            th = angles
-            fv = self._fit_v.push(np.asarray(velocities, float))
-            thd, thdd = fv[0], fv[1]
+            th, thd = angles, np.asarray(velocities, float)
+            thdd = self._fit_v.push(thd)[1]
         root = self.root
         root.set_joints(th, thd, thdd)
         R_imu = imu.rotation()
@@ -429,42 +607,31 @@ class ImuStateObserver:
         else:
             q, v, _, _ = root.set_base(self._R_prev, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
             self._fk(q, v)
-            oMb = self.data.oMi[self._base_joint] * self._base_in_joint
-            oMi = self.data.oMi[self._imu_joint] * self._imu_in_joint
+            oMb = d.oMi[self._base_joint] * self._base_in_joint
+            oMi = d.oMi[self._imu_joint] * self._imu_in_joint
             R_rel = oMb.rotation.T @ oMi.rotation
-            w_imu_rel = self._imu_in_joint.actInv(self.data.v[self._imu_joint]).angular  # IMU frame, base still
+            w_imu_rel = self._imu_in_joint.actInv(d.v[self._imu_joint]).angular  # IMU frame, base still
             w_rel_b = R_rel @ w_imu_rel
         R_b = R_imu @ R_rel.T
         w_b = R_rel @ w_imu - w_rel_b
-        fw = self._fit_w.push(w_b)
-        al_b = fw[1]
+        if velocities is None:  # the joint rates come through the angles' filter: so does the base's
+            w_b = self._filtered_rate(self._fit_wq, "gyro", w_b)
         self._R_prev = R_b
-        # 3. accelerations with the base origin not accelerating, base at the origin, not moving
-        q, v, a, _ = root.set_base(R_b, np.zeros(3), np.zeros(3), w_b, np.zeros(3), al_b)
-        self._fk(q, v, a)
-        need_acc = cfg.acceleration == "no_slip"
-        soles = [self._point(f.joint_id, pj, need_acc) for f, pj in zip(self._feet, self._sole_j)]
+        # 3. pose with the base at the origin, not moving: the soles' heights and the contact point
+        q, v, _, _ = root.set_base(R_b, np.zeros(3), np.zeros(3), w_b, np.zeros(3), np.zeros(3))
+        self._fk(q, v)
+        soles = [self._point(f.joint_id, pj, False) for f, pj in zip(self._feet, self._sole_j)]
         heights = [s[0] @ up for s in soles]
         lows = [float(h.min()) for h in heights]
         k = int(np.argmin(lows))
         anchor = ("left", "right")[k]
         i_low = int(np.argmin(heights[k]))
-        v_contact = soles[k][1][i_low]
-        v_noslip = self._ground_v - v_contact
-        if cfg.acceleration == "imu":
-            if imu.accel is None:
-                raise InputError("acceleration='imu' needs the IMU's specific force (accel)")
-            _, _, acc = self._point(self._imu_joint, self._imu_in_joint.translation[None, :], True)
-            a_w = R_imu @ np.asarray(imu.accel, float) + self.g - acc[0]
-        else:
-            a_w = -soles[k][2][i_low]
-        if self._fit_a is not None:
-            a_w = self._fit_a.push(a_w)[0]
-        # 4. velocity
+        v_noslip = self._ground_v - soles[k][1][i_low]
+        # 4. velocity (the previous sample's base acceleration for the integration)
         if cfg.velocity == "no_slip" or self._v_w is None:
             v_w = v_noslip
         else:
-            v_w = self._v_w + a_w * self.dt
+            v_w = self._v_w + self._a_w * self.dt
             v_w = v_w + (self.dt / cfg.leak) * (v_noslip - v_w)
         # 5. position: lowest sole point of the lower foot on the ground; horizontal odometry
         if self._v_w is not None:
@@ -472,27 +639,76 @@ class ImuStateObserver:
             self._p_h = self._p_h + self.dt * (vh - (vh @ up) * up)
         self._v_w = v_w
         p = self._p_h + (self.model.ground_height - lows[k]) * up
-        q, v, a, c = root.set_base(R_b, p, v_w, w_b, a_w, al_b)
+        q, v, a, c = root.set_base(R_b, p, v_w, w_b, np.zeros(3), np.zeros(3))
+        # 6. centroidal momentum from the measured rates, relative to the reference point
+        Ag = pin.ccrba(pm, d, q, v)
+        if cfg.acceleration == "imu":
+            if imu.accel is None:
+                raise InputError("acceleration='imu' needs the IMU's specific force (accel)")
+            J_r = self._point_jacobian(q, self._imu_joint, self._imu_in_joint.translation)
+            a_ref = R_imu @ np.asarray(imu.accel, float) + self.g
+            if self._started:  # trapezoidal: the integral of a straight line is exact
+                self._v_ref = self._v_ref + 0.5 * (a_ref + self._a_ref) * self.dt
+            self._a_ref = a_ref
+        else:
+            J_r = self._point_jacobian(q, self._feet[k].joint_id, self._sole_j[k][i_low])
+            a_ref = np.zeros(3)
+            if self._ref is not None and self._ref != (k, i_low):  # a new contact point: y must not jump
+                kk, ii = self._ref
+                self._v_ref = self._v_ref + soles[k][1][i_low] - soles[kk][1][ii]
+            elif self._ref is None:
+                self._v_ref = self._ground_v.copy()
+            self._ref = (k, i_low)
+        v_ref = self._v_ref
+        if velocities is None and cfg.acceleration == "imu":
+            v_ref = self._filtered_rate(self._fit_rq, "reference", v_ref)
+        W = Ag.copy()
+        W[:3] -= self.mass * J_r  # rows of y: the part of the momentum the rates give
+        y = W @ v
+        y[:3] += self.mass * v_ref
+        # the bandwidths follow a band power averaged over adapt_time: updating them every ~10 ms is as
+        # good as every sample, and spares the noise propagation in between
+        self._samples += 1
+        adapt_now = cfg.adapt and velocities is not None and self._samples % self._adapt_every == 0
+        sigma = self._momentum_noise(W) if adapt_now else None
+        rate0 = np.concatenate([self.mass * a_ref, np.zeros(3)])
+        if velocities is None:  # every rate is the angles' filter's: one bandwidth throughout
+            hdot = self._fit_hq.push(y, rate0)[1]
+        else:
+            hdot = self._fit_h.push(y, sigma, rate0)[1]
+        # 7. the six root accelerations that give the model this momentum rate
+        dh0 = pin.computeCentroidalMomentumTimeVariation(pm, d, q, v, a)
+        rv = root.root_v
+        a = a.copy()
+        a[rv] += np.linalg.solve(Ag[:, rv], hdot - np.concatenate([dh0.linear, dh0.angular]))
+        self._started = True
+        if cfg.velocity == "imu":
+            self._fk(q, v, a)
+            self._a_w = self._point(self._base_joint, self._base_in_joint.translation[None, :], True)[2][0]
         return ObservedState(float(time), q, v, a, c, pin.SE3(R_b, p), anchor)
+
+    def _filtered_rate(self, fit: KalmanDifferentiator, name: str, rate):
+        """``rate`` through the transfer function that ``fit`` has from an angle to its rate: ``fit``'s rate
+        output on the running (trapezoidal) integral of ``rate``, kept with the last rate in ``self._int[name]``."""
+        total, last = self._int.get(name, (np.zeros(3), None))
+        if last is not None:
+            total = total + 0.5 * (rate + last) * self.dt
+        self._int[name] = (total, rate)
+        return fit.push(total, rate)[1]
+
+    def _momentum_noise(self, W) -> np.ndarray:
+        """Standard deviation (6,) that the encoder-velocity and gyro noise of ``config.noise`` put on
+        ``y = W v`` (white, per sample). The accelerometer's part, a random walk in ``y``, is left out
+        (its spectrum is below a sixth of the rates' above 10 Hz on gait2354), and so is the encoder
+        noise that enters the base rate when the IMU is not on the base body."""
+        n = self.config.noise
+        U_enc = W @ self.root.encoder_rate_map()
+        U_gyro = W[:, self.root.root_v] @ self.root.angular_rate_map()
+        var = n.encoder_velocity ** 2 * np.sum(U_enc ** 2, 1) + n.gyro ** 2 * np.sum(U_gyro ** 2, 1)
+        return np.sqrt(var)
 
 
 # ---------------------------------------------------------------------------- synthesis
-@dataclass(frozen=True)
-class SensorNoise:
-    """White-noise standard deviations of the synthesised signals.
-
-    Attributes:
-        encoder: rad (0.1°). encoder_velocity: rad/s. gyro: rad/s. accel: m/s².
-        orientation: rad, per axis, of the IMU's attitude estimate.
-    """
-
-    encoder: float = float(np.deg2rad(0.1))
-    encoder_velocity: float = 0.01
-    gyro: float = 0.01
-    accel: float = 0.05
-    orientation: float = float(np.deg2rad(0.1))
-
-
 @dataclass(frozen=True)
 class SensorLog:
     """Synthesised controller signals over a motion (arrays with a leading sample axis).

@@ -81,3 +81,24 @@ def test_unsupported_function_is_named():
 
     with pytest.raises(ModelError, match="GCVSpline"):
         function_from_xml(ET.fromstring("<GCVSpline name='f'/>"))
+
+
+def test_one_frame_coordinate_map_is_bit_identical_to_the_array_path():
+    """``CoordinateMap.map``/``derivatives`` of one frame (Python floats through ``scalar_kernel``: the
+    streaming observer's and estimator's path) equal the vectorised evaluation exactly, inside and outside
+    the knots, for every function kind (multiplied and composed splines included)."""
+    from cfmest.coordinates import CoordinateMap
+
+    spline = SimmSpline(KNEE_X, KNEE_Y)
+    fns = (Linear(1.0, 0.0), Multiplier(spline, 0.95), Composite(spline, Linear(0.5, 0.1)), Constant(0.2),
+           Polynomial((0.5, -1.0, 2.0, 0.25)), spline)
+    cm = CoordinateMap(("a", "b"), tuple(f"j{k}" for k in range(len(fns))), np.array([0, 0, 1, 0, 1, 1]), fns,
+                       np.zeros(2), ("rotational", "rotational"))
+    rng = np.random.default_rng(3)
+    C, CD, CDD = rng.uniform(-3.0, 3.0, (300, 2)), rng.normal(0, 5, (300, 2)), rng.normal(0, 50, (300, 2))
+    q, v, a = cm.map(C, CD, CDD)
+    d = cm.derivatives(C)
+    for i in range(len(C)):
+        for got, want in zip(cm.map(C[i], CD[i], CDD[i]), (q[i], v[i], a[i])):
+            np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(cm.derivatives(C[i]), d[i])

@@ -9,18 +9,35 @@ import pytest
 
 from cfmest.errors import InputError
 from cfmest.estimator import Estimator
-from cfmest.imu import (ImuMount, ImuSample, ImuStateObserver, KalmanDifferentiator, ObserverConfig, SensorNoise,
-                        run, synthesise)
+from cfmest.imu import (AdaptiveDifferentiator, ImuMount, ImuSample, ImuStateObserver, KalmanDifferentiator,
+                        ObserverConfig, SensorNoise, run, synthesise)
 from cfmest.kinematics import FilterSpec
 from cfmest.metrics import validation_report
 from cfmest.motion import motion_kinematics
 from cfmest.pipeline import measured_at_frames
-from conftest import GAIT, need
+from conftest import GAIT, HAMNER, need
 
 SIDES = ("left", "right")
 EXACT = SensorNoise(0.0, 0.0, 0.0, 0.0, 0.0)
 PELVIS_IMU = ImuMount("pelvis", pin.rpy.rpyToMatrix(0.1, -0.2, 1.5), [-0.17, 0.03, 0.0])  # on the sacrum, tilted
 TRUNK_IMU = ImuMount("torso", pin.rpy.rpyToMatrix(0.0, 0.3, -1.5), [-0.10, 0.35, 0.0])
+
+
+def test_adaptive_differentiator_finds_the_kalman_bandwidth():
+    """On a signal that is the white-jerk model (x⃛ white, intensity S) plus white noise sigma, the measured
+    bandwidth converges to the Kalman one, (S / (sigma^2 dt))^(1/6) / 2 pi, from a prior elsewhere."""
+    dt, rng = 0.001, np.random.default_rng(3)
+    sigma = np.array([1.0, 0.2])
+    target = np.array([14.0, 30.0])  # Hz
+    S = sigma ** 2 * dt * (2 * np.pi * target) ** 6
+    jerk = rng.normal(0.0, 1.0, (6000, 2)) * np.sqrt(S / dt)
+    x = np.cumsum(np.cumsum(np.cumsum(jerk, 0) * dt, 0) * dt, 0) * dt
+    f = AdaptiveDifferentiator(2, dt, 20.0, 1.0)
+    for i, y in enumerate(x + rng.normal(0.0, 1.0, x.shape) * sigma):
+        f.push(y, sigma)
+        if i == 100:
+            np.testing.assert_array_equal(f.cutoff, [20.0, 20.0])  # the prior until the band-pass has settled
+    np.testing.assert_allclose(f.cutoff, target, rtol=0.15)
 
 
 def test_kalman_differentiator_tracks_a_parabola_and_filters_noise():
@@ -87,6 +104,26 @@ def test_estimate_does_not_depend_on_the_base_velocity(gait_adjusted, walk):
     assert np.allclose(e1.joint_moments[:, 6:], e2.joint_moments[:, 6:], atol=1e-6)
 
 
+def test_observer_momentum_rate_is_exact_with_perfect_sensors(gait_adjusted, walk):
+    """Told that its sensors are perfect (bandwidth at its maximum), the observer gives the total wrench of the
+    exact kinematics to within that filter's own distortion: the momentum it builds from encoder rates, gyro and
+    accelerometer is the true one, and the base accelerations reproduce its rate."""
+    st = _sub(walk[0], 450)
+    est = Estimator(gait_adjusted)
+    e0 = est.estimate(st)
+    log = synthesise(gait_adjusted, st, PELVIS_IMU, EXACT)
+    e, states = run(est, log, ObserverConfig(noise=EXACT), True, stream=False)
+    late = slice(300, None)  # once the band power is measured
+    err = np.abs(e.total_force - e0.total_force)[late]
+    assert err.mean(0).max() < 0.5 and err.max() < 3.0
+    m, d = gait_adjusted.model, gait_adjusted.model.createData()
+    dk = [pin.computeCentroidalMomentumTimeVariation(m, d, s.q, s.v, s.a).angular
+          - pin.computeCentroidalMomentumTimeVariation(m, d, st.q[i], st.v[i], st.a[i]).angular
+          for i, s in enumerate(states) if i >= 300]
+    assert np.abs(dk).mean() < 0.2  # N m: the moment about the centre of mass
+    np.testing.assert_array_equal(e.state[late], e0.state[late])
+
+
 def _report(m, e, mf, mc):
     return validation_report({s: e.foot(s)[0] for s in SIDES}, {s: e.foot(s)[1] for s in SIDES}, mf, mc, m.total_mass)
 
@@ -104,19 +141,46 @@ def mocap(gait_adjusted, walk):
 
 def test_pelvis_imu_and_encoders_within_1_5x_of_motion_capture(gait_adjusted, walk, mocap):
     """Must-show 3: synthesised encoder angles+velocities and a pelvis IMU (noise: SensorNoise()), no pelvis
-    position; foot loads against the measured GRF beside the motion-capture input's (docs/exoskeleton.md)."""
+    position; foot loads against the measured GRF beside the motion-capture input's (docs/exoskeleton.md):
+    AP, vertical and ML within 1.5x on both feet."""
     st, mf, mc = walk
     e0, r0 = mocap
-    log = synthesise(gait_adjusted, st, PELVIS_IMU, SensorNoise(), seed=1)
-    e, _ = run(Estimator(gait_adjusted), log, ObserverConfig(), use_velocities=True, stream=False)
-    r = _report(gait_adjusted, e, mf, mc)
-    for side in SIDES:
-        for comp in ("AP", "vertical"):
-            assert r.feet[side].components[comp].mae <= 1.5 * r0.feet[side].components[comp].mae, (side, comp)
-        assert r.feet[side].components["ML"].mae <= 2.5 * r0.feet[side].components["ML"].mae  # ~1.8x, see docs
-    for a, b in zip(_vector_error(e, mf), _vector_error(e0, mf)):
-        assert a <= 1.5 * b
-    assert np.mean(e.state == e0.state) > 0.98
+    est = Estimator(gait_adjusted)
+    ratios, vector = [], []
+    for seed in range(5):  # realisations of the same sensor noise
+        log = synthesise(gait_adjusted, st, PELVIS_IMU, SensorNoise(), seed=seed)
+        e, _ = run(est, log, ObserverConfig(), use_velocities=True, stream=False)
+        r = _report(gait_adjusted, e, mf, mc)
+        ratios.append([r.feet[s].components[c].mae / r0.feet[s].components[c].mae
+                       for s in SIDES for c in ("AP", "vertical", "ML")])
+        vector.append([a / b for a, b in zip(_vector_error(e, mf), _vector_error(e0, mf))])
+        assert np.mean(e.state == e0.state) > 0.98
+    ratios, vector = np.array(ratios), np.array(vector)
+    assert np.all(ratios.mean(axis=0) <= 1.5), ratios.mean(axis=0)  # within 1.5x over the noise
+    assert np.all(ratios <= 1.6), ratios  # and no realisation far off
+    assert np.all(vector.mean(axis=0) <= 1.5)
+
+
+def test_adaptive_bandwidth_follows_the_task_on_running():
+    """The calibration trial (Hamner running, another subject and task): with the bandwidths it measures, the
+    observer's total force is closer to the exact kinematics' than with the fixed prior bandwidth (vertical much
+    closer: the impacts of running need more than 20 Hz)."""
+    from cfmest.model import Model
+
+    m = Model.from_osim(need(f"{HAMNER}/subject02_RRA_Adjusted.osim"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # one duplicated frame in the file
+        st = motion_kinematics(m, need(f"{HAMNER}/rra_run_1_Kinematics_q.sto"), FilterSpec(None))
+    est = Estimator(m)
+    f0 = est.estimate(st).total_force
+    log = synthesise(m, st, PELVIS_IMU, SensorNoise(), seed=1)
+    err = {}
+    for adapt in (True, False):
+        e, _ = run(est, log, ObserverConfig(adapt=adapt), True, stream=False)
+        err[adapt] = np.abs(e.total_force - f0)[100:].mean(0)
+    assert err[True][1] < 0.7 * err[False][1]
+    assert np.all(err[True] <= 1.05 * err[False])
+    assert err[True][1] < 0.05 * m.total_mass * 9.80665
 
 
 def test_other_sensor_options_cost_what_the_docs_say(gait_adjusted, walk, mocap):
