@@ -40,7 +40,7 @@ Each sample (docs/exoskeleton.md §3 for the reasoning and the measured cost of 
 6. the bandwidth of that filter, per momentum component, is the **Kalman bandwidth of that
    component**: ``f_c = (S / (σ² dt))^(1/6) / 2π``, with ``σ`` the noise that the sensors'
    datasheet values (``config.noise``, :class:`SensorNoise`) put on ``y`` through the model
-   (computed each sample) and ``S`` the component's white-jerk intensity, measured causally from its
+   (computed every ~10 ms, when the bandwidths are updated) and ``S`` the component's white-jerk intensity, measured causally from its
    power in a band below the crossover (``adapt=True``); ``momentum_cutoff`` is the prior, the
    value before the spectrum is known and the fixed bandwidth with ``adapt=False``;
 7. without encoder velocities, every rate in ``y`` is the angles' filter's output (the gyro and
