@@ -280,50 +280,55 @@ def _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights):
 
 
 @_jit
-def _search(f, p, T, A, B, C, D, oL, oR, JL, JR, tau0s, weights, unit_grid, unit_refine, rounds):
-    """Minimum of ``E*(a)`` over the grid on the left sole segment plus the two boundary candidates,
-    refined ``rounds`` times in the best cell (§5). Ties go to the first candidate, as ``np.argmin``.
-
-    Returns:
-        ``(solved, a, k, E, s, c_L, d)`` at the optimum.
-    """
-    dd, L = _ddcs_frame(f, p, T, A, B, C, D)
+def _best(candidates, n, dd, f, A, C, oL, oR, JL, JR, tau0s, weights):
+    """The lowest ``E*`` among the first ``n`` candidate ``a`` (NaN ones skipped; ties go to the
+    first, as ``np.argmin``): ``(E, a, k, s, c_L, d)``, ``E = inf`` when none is feasible."""
     u, w = dd[2], dd[3]
     zero = (0.0, 0.0, 0.0)
     best_E, best_a, best_k, best_s, best_cL, best_d = math.inf, math.nan, math.nan, math.nan, zero, zero
-    ng = unit_grid.shape[0]
-    for i in range(ng + 2):
-        if i < ng:
-            a = unit_grid[i] * L
-        else:
-            a = _boundary(f, p, A, B, C if i == ng else D, L)
-            if not math.isfinite(a):
-                continue
+    for i in range(n):
+        a = candidates[i]
+        if not math.isfinite(a):
+            continue
         ok, s, cL, d = _ddcs(a, dd)
         if ok:
             k, E = _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
             if E < best_E:
                 best_E, best_a, best_k, best_s, best_cL, best_d = E, a, k, s, cL, d
-    if not best_E < math.inf:
+    return best_E, best_a, best_k, best_s, best_cL, best_d
+
+
+@_jit
+def _search(f, p, T, A, B, C, D, oL, oR, JL, JR, tau0s, weights, unit_grid, unit_refine, rounds):
+    """Minimum of ``E*(a)`` over the grid on the left sole segment plus the two boundary candidates,
+    refined ``rounds`` times in the best cell (§5).
+
+    Returns:
+        ``(solved, a, k, E, s, c_L, d)`` at the optimum.
+    """
+    dd, L = _ddcs_frame(f, p, T, A, B, C, D)
+    ng, nr = unit_grid.shape[0], unit_refine.shape[0]
+    candidates = np.empty(max(ng + 2, nr))
+    for i in range(ng):
+        candidates[i] = unit_grid[i] * L
+    candidates[ng] = _boundary(f, p, A, B, C, L)
+    candidates[ng + 1] = _boundary(f, p, A, B, D, L)
+    best = _best(candidates, ng + 2, dd, f, A, C, oL, oR, JL, JR, tau0s, weights)
+    if not best[0] < math.inf:
+        zero = (0.0, 0.0, 0.0)
         return False, math.nan, math.nan, math.nan, math.nan, zero, zero
     da = L / (ng - 1)
-    nr = unit_refine.shape[0]
     for _ in range(rounds):  # the best so far is not a candidate of the next round
-        centre = best_a
-        round_E, round_a, round_k, round_s, round_cL, round_d = math.inf, math.nan, math.nan, math.nan, zero, zero
+        centre = best[1]
         for j in range(nr):
             a = min(max(centre + unit_refine[j] * da, 0.0), L)
-            if a == centre:
-                continue
-            ok, s, cL, d = _ddcs(a, dd)
-            if ok:
-                k, E = _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
-                if E < round_E:
-                    round_E, round_a, round_k, round_s, round_cL, round_d = E, a, k, s, cL, d
-        if round_E < best_E:
-            best_E, best_a, best_k, best_s, best_cL, best_d = round_E, round_a, round_k, round_s, round_cL, round_d
+            candidates[j] = a if a != centre else math.nan
+        better = _best(candidates, nr, dd, f, A, C, oL, oR, JL, JR, tau0s, weights)
+        if better[0] < best[0]:
+            best = better
         da = da * (2.0 / (nr - 1))
-    return True, best_a, best_k, best_E, best_s, best_cL, best_d
+    E, a, k, s, cL, d = best
+    return True, a, k, E, s, cL, d
 
 
 # ---------------------------------------------------------------------------- one foot carries the wrench
