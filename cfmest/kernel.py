@@ -385,6 +385,95 @@ def _foot(H, J, v, local, n_local, up, h, e1, e2, max_height, px, py):
 
 
 @_jit
+def _axis(f, tau_O, ref, up, h, e1, e2):
+    """Central axis and pitch moment (eq. 2) from the moment about ``ref``, and the subpoint's
+    ground-plane coordinates (eq. 3): ``(p_axis, T, τ_ref, sx, sy)``."""
+    tau_ref = _sub(tau_O, _cross(ref, f))
+    ff = _dot(f, f)
+    if ff > 0:
+        p_axis = _add(ref, _scale(1.0 / ff, _cross(f, tau_ref)))
+        T = _scale(_dot(f, tau_ref) / ff, f)
+    else:
+        p_axis, T = ref, (0.0, 0.0, 0.0)
+    S = _add(p_axis, _scale((h - _dot(p_axis, up)) / _dot(f, up), f))
+    return p_axis, T, tau_ref, _dot(S, e1), _dot(S, e2)
+
+
+@_jit
+def _support_state(fz, flight, planted, low0, low1, px, py, nsole, sx, sy):
+    """The support rule (§3, :func:`cfmest.support.classify`); ``px, py`` (2, K): sole points in
+    ground-plane coordinates, ``nsole`` used per foot."""
+    if not math.isfinite(fz):
+        return INVALID
+    if fz < flight:
+        return FLIGHT
+    if planted:
+        return DOUBLE
+    if low0 != low1:  # one foot within the contact height: it carries the load
+        return LEFT if low0 else RIGHT
+    hx, hy, m = _polygon(px[0], py[0], nsole[0])
+    dl = _distance(hx, hy, m, sx, sy)
+    hx, hy, m = _polygon(px[1], py[1], nsole[1])
+    dr = _distance(hx, hy, m, sx, sy)
+    if dl == 0.0 and dr == 0.0:
+        return DOUBLE
+    return RIGHT if dr < dl else LEFT  # a tie goes to the left
+
+
+@_jit
+def _energy_rows(slopes, tau0, jacobian, G_rows, G_cols, G_joints, JL, JR, tau0s):
+    """One frame's energy rows (§5): ``JL, JR = G J_footᵀ`` (nsel × 6) and ``tau0s = G τ0``."""
+    JL[:, :], JR[:, :], tau0s[:] = 0.0, 0.0, 0.0
+    for e in range(G_rows.shape[0]):
+        r, col, jn = G_rows[e], G_cols[e], G_joints[e]
+        g = slopes[jn] if jn >= 0 else 1.0
+        tau0s[r] += g * tau0[col]
+        for x in range(6):
+            JL[r, x] += g * jacobian[0, x, col]
+            JR[r, x] += g * jacobian[1, x, col]
+
+
+@_jit
+def _double_support(f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s, weights, unit_grid, unit_refine, rounds,
+                    project, shrink, sx, sy, e1, e2):
+    """The DDCS search of one frame (§4–5); when no candidate is feasible and ``project``, again with
+    the central axis moved parallel to itself, its subpoint to the nearest point of the soles'
+    quadrilateral ``shrink`` inside.
+
+    Returns:
+        ``(solved, a, k, E, s, c_L, d, shift, projected)``.
+    """
+    solved, a, k, E, s, cL, d = _search(f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s, weights,
+                                        unit_grid, unit_refine, rounds)
+    moved = (0.0, 0.0, 0.0)
+    if solved or not project:
+        return solved, a, k, E, s, cL, d, moved, not solved
+    qx, qy = np.empty(4), np.empty(4)
+    for c, P in enumerate((A, B, C, D)):
+        qx[c], qy[c] = _dot(P, e1), _dot(P, e2)
+    hx, hy, m = _polygon(qx, qy, 4)
+    nx, ny = _nearest_inside(hx, hy, m, sx, sy, shrink)
+    moved = _add(_scale(nx - sx, e1), _scale(ny - sy, e2))
+    solved, a, k, E, s, cL, d = _search(f, _add(p_axis, moved), T, A, B, C, D, o0, o1, JL, JR, tau0s, weights,
+                                        unit_grid, unit_refine, rounds)
+    return solved, a, k, E, s, cL, d, (moved if solved else (0.0, 0.0, 0.0)), True
+
+
+@_jit
+def _nearer_foot(px, py, nsole, sx, sy):
+    """The foot whose sole polygon's vertex mean is nearer the subpoint (a tie or NaN: the left, as
+    ``np.argmin``)."""
+    near, side_near = math.inf, 0
+    for side in range(2):
+        hx, hy, m = _polygon(px[side], py[side], nsole[side])
+        cx, cy = hx[:m].mean() - sx, hy[:m].mean() - sy
+        dc = math.sqrt(cx * cx + cy * cy)
+        if dc < near or side == 0:
+            near, side_near = dc, side
+    return side_near
+
+
+@_jit
 def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
                  local, n_local, geometry, thresholds, options, weights, G_rows, G_cols, G_joints,
                  source, unit_grid, unit_refine,
@@ -427,119 +516,54 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
     JL, JR = np.empty((nsel, 6)), np.empty((nsel, 6))
     tau0s = np.empty(nsel)
     tau = np.empty(nv)
+    nsole = (n_local[0] - 2, n_local[1] - 2)
     for i in range(n):
         f = (wrench[i, 0], wrench[i, 1], wrench[i, 2])
         tau_O = (wrench[i, 3], wrench[i, 4], wrench[i, 5])
-        # ---- the feet (world points, projections, lowest sole point and its velocity)
+        # ---- the feet, planted together or not, the central axis and the support state (§2–3)
         heel0, toe0, o0, low0, vel0 = _foot(placement[i, 0], jacobian[i, 0], velocity[i], local[0], n_local[0],
                                            up, h, e1, e2, max_height, px[0], py[0])
         heel1, toe1, o1, low1, vel1 = _foot(placement[i, 1], jacobian[i, 1], velocity[i], local[1], n_local[1],
                                            up, h, e1, e2, max_height, px[1], py[1])
-        nsole = (n_local[0] - 2, n_local[1] - 2)
         rel = _sub(vel0, vel1)
-        rel = _sub(rel, _scale(_dot(rel, up), up))
+        rel = _sub(rel, _scale(_dot(rel, up), up))  # horizontal relative velocity of the lowest points
         planted = low0 and low1 and math.sqrt(_dot(rel, rel)) < max_speed
-        # ---- central axis and subpoint (reference point: the left foot joint's origin)
-        ref = o0
-        tau_ref = _sub(tau_O, _cross(ref, f))
-        ff = _dot(f, f)
-        if ff > 0:
-            p_axis = _add(ref, _scale(1.0 / ff, _cross(f, tau_ref)))
-            T = _scale(_dot(f, tau_ref) / ff, f)
-        else:
-            p_axis, T = ref, (0.0, 0.0, 0.0)
-        lam = (h - _dot(p_axis, up)) / _dot(f, up)
-        S = _add(p_axis, _scale(lam, f))
-        sx, sy = _dot(S, e1), _dot(S, e2)
-        # ---- support state (cfmest.support.classify)
-        fz = _dot(f, up)
-        if not math.isfinite(fz):
-            st = INVALID
-        elif fz < flight:
-            st = FLIGHT
-        elif planted:
-            st = DOUBLE
-        elif low0 != low1:
-            st = LEFT if low0 else RIGHT
-        else:
-            hx, hy, m = _polygon(px[0], py[0], nsole[0])
-            dl = _distance(hx, hy, m, sx, sy)
-            hx, hy, m = _polygon(px[1], py[1], nsole[1])
-            dr = _distance(hx, hy, m, sx, sy)
-            if dl == 0.0 and dr == 0.0:
-                st = DOUBLE
-            else:
-                st = RIGHT if dr < dl else LEFT
-        # ---- loads
-        for side in range(2):
-            for x in range(3):
-                force[i, side, x], cop[i, side, x], free[i, side, x] = 0.0, math.nan, 0.0
+        p_axis, T, tau_ref, sx, sy = _axis(f, tau_O, o0, up, h, e1, e2)  # moments about the left foot joint
+        st = _support_state(_dot(f, up), flight, planted, low0, low1, px, py, nsole, sx, sy)
+        # ---- loads (§4–5)
+        force[i], cop[i], free[i] = 0.0, math.nan, 0.0
         a_opt[i], k_opt[i], E_opt[i] = math.nan, math.nan, math.nan
-        projected[i] = False
-        shift[i, 0], shift[i, 1], shift[i, 2] = 0.0, 0.0, 0.0
+        projected[i], shift[i] = False, 0.0
         single = -1
         if st == LEFT or st == RIGHT:
             single = st - 1
         elif st == DOUBLE:
             A, B, C, D = heel0, toe0, heel1, toe1
-            # energy rows: G J_footᵀ (nsel × 6) and G τ0
-            for r in range(nsel):
-                tau0s[r] = 0.0
-                for x in range(6):
-                    JL[r, x], JR[r, x] = 0.0, 0.0
-            for e in range(G_rows.shape[0]):
-                r, col, jn = G_rows[e], G_cols[e], G_joints[e]
-                gval = slopes[i, jn] if jn >= 0 else 1.0
-                tau0s[r] += gval * tau0[i, col]
-                for x in range(6):
-                    JL[r, x] += gval * jacobian[i, 0, x, col]
-                    JR[r, x] += gval * jacobian[i, 1, x, col]
-            solved, a, k, E, s, cL, d = _search(f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s,
-                                                weights, unit_grid, unit_refine, rounds)
-            moved = (0.0, 0.0, 0.0)
-            if not solved and project:
-                # move the central axis parallel to itself: its subpoint to the nearest point of the
-                # soles' quadrilateral, ``shrink`` inside
-                qx, qy = np.empty(4), np.empty(4)
-                for c, P in enumerate((A, B, C, D)):
-                    qx[c], qy[c] = _dot(P, e1), _dot(P, e2)
-                hx, hy, m = _polygon(qx, qy, 4)
-                nx, ny = _nearest_inside(hx, hy, m, sx, sy, shrink)
-                moved = _add(_scale(nx - sx, e1), _scale(ny - sy, e2))
-                solved, a, k, E, s, cL, d = _search(f, _add(p_axis, moved), T, A, B, C, D, o0, o1,
-                                                    JL, JR, tau0s, weights, unit_grid, unit_refine, rounds)
-                projected[i] = True
+            _energy_rows(slopes[i], tau0[i], jacobian[i], G_rows, G_cols, G_joints, JL, JR, tau0s)
+            solved, a, k, E, s, cL, d, moved, projected[i] = _double_support(
+                f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s, weights, unit_grid, unit_refine, rounds,
+                project, shrink, sx, sy, e1, e2)
             if solved:
                 AB = _sub(B, A)
-                u = _scale(1.0 / math.sqrt(_dot(AB, AB)), AB)
-                M, N = _add(A, _scale(a, u)), _add(C, _scale(s, _sub(D, C)))
-                fL = _add(cL, _scale(k, d))
-                fR = _sub(_sub(f, cL), _scale(k, d))
+                M = _add(A, _scale(a / math.sqrt(_dot(AB, AB)), AB))
+                N = _add(C, _scale(s, _sub(D, C)))
+                fL, fR = _add(cL, _scale(k, d)), _sub(_sub(f, cL), _scale(k, d))
                 for x in range(3):
                     force[i, 0, x], force[i, 1, x] = fL[x], fR[x]
                     cop[i, 0, x], cop[i, 1, x] = M[x], N[x]
                     shift[i, x] = moved[x]
                 a_opt[i], k_opt[i], E_opt[i] = a, k, E
-            else:
-                # unsolved: the foot whose sole polygon's centre is nearer the subpoint carries it
+            else:  # unsolved: flagged; the foot nearer the subpoint carries the wrench
                 if not project:
                     st = INVALID
-                near = math.inf
-                for side in range(2):
-                    hx, hy, m = _polygon(px[side], py[side], nsole[side])
-                    cx, cy = hx[:m].mean() - sx, hy[:m].mean() - sy
-                    dc = math.sqrt(cx * cx + cy * cy)
-                    if dc < near or side == 0:
-                        near, single = dc, side
-                projected[i] = True
+                single = _nearer_foot(px, py, nsole, sx, sy)
         if single >= 0:
-            p_cop, m_free = _wrench_at_cop(f, tau_ref, ref, up, h)
+            p_cop, m_free = _wrench_at_cop(f, tau_ref, o0, up, h)
             for x in range(3):
                 force[i, single, x], cop[i, single, x], free[i, single, x] = f[x], p_cop[x], m_free[x]
         # ---- residual and joint moments (§6)
         feet_moment = (0.0, 0.0, 0.0)
-        for x in range(nv):
-            tau[x] = tau0[i, x]
+        tau[:] = tau0[i]
         for side in range(2):
             F = (force[i, side, 0], force[i, side, 1], force[i, side, 2])
             if not (F[0] != 0.0 or F[1] != 0.0 or F[2] != 0.0):
@@ -547,47 +571,32 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
             P = (cop[i, side, 0], cop[i, side, 1], cop[i, side, 2])
             Mf = (free[i, side, 0], free[i, side, 1], free[i, side, 2])
             feet_moment = _add(feet_moment, _add(_cross(P, F), Mf))
-            if want_jm:
+            if want_jm:  # τ0 − J_footᵀ (F, (P − o) × F + M_free)
                 mo = _add(_cross(_sub(P, o0 if side == 0 else o1), F), Mf)
                 Jm = jacobian[i, side]
                 for col in range(nv):
                     tau[col] -= (F[0] * Jm[0, col] + F[1] * Jm[1, col] + F[2] * Jm[2, col]
                                  + mo[0] * Jm[3, col] + mo[1] * Jm[4, col] + mo[2] * Jm[5, col])
         res = _sub(tau_O, feet_moment)
-        for x in range(3):
-            residual[i, x] = res[x]
+        residual[i, 0], residual[i, 1], residual[i, 2] = res
         if want_jm:
-            nc = joint_moments.shape[1]
-            for x in range(nc):
-                joint_moments[i, x] = 0.0
-            if source.shape[0] == 0:
-                for x in range(nv):
-                    joint_moments[i, x] = tau[x]
-            else:
+            if source.shape[0] == 0:  # free-flyer models: generalised forces on v
+                joint_moments[i] = tau
+            else:  # τ_c = Φ'ᵀ τ
+                joint_moments[i] = 0.0
                 for j in range(source.shape[0]):
                     joint_moments[i, source[j]] += slopes[i, j] * tau[j]
         # ---- frames whose dynamics overflow: INVALID with zero loads
-        finite = math.isfinite(res[0]) and math.isfinite(res[1]) and math.isfinite(res[2])
-        for side in range(2):
-            for x in range(3):
-                finite = finite and math.isfinite(force[i, side, x]) and math.isfinite(free[i, side, x])
-        for x in range(3):
-            finite = finite and math.isfinite(shift[i, x]) and math.isfinite(wrench[i, x]) and math.isfinite(wrench[i, 3 + x])
-        if want_jm:
-            for x in range(joint_moments.shape[1]):
-                finite = finite and math.isfinite(joint_moments[i, x])
+        finite = (np.isfinite(force[i]).all() and np.isfinite(free[i]).all() and np.isfinite(residual[i]).all()
+                  and np.isfinite(shift[i]).all() and np.isfinite(wrench[i]).all()
+                  and (not want_jm or np.isfinite(joint_moments[i]).all()))
         if not finite:
             st = INVALID
-            for side in range(2):
-                for x in range(3):
-                    force[i, side, x], cop[i, side, x], free[i, side, x] = 0.0, math.nan, 0.0
-            for x in range(3):
-                residual[i, x], shift[i, x] = 0.0, 0.0
+            force[i], cop[i], free[i] = 0.0, math.nan, 0.0
+            residual[i], shift[i], projected[i] = 0.0, 0.0, False
             a_opt[i], k_opt[i], E_opt[i] = math.nan, math.nan, math.nan
-            projected[i] = False
             if want_jm:
-                for x in range(joint_moments.shape[1]):
-                    joint_moments[i, x] = 0.0
+                joint_moments[i] = 0.0
         for x in range(3):
             total_force[i, x] = wrench[i, x] if finite else 0.0
             total_moment[i, x] = wrench[i, 3 + x] if finite else 0.0
