@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from .errors import InputError, ModelError
 from .functions import Linear
@@ -241,6 +242,22 @@ class KalmanDifferentiator:
         return self.x.copy()
 
 
+@njit(cache=True, error_model="numpy", nogil=True)
+def _band_power(y, y0, sos, zi, power, weight):
+    """One sample ``y − y0`` (channels,) through the band-pass biquads ``sos`` (transposed direct form II,
+    state ``zi`` (sections, 2, channels)); then ``power += weight (band² − power)`` when ``weight > 0``.
+    Compiled: per channel and section it is a handful of flops, as NumPy calls ~100× that in overhead."""
+    for ch in range(y.shape[0]):
+        band = y[ch] - y0[ch]
+        for k in range(sos.shape[0]):
+            out = sos[k, 0] * band + zi[k, 0, ch]
+            zi[k, 0, ch] = sos[k, 1] * band - sos[k, 4] * out + zi[k, 1, ch]
+            zi[k, 1, ch] = sos[k, 2] * band - sos[k, 5] * out
+            band = out
+        if weight > 0:
+            power[ch] += weight * (band * band - power[ch])
+
+
 class AdaptiveDifferentiator(KalmanDifferentiator):
     """:class:`KalmanDifferentiator` whose bandwidth, per channel, is set by the channel's noise and spectrum.
 
@@ -306,15 +323,9 @@ class AdaptiveDifferentiator(KalmanDifferentiator):
             self._power, self._n = np.zeros(self.channels), 0
             return self._start(y, rate)
         self._n += 1
-        band = y - self._y0
-        for (b0, b1, b2, _, a1, a2), z in zip(self._sos, self._zi):  # biquads, transposed direct form II
-            out = b0 * band + z[0]
-            z[0] = b1 * band - a1 * out + z[1]
-            z[1] = b2 * band - a2 * out
-            band = out
         t = self._n * self.dt - self._settle  # time the band power has been averaged
+        _band_power(y, self._y0, self._sos, self._zi, self._power, self.dt / min(t, self.adapt_time) if t > 0 else 0.0)
         if t > 0:
-            self._power += (self.dt / min(t, self.adapt_time)) * (band ** 2 - self._power)
             if sigma is not None:
                 var = np.asarray(sigma, float) ** 2
                 S = np.maximum(self._power - self._c_noise * var, 0.0) / self._c_signal
