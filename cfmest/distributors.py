@@ -738,7 +738,7 @@ def _prepared(est, state, totals=None) -> list:
             p_axis, T = central_axis(f, tau_com, fr.com) if f @ f > 0 else (fr.com, np.zeros(3))
             with np.errstate(divide="ignore", invalid="ignore"):
                 s2 = subpoint(p_axis, f, est.up, est.h) @ est._B2.T
-            fr = replace(fr, f=f, tau_com=tau_com, tau_origin=tau_O, p_axis=p_axis, T=T, s2=s2)
+            fr = replace(fr, f=f, tau_origin=tau_O, p_axis=p_axis, T=T, s2=s2)
         frs.append(fr)
     if not frs:
         return out

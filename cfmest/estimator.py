@@ -44,11 +44,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .central_axis import _central_axis, _cross, _project, _subpoint, ground_basis, norm
+from .central_axis import _project, ground_basis, norm
 from .ddcs import DDCSFrame, boundary_points, nearest_in_convex
 from .energy import EnergyFrame, FootJacobians
 from .errors import ModelError
 from .model import Model
+from .kernel import _axis as kernel_axis
+from .kernel import _foot as kernel_foot
 from .kernel import solve_frames
 from .support import Support, SupportConfig, convex_hull_2d
 from .weights import default_weights
@@ -178,7 +180,6 @@ class _Frame:
 
     f: np.ndarray  #: total ground force
     com: np.ndarray  #: centre of mass
-    tau_com: np.ndarray  #: total ground moment about the CoM
     tau_origin: np.ndarray  #: total ground moment about the world origin
     tau0: np.ndarray  #: (nv,) RNEA without ground loads
     J: tuple  #: (6, nv) foot joint Jacobians, world-aligned at the joint origin
@@ -192,8 +193,8 @@ class _Frame:
     low: dict  #: side → lowest sole point within the contact height
     planted: bool  #: both feet planted together
     c: np.ndarray | None
-    H: tuple = ()  #: (4, 4) foot joint placements
-    v: np.ndarray | None = None  #: Pinocchio velocity
+    H: tuple  #: (4, 4) foot joint placements
+    v: np.ndarray  #: Pinocchio velocity
     derivatives: np.ndarray | None = None
     hulls: dict | None = None
 
@@ -250,16 +251,14 @@ class Estimator:
         self.up = model.up
         self.h = model.ground_height
         self._e1, self._e2 = ground_basis(self.up)
-        self._mg = model.total_mass * model.model.gravity.linear
-        self._flight = max(self.config.support.flight_force,
-                           self.config.support.flight_fraction * model.total_mass * float(np.linalg.norm(self._mg) / max(model.total_mass, 1e-12)))
+        weight = model.total_mass * float(np.linalg.norm(model.model.gravity.linear))
+        self._flight = max(self.config.support.flight_force, self.config.support.flight_fraction * weight)
         self._feet = [model.feet["left"], model.feet["right"]]
         self._joint_ids = tuple(foot.joint_id for foot in self._feet)
         self._roots = [j for j in range(1, model.model.njoints) if model.model.parents[j] == 0]
         # heel, toe and sole points of each foot in its joint's frame, (2 + K, 3)
         self._local = [np.vstack([ft.geometry.heel, ft.geometry.toe, ft.geometry.sole]) @ ft.placement.rotation.T
                        + ft.placement.translation for ft in self._feet]
-        self._local_lists = [p.tolist() for p in self._local]
         self._unit_grid = np.linspace(0.0, 1.0, self.config.grid_points)
         self._unit_refine = np.linspace(-1.0, 1.0, self.config.refine_points)
         self._B2 = np.stack([self._e1, self._e2])
@@ -325,63 +324,35 @@ class Estimator:
 
     # ------------------------------------------------------------------ one frame
     def _prepare(self, q, v, a, c) -> _Frame:
-        """Everything a frame needs from Pinocchio (§1–3 inputs): one pass of each algorithm, then
-        the feet and the central axis on Python floats (a handful of flops per quantity: array
-        calls would cost more than the arithmetic)."""
-        data, model = self.model.data, self.model.model
-        tau0 = pin.rnea(model, data, q, v, a)  # a new array (RNEA leaves data.oMi alone)
-        pin.computeJointJacobians(model, data, q)  # the placements, then the Jacobians
-        # the total ground wrench (eq. 1) is what the root joints transmit: RNEA's joint force
-        # (gravity included, local frame) mapped to the world origin; = ḣ − m g
-        wrench = data.oMi[self._roots[0]].act(data.f[self._roots[0]])
-        for j in self._roots[1:]:
-            wrench = wrench + data.oMi[j].act(data.f[j])
-        f = wrench.linear.copy()  # (a view into the temporary otherwise)
-        tau_origin = wrench.angular.copy()
+        """One frame's intermediate quantities for the analysis tools (§1–3): the Pinocchio calls of
+        :meth:`_dynamics`, the centre of mass, and the feet and central axis by the kernel's own
+        functions (:func:`cfmest.kernel._foot`, :func:`cfmest.kernel._axis`)."""
+        b = _Buffers(self, 1)
+        self._dynamics(q, v, a, b, 0)
+        model, data = self.model.model, self.model.data
         com = pin.centerOfMass(model, data, pin.KinematicLevel.POSITION, False).copy()  # from the placements
-        up, h = self._up, self.h
-        u0, u1, u2 = up
-        max_height = self.config.support.max_contact_height
-        J, origin, heel, toe, soles, low, vel = [], [], [], [], [], {}, []
-        for side, jid, local in zip(("left", "right"), self._joint_ids, self._local_lists):
-            (r00, r01, r02, o0), (r10, r11, r12, o1), (r20, r21, r22, o2), _ = data.oMi[jid].homogeneous.tolist()
-            pts = [(r00 * x + r01 * y + r02 * z + o0, r10 * x + r11 * y + r12 * z + o1, r20 * x + r21 * y + r22 * z + o2)
-                   for x, y, z in local]  # heel, toe, sole...
-            heel.append(_project(*pts[0], u0, u1, u2, h))
-            toe.append(_project(*pts[1], u0, u1, u2, h))
-            sole = pts[2:]
-            heights = [x * u0 + y * u1 + z * u2 - h for x, y, z in sole]
-            j = heights.index(min(heights))
-            low[side] = heights[j] <= max_height
-            # velocity of the lowest sole point: v_o + ω × (p − o)
-            Jf = pin.getJointJacobian(model, data, jid, self._lwa)
-            vx, vy, vz, wx, wy, wz = (Jf @ v).tolist()
-            rx, ry, rz = sole[j][0] - o0, sole[j][1] - o1, sole[j][2] - o2
-            vel.append((vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx)))
-            J.append(Jf)
-            origin.append((o0, o1, o2))
-            soles.append(sole)
-        rx, ry, rz = (vel[0][0] - vel[1][0], vel[0][1] - vel[1][1], vel[0][2] - vel[1][2])
-        t = rx * u0 + ry * u1 + rz * u2
-        rx, ry, rz = rx - t * u0, ry - t * u1, rz - t * u2
-        planted = (low["left"] and low["right"]
-                   and math.sqrt(rx * rx + ry * ry + rz * rz) < self.config.support.max_relative_speed)
-        fl, cl = tuple(f.tolist()), tuple(com.tolist())
-        c0, c1, c2 = _cross(*cl, *fl)
-        t0, t1, t2 = tau_origin.tolist()
-        tau_com = (t0 - c0, t1 - c1, t2 - c2)
-        if fl[0] * fl[0] + fl[1] * fl[1] + fl[2] * fl[2] > 0:
-            p_axis, T = _central_axis(fl, tau_com, cl)
-        else:
-            p_axis, T = cl, (0.0, 0.0, 0.0)
-        S0, S1, S2 = _subpoint(p_axis, fl, up, h)
-        (a0, a1, a2), (b0, b1, b2) = self._basis
-        s2 = (S0 * a0 + S1 * a1 + S2 * a2, S0 * b0 + S1 * b1 + S2 * b2)
-        arr = np.array
-        return _Frame(f, com, arr(tau_com), tau_origin, tau0, tuple(J), tuple(arr(o) for o in origin),
-                      tuple(arr(p) for p in heel), tuple(arr(p) for p in toe), tuple(arr(p) for p in soles),
-                      arr(p_axis), arr(T), arr(s2), low, planted, c,
-                      tuple(data.oMi[j].homogeneous for j in self._joint_ids), v)
+        f, tau_origin = b.wrench[0, :3].copy(), b.wrench[0, 3:].copy()
+        local, n_local, geometry, thresholds = self._const[:4]
+        up, h = tuple(geometry[:3]), float(geometry[3])
+        e1, e2 = tuple(geometry[4:7]), tuple(geometry[7:10])
+        px, py = np.empty(local.shape[1] - 2), np.empty(local.shape[1] - 2)
+        feet, vel = [], []
+        for k in (LEFT, RIGHT):
+            H = b.placement[0, k]
+            heel, toe, o, low, v_low = kernel_foot(H, b.jacobian[0, k], v, local[k], n_local[k], up, h, e1, e2,
+                                                   float(thresholds[1]), px, py)
+            soles = local[k, 2:n_local[k]] @ H[:3, :3].T + H[:3, 3]
+            feet.append((np.array(heel), np.array(toe), np.array(o), bool(low), soles, H.copy(), b.jacobian[0, k].copy()))
+            vel.append(np.array(v_low))
+        rel = vel[0] - vel[1]
+        rel -= (rel @ self.up) * self.up
+        planted = feet[0][3] and feet[1][3] and float(np.linalg.norm(rel)) < self.config.support.max_relative_speed
+        p_axis, T, _, sx, sy = kernel_axis(tuple(f.tolist()), tuple(tau_origin.tolist()), tuple(feet[0][2].tolist()),
+                                           up, h, e1, e2)
+        return _Frame(f, com, tau_origin, b.tau0[0].copy(), tuple(ft[6] for ft in feet), tuple(ft[2] for ft in feet),
+                      tuple(ft[0] for ft in feet), tuple(ft[1] for ft in feet), tuple(ft[4] for ft in feet),
+                      np.array(p_axis), np.array(T), np.array([sx, sy]),
+                      {"left": feet[0][3], "right": feet[1][3]}, planted, c, tuple(ft[5] for ft in feet), v)
 
     def classify(self, fr: _Frame) -> Support:
         """Support state of a prepared frame (§3), as :meth:`step` finds it (the kernel's rule)."""

@@ -177,3 +177,23 @@ def test_estimate_equals_step_bit_for_bit(gait_adjusted):
             got = int(e.state) if name == "state" else getattr(e, name)
             np.testing.assert_array_equal(got, getattr(whole, name)[i], err_msg=f"{name} at frame {i}")
     assert len(set(whole.state.tolist())) >= 3
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_central_axis_and_subpoint_equal_reference(seed):
+    """The kernel's central axis from the moment about any reference point (the estimator uses the
+    left foot joint's origin) is the reference's (eqs. 2–3, about the world origin)."""
+    from cfmest.central_axis import central_axis, ground_basis, subpoint
+
+    rng = np.random.default_rng(500 + seed)
+    up = rng.normal(size=3)
+    up /= np.linalg.norm(up)
+    e1, e2 = ground_basis(up)
+    f, tau_O, ref, h = rng.normal(0, 200, 3) + 700 * up, rng.normal(0, 80, 3), rng.normal(0, 1, 3), rng.normal(0, 0.1)
+    p_ref, T_ref = central_axis(f, tau_O, np.zeros(3))
+    S_ref = subpoint(p_ref, f, up, h)
+    p, T, tau_ref, sx, sy = K._axis(t3(f), t3(tau_O), t3(ref), t3(up), float(h), t3(e1), t3(e2))
+    np.testing.assert_allclose(np.cross(np.subtract(p, p_ref), f), 0.0, atol=1e-9 * np.linalg.norm(f))  # same line
+    np.testing.assert_allclose(T, T_ref, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(tau_ref, tau_O - np.cross(ref, f), rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose([sx, sy], [S_ref @ e1, S_ref @ e2], rtol=0, atol=1e-12)
