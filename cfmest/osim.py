@@ -343,12 +343,13 @@ def _read_osim(path: str) -> OsimModel:
     model = root.find("Model")
     if model is None:
         raise ModelError("no <Model> element", path)
-    if version < 40000 or model.find("JointSet") is None:
-        raise ModelError(
-            f"OpenSim 3.x model format (Version={version}) is not supported: open and save it with "
-            "OpenSim 4 (e.g. opensim.Model(path).printToXML(new_path)) to upgrade it, then convert",
-            path,
-        )
+    if version < 40000:
+        from .osim_upgrade import upgrade_to_v4
+
+        root = upgrade_to_v4(root, version, path)
+        model = root.find("Model")
+    if model.find("JointSet") is None:
+        raise ModelError(f"no <JointSet> in the model (Version={version})", path)
     gravity = _vec(model, "gravity", 3, default=(0, -9.80665, 0), path=path)
     bodies = []
     for b in model.findall("BodySet/objects/Body"):
