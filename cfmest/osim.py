@@ -26,8 +26,9 @@ OpenSim's ``CustomJoint`` defines motion. The other joint types map onto it:
 """
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +102,9 @@ class TransformAxis:
     coordinate: str | None
     function: Function
     name: str = ""
+    #: How OpenSim classifies this axis's function for the coordinate's motion type: "pure" (a
+    #: ``LinearFunction`` of slope exactly +1 or -1), "other" (any other function) or "none" (no function).
+    drive: str = "pure"
 
     @property
     def is_constant(self) -> bool:
@@ -270,17 +274,20 @@ def _axes(joint: ET.Element, coords: list[Coordinate], path) -> list[TransformAx
                 raise ModelError(f"joint {jname!r} {name}: functions of several coordinates ({' '.join(cnames)}) are not supported", path)
             fn_elems = [e for e in ta if e.tag not in ("coordinates", "axis")]
             if fn_elems:
-                fn = simplify(function_from_xml(fn_elems[0]))
+                fn_elem = fn_elems[0][0] if fn_elems[0].tag == "function" and len(fn_elems[0]) else fn_elems[0]
+                fn = simplify(function_from_xml(fn_elem))
+                drive = "pure" if _unit_slope_linear(fn_elem) else "other"
             else:
                 # OpenSim 4's default TransformAxis function is Constant(0), also for an
                 # axis that names a coordinate: without a <function> the axis does not move.
-                fn = Constant(0.0)
+                fn, drive = Constant(0.0), "none"
             coord = cnames[0] if cnames else None
             if coord is not None and coord not in {c.name for c in coords}:
                 raise ModelError(f"joint {jname!r} {name}: coordinate {coord!r} is not one of the joint's", path)
             if coord is None and not isinstance(fn, Constant):
                 fn = Constant(float(fn(0.0)[0]))
-            out.append(TransformAxis(kind, axis / norm, coord, fn, name))
+            out.append(TransformAxis(kind, axis / norm, coord, fn, name, drive))
+        out.sort(key=lambda a: _AXIS_ORDER.get(a.name, len(_AXIS_ORDER)))
         rot = [a for a in out if a.kind == "rotation"]
         tra = [a for a in out if a.kind == "translation"]
         return rot + tra
@@ -292,22 +299,74 @@ def _axes(joint: ET.Element, coords: list[Coordinate], path) -> list[TransformAx
     return out
 
 
-def _motion_types(joint_axes: list[TransformAxis], coords: list[Coordinate]) -> list[Coordinate]:
-    """OpenSim's rule: rotational if it drives a rotation axis one-to-one, translational
-    if it drives only translation axes one-to-one, otherwise coupled."""
+_AXIS_ORDER = {n: i for i, n in enumerate(
+    ("rotation1", "rotation2", "rotation3", "translation1", "translation2", "translation3"))}
+
+#: Motion type of each coordinate of the joints other than CustomJoint, in coordinate order.
+_SIMPLE_MOTION_TYPES = {
+    "PinJoint": ("rotational",),
+    "SliderJoint": ("translational",),
+    "UniversalJoint": ("rotational",) * 2,
+    "BallJoint": ("rotational",) * 3,
+    "GimbalJoint": ("rotational",) * 3,
+    "PlanarJoint": ("rotational", "translational", "translational"),
+    "FreeJoint": ("rotational",) * 3 + ("translational",) * 3,
+    "WeldJoint": (),
+}
+
+
+def _unit_slope_linear(fn_elem: ET.Element) -> bool:
+    """Whether an XML function is a ``LinearFunction`` of slope exactly +1 or -1."""
+    if fn_elem.tag != "LinearFunction":
+        return False
+    coefficients = (fn_elem.findtext("coefficients") or "").split()
+    try:
+        return bool(coefficients) and float(coefficients[0]) in (1.0, -1.0)
+    except ValueError:
+        return False
+
+
+def _motion_types(joint_type: str, joint_axes: list[TransformAxis], coords: list[Coordinate]) -> list[Coordinate]:
+    """Each coordinate's motion type, derived as OpenSim 4 derives it (``Coordinate::getMotionType``).
+
+    A ``CustomJoint``'s spatial transform is scanned in its fixed order rotation1..3,
+    translation1..3. Every axis with a function that uses the coordinate decides: a
+    ``LinearFunction`` of slope exactly +-1 makes it rotational (rotation axes) or
+    translational (translation axes), the later such axis winning; any other function
+    makes it coupled unless a pure axis already decided. A coordinate no function uses
+    stays undefined in OpenSim; cfmest calls it rotational (it moves nothing). The other
+    joint types fix the motion type of each of their coordinates (``_SIMPLE_MOTION_TYPES``).
+    """
+    if joint_type != "CustomJoint":
+        types = _SIMPLE_MOTION_TYPES[joint_type]
+        return [replace(c, motion_type=t) for c, t in zip(coords, types)]
     out = []
     for c in coords:
-        driven = [a for a in joint_axes if a.coordinate == c.name and not a.is_constant]
-        if any(a.kind == "rotation" and a.is_identity for a in driven):
-            mt = "rotational"
-        elif driven and all(a.kind == "translation" for a in driven) and any(a.is_identity for a in driven):
-            mt = "translational"
-        elif any(a.kind == "rotation" for a in driven):
-            mt = "coupled"
-        else:
-            mt = "coupled" if driven else "rotational"
-        out.append(Coordinate(c.name, c.default, c.range, c.locked, c.clamped, mt))
+        mt = None
+        for a in joint_axes:  # already in OpenSim's order
+            if a.coordinate != c.name or a.drive == "none":
+                continue
+            if a.drive == "pure":
+                mt = "rotational" if a.kind == "rotation" else "translational"
+            elif mt is None:
+                mt = "coupled"
+        out.append(replace(c, motion_type=mt or "rotational"))
     return out
+
+
+_TAG = re.compile(rb"<(/?)([A-Za-z_][^\s>/]*::[^\s>/]*)")
+
+
+def _xml_names(text: bytes) -> bytes:
+    """The document with ``::`` in element names replaced by ``__``.
+
+    OpenSim writes nested class names as element names (``HuntCrossleyForce::ContactParametersSet``)
+    and reads them back; for an XML parser with namespaces ``a::b`` is not a valid name. Only
+    such tags are touched (line numbers are kept); cfmest reads none of those elements.
+    """
+    if b"::" not in text:
+        return text
+    return _TAG.sub(lambda m: b"<" + m.group(1) + m.group(2).replace(b"::", b"__"), text)
 
 
 def read_osim(path: str | Path) -> OsimModel:
@@ -329,7 +388,7 @@ def read_osim(path: str | Path) -> OsimModel:
 
 def _read_osim(path: str) -> OsimModel:
     try:
-        root = ET.parse(path).getroot()
+        root = ET.fromstring(_xml_names(Path(path).read_bytes()))
     except ET.ParseError as exc:
         line = exc.position[0] if hasattr(exc, "position") else None
         raise ModelError(f"not a valid XML model file ({exc})", path, line) from None
@@ -389,7 +448,7 @@ def _read_osim(path: str) -> OsimModel:
         cbody, Xc = resolve(_last(j.findtext("socket_child_frame")))
         coords = [_coordinate(c, path) for c in j.findall("coordinates/Coordinate")]
         axes = _axes(j, coords, path)
-        coords = _motion_types(axes, coords)
+        coords = _motion_types(j.tag, axes, coords)
         joints.append(Joint(j.get("name"), j.tag, pbody, cbody, Xp, Xc, tuple(axes), tuple(coords)))
 
     couplers = []
