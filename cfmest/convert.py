@@ -70,6 +70,9 @@ class Conversion:
     joints: tuple[UrdfJoint, ...]
     links: tuple[str, ...]
     feet: dict[str, FootGeometry]
+    #: why the model has no feet (empty when it has both): conversion and inverse dynamics need
+    #: none, estimation refuses such a model with this reason.
+    feet_note: str = ""
 
     @property
     def moving_joints(self) -> tuple[UrdfJoint, ...]:
@@ -95,6 +98,7 @@ class Conversion:
                 for j in self.moving_joints
             ],
             "feet": {side: g.to_dict() for side, g in self.feet.items()},
+            **({"feet_note": self.feet_note} if self.feet_note else {}),
         }
 
 
@@ -155,15 +159,21 @@ def _chain(joint, coords: dict) -> tuple[list[UrdfJoint], list[str]]:
     return out, links
 
 
-def convert(model: OsimModel | str | Path, feet: dict[str, FootGeometry] | None = None) -> Conversion:
+#: What a user can give as feet: geometry per side, foot body names per side, or ``(left, right)`` body names.
+FeetSpec = dict | tuple | list | str | None
+
+
+def convert(model: OsimModel | str | Path, feet: FeetSpec = None) -> Conversion:
     """Convert an OpenSim model (or ``.osim`` path) to a URDF chain and coordinate map.
 
     Args:
         model: The model or its path.
-        feet: Override of the foot geometry per side; default from markers.
+        feet: The feet (see :func:`resolve_feet`); default: found by name and markers. A model
+            whose feet cannot be found converts all the same, without feet (``Conversion.feet``
+            empty, ``feet_note`` says why); only estimation needs feet.
 
     Raises:
-        ModelError: Unsupported components, or no identifiable feet.
+        ModelError: Unsupported components, or feet that were named but cannot be built.
     """
     if not isinstance(model, OsimModel):
         model = read_osim(model)
@@ -196,23 +206,69 @@ def convert(model: OsimModel | str | Path, feet: dict[str, FootGeometry] | None 
                               Composite(j.function, cp.function), j.limits)
             composed.append(j)
         joints = composed
+    feet, note = resolve_feet(model, feet)
+    return Conversion(model, tuple(joints), tuple(links), feet, note)
+
+
+def resolve_feet(model: OsimModel, feet: FeetSpec = None) -> tuple[dict[str, FootGeometry], str]:
+    """The feet of a model and, when it has none, why.
+
+    Args:
+        model: The OpenSim model.
+        feet: ``None`` (find the foot bodies by name, :func:`cfmest.feet.find_foot_bodies`);
+            ``"calcn_l,calcn_r"`` or ``("calcn_l", "calcn_r")`` (left and right foot bodies);
+            ``{"left": "calcn_l", "right": "calcn_r"}``; or ``{"left": FootGeometry, ...}``.
+            Named bodies get the default geometry (:mod:`cfmest.feet`) from their markers,
+            else from their child (toes) body.
+
+    Returns:
+        ``(feet, note)``: both feet, or ``{}`` and a one-line reason saying how to name them.
+
+    Raises:
+        ModelError: Feet that were named but are not bodies of the model, or cannot be built.
+    """
     if feet is None:
-        feet = default_feet(model)
-    return Conversion(model, tuple(joints), tuple(links), dict(feet))
+        try:
+            return default_feet(model), ""
+        except ModelError as exc:
+            return {}, f"{exc.message}; name them with --feet LEFT_BODY,RIGHT_BODY (Python: feet=('calcn_l', 'calcn_r'))"
+    if isinstance(feet, str):
+        feet = tuple(x.strip() for x in feet.split(","))
+    if isinstance(feet, (tuple, list)):
+        if len(feet) != 2 or not all(isinstance(x, str) and x for x in feet):
+            raise ModelError(f"feet must be two body names, left and right (e.g. calcn_l,calcn_r), got {feet!r}",
+                             model.path)
+        feet = dict(zip(("left", "right"), feet))
+    if not isinstance(feet, dict) or set(feet) != {"left", "right"}:
+        raise ModelError(f"feet must name a left and a right foot, got {feet!r}", model.path)
+    names = [b.name for b in model.bodies]
+    out = {}
+    for side, g in feet.items():
+        if isinstance(g, FootGeometry):
+            out[side] = g
+            continue
+        if g not in names:
+            raise ModelError(f"the {side} foot {g!r} is not a body of the model (bodies: {', '.join(names)})", model.path)
+        out[side] = _foot_geometry(model, side, g)
+    return out, ""
 
 
 def default_feet(model: OsimModel) -> dict[str, FootGeometry]:
-    """Foot geometry from the model's foot markers, else from its foot bodies (see cfmest.feet)."""
+    """Foot geometry from the model's foot markers, else from its foot bodies (see cfmest.feet).
+
+    Raises:
+        ModelError: When the left or the right foot body cannot be identified by name.
+    """
     names = [b.name for b in model.bodies]
     bodies = find_foot_bodies(names)
-    out = {}
-    for side, body in bodies.items():
-        markers = {m.name: m.location for m in model.markers if m.body == body}
-        g = geometry_from_markers(body, side, markers)
-        if g is None:
-            g = _geometry_from_bodies(model, body)
-        out[side] = g
-    return out
+    return {side: _foot_geometry(model, side, body) for side, body in bodies.items()}
+
+
+def _foot_geometry(model: OsimModel, side: str, body: str) -> FootGeometry:
+    """Default geometry of the foot ``body``: from its markers, else from its child body."""
+    markers = {m.name: m.location for m in model.markers if m.body == body}
+    g = geometry_from_markers(body, side, markers)
+    return g if g is not None else _geometry_from_bodies(model, body)
 
 
 def _geometry_from_bodies(model: OsimModel, body: str) -> FootGeometry:
@@ -263,7 +319,7 @@ def sidecar_path(urdf_path: str | Path) -> Path:
     return p.with_name(p.name[: -len(p.suffix)] + SIDECAR_SUFFIX) if p.suffix else p.with_name(p.name + SIDECAR_SUFFIX)
 
 
-def write_urdf(model: OsimModel | str | Path, urdf_path: str | Path, feet: dict[str, FootGeometry] | None = None) -> Conversion:
+def write_urdf(model: OsimModel | str | Path, urdf_path: str | Path, feet: FeetSpec = None) -> Conversion:
     """Convert and write ``urdf_path`` plus its sidecar ``<stem>.cfmest.json`` (atomically)."""
     conv = convert(model, feet)
     urdf_path = Path(urdf_path)

@@ -243,6 +243,7 @@ class Estimator:
     block_frames = 256
 
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
+        model.require_feet()
         self.model = model
         self.config = config or EstimatorConfig()
         weights = self.config.weights or default_weights(model.coordinates)

@@ -110,7 +110,7 @@ def find_foot_bodies(body_names: list[str]) -> dict[str, str]:
     if missing:
         raise ModelError(
             f"cannot identify the {' and '.join(missing)} foot body (looked for names with calcn/foot/heel and a side); "
-            f"bodies: {', '.join(body_names)}; pass the feet explicitly"
+            f"bodies: {', '.join(body_names)}"
         )
     return out
 

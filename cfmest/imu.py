@@ -525,6 +525,7 @@ class ImuStateObserver:
         bf = pm.frames[self.root.base_frame]
         self._base_joint, self._base_in_joint = bf.parentJoint, bf.placement
         self._on_base = self._imu_joint == self._base_joint
+        model.require_feet()
         self._feet = [model.feet["left"], model.feet["right"]]
         self._sole_j = [f.geometry.sole @ f.placement.rotation.T + f.placement.translation for f in self._feet]
         self.g = np.asarray(pm.gravity.linear, float).copy()

@@ -52,7 +52,7 @@ def check_load_bodies(model: Model, loads_xml) -> None:
     """
     for force in read_external_loads(loads_xml).forces:
         if not model.model.existFrame(force.applied_to_body):
-            feet = ", ".join(model.feet[s].geometry.body for s in ("left", "right"))
+            feet = ", ".join(model.feet[s].geometry.body for s in ("left", "right")) if model.feet else "none"
             raise InputError(f"ExternalForce {force.name!r} is applied to body {force.applied_to_body!r}, which the "
                              f"model does not have (its feet are {feet})", loads_xml, force.line)
 

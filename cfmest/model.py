@@ -81,7 +81,7 @@ class Model:
 
     def __init__(self, pin_model: pin.Model, cmap: CoordinateMap | None, feet: dict[str, FootGeometry],
                  up, gravity: float = STANDARD_GRAVITY, name: str = "", source: str = "",
-                 ground_height: float = 0.0):
+                 ground_height: float = 0.0, feet_note: str = ""):
         self.model = pin_model
         self.up = np.asarray(up, dtype=float) / np.linalg.norm(up)
         self.model.gravity = pin.Motion(-gravity * self.up, np.zeros(3))
@@ -104,9 +104,20 @@ class Model:
         else:
             self.coordinates = tuple(self.model.names[1:])
         self.feet = {side: self._foot(side, g) for side, g in feet.items()}
-        if set(self.feet) != set(SIDES):
+        if self.feet and set(self.feet) != set(SIDES):
             raise ModelError(f"model needs a left and a right foot, got {sorted(self.feet)}", source)
+        #: why the model has no feet (empty when it has both)
+        self.feet_note = "" if self.feet else (feet_note or "the model has no feet")
         self.total_mass = float(sum(I.mass for I in self.model.inertias))
+
+    def require_feet(self) -> None:
+        """Raise unless the model has a left and a right foot (estimation needs them).
+
+        Raises:
+            ModelError: Naming the model, why it has no feet and how to name them.
+        """
+        if not self.feet:
+            raise ModelError(f"cannot estimate foot loads: {self.feet_note}", self.source or None)
 
     # ------------------------------------------------------------------ construction
     def _foot(self, side: str, g: FootGeometry) -> Foot:
@@ -150,8 +161,17 @@ class Model:
             return cls._assemble(pm, side, free_flyer, up, feet, str(urdf_path), ground_height)
 
     @classmethod
-    def from_osim(cls, osim_path: str | Path, feet: dict[str, FootGeometry] | None = None, ground_height: float = 0.0) -> "Model":
-        """Convert an OpenSim model in memory and load it."""
+    def from_osim(cls, osim_path: str | Path, feet=None, ground_height: float = 0.0) -> "Model":
+        """Convert an OpenSim model in memory and load it.
+
+        Args:
+            osim_path: The ``.osim`` file (OpenSim 4, or 3.x upgraded on reading).
+            feet: ``None`` (found by name), ``("calcn_l", "calcn_r")`` / ``"calcn_l,calcn_r"``
+                (left and right foot bodies), or geometry per side (see
+                :func:`cfmest.convert.resolve_feet`). A model without identifiable feet loads
+                without feet: inverse dynamics works, estimation refuses it.
+            ground_height: Height of the ground plane along the up axis (m).
+        """
         with _errors_name(osim_path):
             conv = convert(osim_path, feet)
             _check_finite(conv, osim_path)
@@ -192,7 +212,8 @@ class Model:
             name = pm.name
             if feet is None:
                 feet = feet_from_urdf_geometry(source, pm, up)
-        model = cls(pm, cmap, feet, up, gravity, name, source, ground_height)
+        note = side.get("feet_note", "") if side is not None else ""
+        model = cls(pm, cmap, feet, up, gravity, name, source, ground_height, note)
         if side is not None:
             model.dependent_coordinates = tuple(c["dependent"] for c in side.get("couplers", []))
         return model
@@ -238,7 +259,7 @@ class Model:
 
     def __repr__(self):
         return (f"Model({self.name!r}, nq={self.nq}, coordinates={len(self.coordinates)}, "
-                f"mass={self.total_mass:.3f} kg, feet={[f.geometry.body for f in self.feet.values()]})")
+                f"mass={self.total_mass:.3f} kg, feet={[f.geometry.body for f in self.feet.values()] or None})")
 
 
 @contextmanager

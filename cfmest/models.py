@@ -426,6 +426,7 @@ def lowest_sole_heights(model: Model, q) -> np.ndarray:
     """Height above the ground of each foot's lowest sole point, (N, 2) left/right."""
     q = np.atleast_2d(q)
     out = np.empty((len(q), 2))
+    model.require_feet()
     feet = [model.feet["left"], model.feet["right"]]
     for i in range(len(q)):
         pin.forwardKinematics(model.model, model.data, q[i])

@@ -73,13 +73,6 @@ def test_sidecar_written_beside_urdf(tmp_path):
     assert m.feet["left"].geometry.body == "calcn_l" and m.feet["right"].geometry.body == "calcn_r"
 
 
-def test_opensim3_file_is_refused_with_advice(tmp_path):
-    p = tmp_path / "old.osim"
-    p.write_text('<?xml version="1.0"?><OpenSimDocument Version="30000"><Model name="x"><BodySet/></Model></OpenSimDocument>')
-    with pytest.raises(ModelError, match=r"old\.osim: OpenSim 3\.x .*upgrade"):
-        convert(p)
-
-
 def test_unsupported_joint_is_named(tmp_path):
     src = need(f"{GAIT}/subject01_simbody_adjusted.osim").read_text()
     p = tmp_path / "bad.osim"
