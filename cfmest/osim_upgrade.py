@@ -123,7 +123,7 @@ def upgrade_to_v4(root: ET.Element, version: int, path, *, opensim_rounding: boo
     model = doc.find("Model")
     if model is None:
         raise ModelError("no <Model> element", path)
-    fmt = _fmt_opensim if opensim_rounding else repr
+    fmt = _fmt_opensim if opensim_rounding else _fmt_full
     up = _Upgrade(model, version, path, fmt)
     up.bodies()
     up.joints()
@@ -136,7 +136,12 @@ def upgrade_to_v4(root: ET.Element, version: int, path, *, opensim_rounding: boo
 
 def _fmt_opensim(x: float) -> str:
     """A number as a C++ ``std::ostream`` prints it by default (6 significant digits)."""
-    return "%g" % x
+    return "%g" % float(x)
+
+
+def _fmt_full(x: float) -> str:
+    """A number with all its digits (the shortest text that reads back the same double)."""
+    return repr(float(x))
 
 
 class _Upgrade:
@@ -371,19 +376,19 @@ class _Upgrade:
                     disabled.text = "false" if _bool(disabled.text) else "true"
             if c.tag != "CoordinateCouplerConstraint":
                 continue
-            fns = [e for e in c if e.tag == "coupled_coordinates_function" or e.get("name") == "coupled_coordinates_function"]
-            for e in fns:
+            # OpenSim 4.6 reads a 3.x coupler's function only in the wrapped form
+            # <coupled_coordinates_function><LinearFunction>...; without it the model does not load.
+            wrappers = c.findall("coupled_coordinates_function")
+            for e in wrappers:
                 c.remove(e)
-            fn = None
-            for e in fns:
-                if e.tag == "coupled_coordinates_function":
-                    if len(e) > 1:
-                        raise ModelError(f"{what}: <coupled_coordinates_function> holds {len(e)} elements", self.path)
-                    fn = e[0] if len(e) else None
-                else:
-                    fn = e
-            if fn is None:
-                raise ModelError(f"{what} has no coupled_coordinates_function", self.path)
+            if not wrappers or len(wrappers[0]) == 0:
+                named = [e.tag for e in c if e.get("name") == "coupled_coordinates_function"]
+                hint = (f" (a <{named[0]} name=\"coupled_coordinates_function\"> is not read by OpenSim in a "
+                        f"Version={self.version} file)") if named else ""
+                raise ModelError(f"{what} has no coupled_coordinates_function{hint}", self.path)
+            if len(wrappers[0]) > 1:
+                raise ModelError(f"{what}: <coupled_coordinates_function> holds {len(wrappers[0])} elements", self.path)
+            fn = wrappers[0][0]
             fn = _normalise_function(fn, what, self.path)
             fn.attrib.pop("name", None)
             scale = c.find("scale_factor")
