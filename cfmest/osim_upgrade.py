@@ -36,20 +36,25 @@ What changes, with the document version below which OpenSim applies it:
                   ``Coordinate/motion_type`` is dropped (OpenSim 4 derives it).
 ================  ==========================================================================
 
-The intermediate 4.0 development formats (30501 to 30516) are read the same
-way: whichever of the old connector forms (``<connectors>`` with
-``Connector_PhysicalFrame_``/``Connector_Body_``,
-``connector_*_connectee_name``, ``socket_*_connectee_name``) a joint or offset
-frame uses is turned into the 4.x ``socket_*`` element.
+The 4.0 development formats are read up to 30504 (joints in a ``JointSet``
+with ``<connectors>`` naming ``parent_body``/``child_body`` and
+``location_in_parent``... properties, as in OpenSim's ``double_pendulum``
+test model); from 30505 on (offset frames already present) they are refused
+with a message saying to save the model in OpenSim 4: no such file is at hand
+to check a reading against.
 
 **Rounding.** OpenSim writes the numbers it moves into new elements (the
 inertia of a < 30500 body and every joint offset of a < 30505 document)
 through a C++ stream with its default precision, 6 significant digits, so a
 3.x file's ``location_in_parent -0.072437806 ...`` is simulated by OpenSim 4 as
-``-0.0724378``. ``opensim_rounding=True`` (the default) does the same, so that
-cfmest's model is the one OpenSim computes with (to 1e-12 in the tests);
-``False`` keeps the file's full precision (differences of up to 5e-7
-relative, below anything measurable, but no longer OpenSim's numbers).
+``-0.0724378`` and an ``orientation_in_parent`` of ``1.5707963`` as ``1.5708``.
+``opensim_rounding=True`` (the default) does the same, so that cfmest's model
+is the one OpenSim computes with (body poses equal to 1e-15 in the tests);
+``False`` keeps the file's full precision (half a unit of the 6th digit per
+number: a few micrometres or microradians on a model, no longer OpenSim's
+numbers). Function tables (spline knots...) are not rewritten: OpenSim keeps
+all their digits in memory, and so does cfmest (OpenSim rounds them to 6
+digits only when it prints the upgraded model).
 
 Other changes made for :mod:`cfmest.osim`'s reader:
 
@@ -61,7 +66,8 @@ Other changes made for :mod:`cfmest.osim`'s reader:
   definition) is folded into the function as ``MultiplierFunction(f, s)``.
 
 Refused, with a :class:`~cfmest.errors.ModelError` naming the problem:
-documents older than 3.0 (Version < 30000), a joint with ``reverse`` true, a
+documents older than 3.0 (Version < 30000) or from the 4.0 development
+series from 30505 on, a joint with ``reverse`` true, a
 body with more than one joint, a nested joint without ``<parent_body>``, a
 joint connecting a body to itself, a joint attached to a frame of the
 model's ``FrameSet``, malformed numbers.
@@ -118,6 +124,10 @@ def upgrade_to_v4(root: ET.Element, version: int, path, *, opensim_rounding: boo
     if version < OLDEST_SUPPORTED:
         raise ModelError(
             f"OpenSim model format Version={version} (older than OpenSim 3.0) is not supported; "
+            "open the model in OpenSim 4 and save it to upgrade it", path)
+    if version >= V_OFFSET_FRAMES:
+        raise ModelError(
+            f"OpenSim 4.0 pre-release model format Version={version} is not supported; "
             "open the model in OpenSim 4 and save it to upgrade it", path)
     doc = copy.deepcopy(root)
     model = doc.find("Model")
@@ -249,49 +259,29 @@ class _Upgrade:
                     f"{what} is reversed (<reverse>true</reverse>); OpenSim 4 turns it into a joint from "
                     f"{child!r} to {parent!r} with the inverse transform, which cfmest does not support", path)
             joint.remove(reverse)
-        if v < V_OFFSET_FRAMES:
-            parent, child = _last(parent), _last(child)
-            if parent == child:
-                raise ModelError(f"{what} connects body {parent!r} to itself", path)
-            offsets = []
-            for side, frame in (("parent", parent), ("child", child)):
-                loc = self._vec3(joint, f"location_in_{side}", what)
-                ori = self._vec3(joint, f"orientation_in_{side}", what)
-                offsets.append((frame, loc, ori))
-            for tag in ("location_in_parent", "orientation_in_parent", "location_in_child", "orientation_in_child"):
-                for e in joint.findall(tag):
-                    joint.remove(e)
-            frames = joint.find("frames")
-            if frames is None:
-                frames = ET.Element("frames")
-            else:
-                joint.remove(frames)
-            for frame, loc, ori in offsets:
-                self._check_frame_target(frame, what)
-                pof = ET.SubElement(frames, "PhysicalOffsetFrame", {"name": f"{frame}_offset"})
-                ET.SubElement(pof, "socket_parent").text = _frame_path(frame)
-                ET.SubElement(pof, "translation").text = " ".join(self.fmt(x) for x in loc)
-                ET.SubElement(pof, "orientation").text = " ".join(self.fmt(x) for x in ori)
-            parent_socket, child_socket = f"{parent}_offset", f"{child}_offset"
-        else:
-            frames = joint.find("frames")
-            if frames is not None:
-                joint.remove(frames)
-                own = {f.get("name") for f in frames}
-                for f in frames:
-                    target = _connectee(f, ("parent",))
-                    if target is None:
-                        raise ModelError(f"{what}: offset frame {f.get('name')!r} does not name its parent frame", path)
-                    _drop_connectors(f, ("parent",))
-                    if _last(target) not in own:
-                        self._check_frame_target(_last(target), what)
-                    _set(f, "socket_parent", target)
-            for e in _connector_elems(joint, ("parent_frame", "parent_body", "child_frame", "child_body")):
+        parent, child = _last(parent), _last(child)
+        if parent == child:
+            raise ModelError(f"{what} connects body {parent!r} to itself", path)
+        offsets = []
+        for side, frame in (("parent", parent), ("child", child)):
+            loc = self._vec3(joint, f"location_in_{side}", what)
+            ori = self._vec3(joint, f"orientation_in_{side}", what)
+            offsets.append((frame, loc, ori))
+        for tag in ("location_in_parent", "orientation_in_parent", "location_in_child", "orientation_in_child"):
+            for e in joint.findall(tag):
                 joint.remove(e)
-            parent_socket, child_socket = parent, child
-            for name in (_last(parent), _last(child)):
-                if frames is None or name not in {f.get("name") for f in frames}:
-                    self._check_frame_target(name, what)
+        frames = joint.find("frames")
+        if frames is None:
+            frames = ET.Element("frames")
+        else:
+            joint.remove(frames)
+        for frame, loc, ori in offsets:
+            self._check_frame_target(frame, what)
+            pof = ET.SubElement(frames, "PhysicalOffsetFrame", {"name": f"{frame}_offset"})
+            ET.SubElement(pof, "socket_parent").text = _frame_path(frame)
+            ET.SubElement(pof, "translation").text = " ".join(self.fmt(x) for x in loc)
+            ET.SubElement(pof, "orientation").text = " ".join(self.fmt(x) for x in ori)
+        parent_socket, child_socket = f"{parent}_offset", f"{child}_offset"
         _drop_connectors(joint, ("parent_frame", "parent_body", "child_frame", "child_body"))
         head = [ET.Element("socket_parent_frame"), ET.Element("socket_child_frame")]
         head[0].text, head[1].text = parent_socket, child_socket
@@ -405,13 +395,6 @@ class _Upgrade:
             c.append(wrapper)
 
     def markers(self) -> None:
-        if self.version >= V_OFFSET_FRAMES:
-            for m in self.model.findall("MarkerSet/objects/Marker"):
-                target = _connectee(m, ("parent_frame",))
-                _drop_connectors(m, ("parent_frame",))
-                if target is not None:
-                    _set(m, "socket_parent_frame", target)
-            return
         for m in self.model.findall("MarkerSet/objects/Marker"):
             body = (m.findtext("body") or "").strip()
             for e in m.findall("body"):

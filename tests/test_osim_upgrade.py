@@ -414,6 +414,7 @@ BROKEN = {
     "unknown function element": (lambda d: d.replace("<function><SimmSpline>", "<Function><SimmSpline>", 1)
                                  .replace("</SimmSpline></function>", "</SimmSpline></Function>", 1), "<Function>"),
     "too old": (lambda d: d.replace('Version="30000"', 'Version="20302"'), "older than OpenSim 3.0"),
+    "4.0 pre-release": (lambda d: d.replace('Version="30000"', 'Version="30510"'), "pre-release model format"),
     "ground with joint": (lambda d: d.replace("<Joint /></Body>", '<Joint><WeldJoint name="g"><parent_body>base'
                                               "</parent_body></WeldJoint></Joint></Body>", 1), "ground body has a joint"),
 }
