@@ -439,3 +439,203 @@ def inverse_dynamics(
     if not ok or not result.is_file():
         raise RuntimeError(f"OpenSim InverseDynamicsTool failed for {osim_path.name} ({result} not written)")
     return result
+
+
+def coupler_constraints(osim_path) -> list[dict]:
+    """The model's enforced ``CoordinateCouplerConstraint``s, in ConstraintSet order.
+
+    Returns:
+        ``[{"name": str, "dependent": str, "independent": [str, ...]}]``.
+    """
+    model, state = _load(osim_path)
+    out = []
+    cset = model.getConstraintSet()
+    for i in range(cset.getSize()):
+        cc = opensim.CoordinateCouplerConstraint.safeDownCast(cset.get(i))
+        if cc is None or not cc.isEnforced(state):
+            continue
+        names = cc.getIndependentCoordinateNames()
+        out.append({
+            "name": cc.getName(),
+            "dependent": cc.getDependentCoordinateName(),
+            "independent": [names.get(k) for k in range(names.getSize())],
+        })
+    return out
+
+
+def coupled_values(osim_path, coord_values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Values of the dependent coordinates of the enforced couplers, from OpenSim's own functions.
+
+    Each coupler's ``Function`` is evaluated (``calcValue``) at the values of
+    its independent coordinates; couplers are applied in ConstraintSet order,
+    so a dependent coordinate may itself drive a later coupler.
+
+    Args:
+        osim_path: An ``.osim`` file.
+        coord_values: ``{name: values}`` (SI, arrays of one shape) for at least
+            the independent coordinates of every coupler.
+
+    Returns:
+        ``{dependent name: values}``, same shape as the inputs.
+    """
+    model, state = _load(osim_path)
+    values = {k: np.asarray(v, dtype=float) for k, v in coord_values.items()}
+    out: dict[str, np.ndarray] = {}
+    cset = model.getConstraintSet()
+    for i in range(cset.getSize()):
+        cc = opensim.CoordinateCouplerConstraint.safeDownCast(cset.get(i))
+        if cc is None or not cc.isEnforced(state):
+            continue
+        names = cc.getIndependentCoordinateNames()
+        ind = [names.get(k) for k in range(names.getSize())]
+        missing = [n for n in ind if n not in values]
+        if missing:
+            raise KeyError(f"coupler {cc.getName()}: values of {missing} not given")
+        func = cc.getFunction()
+        args = np.broadcast_arrays(*[values[n] for n in ind])
+        dep = np.empty(args[0].shape)
+        for idx in np.ndindex(dep.shape):
+            vec = opensim.Vector(len(ind), 0.0)
+            for k, a in enumerate(args):
+                vec.set(k, float(a[idx]))
+            dep[idx] = func.calcValue(vec)
+        out[cc.getDependentCoordinateName()] = dep
+        values[cc.getDependentCoordinateName()] = dep
+    return out
+
+
+def inverse_dynamics_exact(osim_path, coord_names: Sequence[str], q, qd, qdd,
+                           excluded_all_forces: bool = True) -> dict[str, np.ndarray]:
+    """Generalized forces from OpenSim's ``InverseDynamicsSolver`` at given q, q', q'' (no spline).
+
+    For each frame the listed coordinates get their values and speeds
+    (``setValue``/``setSpeedValue``, no constraint enforcement), the
+    accelerations are put in the mobility order, and
+    ``InverseDynamicsSolver.solve(state, udot)`` (Simbody's residual forces
+    ignoring constraints) is called. Coordinates not listed keep their
+    defaults with zero speed and acceleration. For models whose coordinates
+    are their mobilities (every coordinate drives exactly one mobility, as in
+    OpenSim's joints), this is what the InverseDynamicsTool computes, minus its
+    spline differentiation.
+
+    Args:
+        osim_path: An ``.osim`` file.
+        coord_names: n coordinate names.
+        q, qd, qdd: (N, n) values, speeds, accelerations, SI.
+        excluded_all_forces: Disable every force of the ForceSet (as
+            ``excluded_forces=("All",)`` does for the tool).
+
+    Returns:
+        ``{coordinate name: (N,) generalized force}`` for every coordinate of
+        the model (N·m or N).
+    """
+    model = _load(osim_path)[0]
+    if excluded_all_forces:
+        fset = model.getForceSet()
+        for i in range(fset.getSize()):
+            fset.get(i).set_appliesForce(False)
+    state = model.initSystem()
+    cset = model.getCoordinateSet()
+    coords = _coordinates(model, list(coord_names))
+    q, qd, qdd = (_as_frames(coord_names, x) for x in (q, qd, qdd))
+    all_coords = [cset.get(i) for i in range(cset.getSize())]
+    solver = opensim.InverseDynamicsSolver(model)
+    uidx = {c.getName(): _u_index(state, c) for c in all_coords}
+    out = np.empty((q.shape[0], len(all_coords)))
+    nu = state.getNU()
+    for k in range(q.shape[0]):
+        for c, v, vd in zip(coords, q[k], qd[k]):
+            c.setValue(state, float(v), False)
+            c.setSpeedValue(state, float(vd))
+        model.realizeVelocity(state)
+        udot = opensim.Vector(nu, 0.0)
+        for c, a in zip(coords, qdd[k]):
+            udot.set(uidx[c.getName()], float(a))
+        tau = solver.solve(state, udot)
+        for i, c in enumerate(all_coords):
+            out[k, i] = tau.get(uidx[c.getName()])
+    return {c.getName(): out[:, i] for i, c in enumerate(all_coords)}
+
+
+def _u_index(state, coord) -> int:
+    """Index in the system's u of a coordinate's speed (found by setting that speed alone)."""
+    saved = opensim.Vector(state.getU())
+    state.setU(opensim.Vector(state.getNU(), 0.0))
+    coord.setSpeedValue(state, 1.0)
+    u = state.getU()
+    hits = [i for i in range(state.getNU()) if u.get(i) != 0.0]
+    state.setU(saved)
+    if len(hits) != 1:
+        raise RuntimeError(f"coordinate {coord.getName()}: speed is not one mobility ({hits})")
+    return hits[0]
+
+
+def coupled_kinematics(osim_path, q: dict[str, np.ndarray], qd: dict[str, np.ndarray], qdd: dict[str, np.ndarray]):
+    """Values, speeds and accelerations of the couplers' dependent coordinates, exactly (chain rule).
+
+    For ``d = f(x)`` with independent coordinates ``x``:
+    ``ḋ = Σ_k ∂f/∂x_k ẋ_k`` and ``d̈ = Σ_k ∂f/∂x_k ẍ_k + Σ_kl ∂²f/∂x_k∂x_l ẋ_k ẋ_l``,
+    the partial derivatives from OpenSim's ``Function::calcDerivative``.
+    Couplers are applied in ConstraintSet order (a dependent coordinate may drive a later one).
+
+    Args:
+        q, qd, qdd: ``{name: (N,)}`` for at least the independent coordinates, SI.
+
+    Returns:
+        Three dicts ``{dependent name: (N,)}``: values, speeds, accelerations.
+    """
+    model, state = _load(osim_path)
+    q = {k: np.asarray(v, float) for k, v in q.items()}
+    qd = {k: np.asarray(v, float) for k, v in qd.items()}
+    qdd = {k: np.asarray(v, float) for k, v in qdd.items()}
+    out = ({}, {}, {})
+    cset = model.getConstraintSet()
+    for i in range(cset.getSize()):
+        cc = opensim.CoordinateCouplerConstraint.safeDownCast(cset.get(i))
+        if cc is None or not cc.isEnforced(state):
+            continue
+        names = cc.getIndependentCoordinateNames()
+        ind = [names.get(k) for k in range(names.getSize())]
+        func = cc.getFunction()
+        n_frames = len(q[ind[0]])
+        d, dd, ddd = np.empty(n_frames), np.empty(n_frames), np.empty(n_frames)
+        for t in range(n_frames):
+            arg = opensim.Vector(len(ind), 0.0)
+            for k, n in enumerate(ind):
+                arg.set(k, float(q[n][t]))
+            d[t] = func.calcValue(arg)
+            grad = [func.calcDerivative(opensim.StdVectorInt([k]), arg) for k in range(len(ind))]
+            dd[t] = sum(g * qd[n][t] for g, n in zip(grad, ind))
+            ddd[t] = sum(g * qdd[n][t] for g, n in zip(grad, ind))
+            for k, nk in enumerate(ind):
+                for m, nm in enumerate(ind):
+                    ddd[t] += func.calcDerivative(opensim.StdVectorInt([k, m]), arg) * qd[nk][t] * qd[nm][t]
+        dep = cc.getDependentCoordinateName()
+        for store, src, val in zip(out, (q, qd, qdd), (d, dd, ddd)):
+            store[dep] = val
+            src[dep] = val
+    return out
+
+
+def mechanical_energy(osim_path, coord_names: Sequence[str], q, qd) -> np.ndarray:
+    """Kinetic plus gravitational potential energy (J) per frame, every force of the ForceSet disabled.
+
+    ``Model::calcKineticEnergy + Model::calcPotentialEnergy`` with the listed
+    coordinates' values and speeds set (no constraint enforcement); with the
+    forces disabled the potential energy is gravity's alone.
+    """
+    model = _load(osim_path)[0]
+    fset = model.getForceSet()
+    for i in range(fset.getSize()):
+        fset.get(i).set_appliesForce(False)
+    state = model.initSystem()
+    coords = _coordinates(model, list(coord_names))
+    q, qd = (_as_frames(coord_names, x) for x in (q, qd))
+    out = np.empty(q.shape[0])
+    for k in range(q.shape[0]):
+        for c, v, vd in zip(coords, q[k], qd[k]):
+            c.setValue(state, float(v), False)
+            c.setSpeedValue(state, float(vd))
+        model.realizeVelocity(state)
+        out[k] = model.calcKineticEnergy(state) + model.calcPotentialEnergy(state)
+    return out
