@@ -73,6 +73,30 @@ def row(model_id: str, path: Path) -> tuple[list[str], list[str]]:
     return cells, diag
 
 
+def _findings(model_id: str, path: Path) -> list[str]:
+    """One bullet per ID difference beyond the bound or OpenSim power imbalance, with its cause where the figures show it."""
+    try:
+        cmp = Z.id_comparison(path, model_id)
+        tool, cf = Z.exact_comparisons(path, model_id)
+        power = Z.power_residuals(path, model_id)
+    except Exception:  # noqa: BLE001 - a refusal is already in the table
+        return []
+    out = []
+    col, err = cmp.worst
+    if err > Z.ID_RTOL:
+        e_tool, e_cf = tool.errors.get(col, np.nan), cf.errors.get(col, np.nan)
+        cause = ("OpenSim's differentiation of the motion file: its tool is that far from its own solver at the exact "
+                 "kinematics, cfmest is not" if e_tool > Z.ID_RTOL >= e_cf else "not differentiation alone")
+        out.append(f"* `{model_id}`: `{col}` differs by {100 * err:.3g} % of its range (OpenSim tool vs exact "
+                   f"{100 * e_tool:.3g} %, cfmest vs exact {100 * e_cf:.3g} %): {cause}.")
+    if power["opensim"] > 1e-8 and power["cfmest"] <= 1e-8:
+        k, e = cf.worst
+        out.append(f"* `{model_id}`: OpenSim's solver misses the power balance by {power['opensim']:.2g} of max |dE/dt| "
+                   f"where cfmest meets it to {power['cfmest']:.1g}; the {100 * e:.3g} % (`{k}`) between cfmest and "
+                   "OpenSim at the exact kinematics is OpenSim's velocity-dependent terms, not cfmest's.")
+    return out
+
+
 def main() -> int:
     paths = Z.model_paths()
     if not paths:
@@ -86,6 +110,8 @@ def main() -> int:
             r, d = row(model_id, path)
             rows.append(r)
             diags.append(d)
+        findings = [f for model_id, path in paths.items() for f in _findings(model_id, path)]
+    findings = findings or ["* Every model within every bound."]
     elapsed = time.perf_counter() - t0
     import opensim
 
@@ -158,6 +184,10 @@ def main() -> int:
         "| model | OpenSim tool vs exact | cfmest vs exact | power residual, OpenSim solver | power residual, cfmest |",
         "|---|---|---|---|---|",
         *("| " + " | ".join(d) + " |" for d in diags),
+        "",
+        "## Findings",
+        "",
+        *findings,
         "",
         f"Computed in {elapsed:.0f} s.",
         "",

@@ -103,7 +103,8 @@ def test_opensim_all_excludes_every_force():
     p = _path(model_id)
     mo = Z.synthetic_motion(p, model_id)
     t, labels, d_all = Z.os_inverse_dynamics(p, model_id)
-    _, labels_none, d_none = Z.read_sto(inverse_dynamics(p, mo.file, None, lowpass_hz=None, excluded_forces=()))
+    _, labels_none, d_none = Z.read_sto(inverse_dynamics(p, mo.file, None, lowpass_hz=None,
+                                                       out_dir=mo.file.parent / "nothing_excluded", excluded_forces=()))
     assert labels_none == labels
     keep = Z.interior(t)
     scale = np.ptp(d_all[keep], axis=0)

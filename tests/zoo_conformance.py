@@ -91,6 +91,17 @@ def model_paths() -> dict[str, Path]:
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def _scratch() -> str:
+    """A temporary folder for the motion files and tool outputs, removed when the process exits."""
+    tmp = tempfile.TemporaryDirectory(prefix="cfmest_zoo_")
+    _SCRATCH.append(tmp)  # kept alive until exit, then cleaned up by its finalizer
+    return tmp.name
+
+
+_SCRATCH: list = []
+
+
 def _seed(model_id: str, salt: str) -> int:
     return zlib.crc32(f"{model_id}:{salt}".encode())
 
@@ -251,7 +262,7 @@ def synthetic_motion(path: Path, model_id: str) -> Motion:
         sines[c.name] = (d, amp, 2 * np.pi * f, phi)
     motion = Motion(t, {}, {}, {}, Path(), sines, constants)
     q, qd, qdd = motion.at(path, t)
-    folder = Path(tempfile.mkdtemp(prefix="cfmest_zoo_"))
+    folder = Path(tempfile.mkdtemp(prefix=f"{Path(path).stem}_", dir=_scratch()))
     file = folder / f"{Path(path).stem}_synthetic.mot"
     write_mot(file, t, {c.name: (np.rad2deg(q[c.name]) if c.motion_type == "rotational" else q[c.name])
                         for c in os_coordinates(path)})
