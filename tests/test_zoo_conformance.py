@@ -55,7 +55,7 @@ def test_poses_exercise_every_free_coordinate():
         values = Z.random_poses(p, model_id)
         for c in Z.os_coordinates(p):
             if Z.free(c):
-                lo, hi = Z._clipped_range(c)
+                lo, hi = Z.clipped_range(c)
                 assert np.ptp(values[c.name]) > 0.5 * (hi - lo), (model_id, c.name)
 
 

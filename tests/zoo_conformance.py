@@ -160,7 +160,7 @@ def _limit(c: Coord) -> float:
     return TRANS_LIMIT if c.motion_type == "translational" else ROT_LIMIT
 
 
-def _clipped_range(c: Coord) -> tuple[float, float]:
+def clipped_range(c: Coord) -> tuple[float, float]:
     lim = _limit(c)
     lo, hi = max(c.lo, -lim), min(c.hi, lim)
     if lo > hi:  # a range wholly beyond the limit: keep it
@@ -179,7 +179,7 @@ def random_poses(path: Path, model_id: str) -> dict[str, np.ndarray]:
     values = {}
     for c in os_coordinates(path):
         if free(c):
-            lo, hi = _clipped_range(c)  # one value in each fifth of the range, in random order
+            lo, hi = clipped_range(c)  # one value in each fifth of the range, in random order
             strata = rng.permutation(N_POSES) + rng.uniform(0, 1, N_POSES)
             values[c.name] = lo + strata / N_POSES * (hi - lo)
         else:
@@ -226,7 +226,7 @@ class Motion:
 
 
 def _amplitude(c: Coord) -> float:
-    lo, hi = _clipped_range(c)
+    lo, hi = clipped_range(c)
     cap = 0.2 if c.motion_type == "translational" else 0.5
     return min(0.2 * (hi - lo), cap)
 
@@ -253,7 +253,7 @@ def synthetic_motion(path: Path, model_id: str) -> Motion:
         if c.locked:
             constants[c.name] = c.default
             continue
-        lo, hi = _clipped_range(c)
+        lo, hi = clipped_range(c)
         A = _amplitude(c)
         d = float(np.clip(c.default, lo + A, hi - A)) if hi - lo > 2 * A else 0.5 * (lo + hi)
         f = np.array([rng.uniform(0.3, 1.0), rng.uniform(1.0, 2.0)])
