@@ -41,6 +41,34 @@ def _add_filter_args(p):
     p.add_argument("--filter-order", type=int, default=3, help="Butterworth order of one pass (default 3, OpenSim's)")
 
 
+def _add_model_args(p, motion: bool = True):
+    p.add_argument("--feet", metavar="LEFT,RIGHT",
+                   help="the model's left and right foot bodies (e.g. calcn_l,calcn_r; default: found by name)")
+    if motion:
+        p.add_argument("--allow-missing-coordinates", action="store_true",
+                       help="hold coordinates of the model that the motion lacks at their defaults (default: an error)")
+
+
+def _load_model(args):
+    """The model of ``args.model``, with the feet of ``--feet`` when given."""
+    from .errors import InputError
+    from .model import Model
+
+    feet = getattr(args, "feet", None)
+    if feet and Path(args.model).suffix.lower() != ".osim":
+        raise InputError("--feet applies to .osim models; for a URDF, convert the .osim again with --feet", args.model)
+    return Model.load(args.model, feet=feet) if feet else Model.load(args.model)
+
+
+def _complete_motion(model, motion, args):
+    """The motion table, with missing coordinates held at their defaults when ``--allow-missing-coordinates``."""
+    if getattr(args, "allow_missing_coordinates", False):
+        from .motion import with_defaults
+
+        return with_defaults(model, motion)
+    return motion
+
+
 def _read_motion(path):
     """The motion table, read before the (slower) model so that a bad file fails fast."""
     from .io import read_storage
@@ -70,7 +98,7 @@ def cmd_convert(args) -> int:
     if out.is_dir():
         raise InputError("the output URDF path is an existing folder", out)
     try:
-        conv = write_urdf(args.model, out)
+        conv = write_urdf(args.model, out, feet=args.feet)
         if args.exo:
             from .exo import write_urdf_with_exo
 
@@ -82,6 +110,9 @@ def cmd_convert(args) -> int:
     if not args.quiet:
         print(f"wrote {out} ({len(conv.moving_joints)} joints for {len(conv.model.coordinates)} coordinates, "
               f"{conv.model.total_mass:.3f} kg) and {sidecar_path(out)}")
+    if conv.feet_note:
+        warnings.warn(f"{args.model}: no feet, so the model serves inverse dynamics but not estimation: "
+                      f"{conv.feet_note}", stacklevel=1)
     return 0
 
 
@@ -96,8 +127,8 @@ def cmd_id(args) -> int:
     from .model import Model
 
     spec = _filter_spec(args)
-    model = Model.load(args.model)
-    table = run_inverse_dynamics(model, motion, args.loads, spec)
+    model = _load_model(args)
+    table = run_inverse_dynamics(model, _complete_motion(model, motion, args), args.loads, spec)
     outdir, _ = prepare_output_folder(args.output)
     out = outdir / f"{Path(args.motion).stem}_id.sto"
     write_storage(out, table)
@@ -169,7 +200,9 @@ def cmd_estimate(args) -> int:
 
     spec = _filter_spec(args)
     config = _estimator_config(args)
-    model = Model.load(args.model)
+    model = _load_model(args)
+    model.require_feet()
+    motion = _complete_motion(model, motion, args)
     if args.exo:
         from .exo import apply_exo
 
@@ -227,8 +260,9 @@ def cmd_calibrate(args) -> int:
     from .pipeline import measured_at_frames, write_all
 
     spec = _filter_spec(args)
-    model = Model.load(args.model)
-    state = motion_kinematics(model, motion, spec)
+    model = _load_model(args)
+    model.require_feet()
+    state = motion_kinematics(model, _complete_motion(model, motion, args), spec)
     meas, _ = measured_at_frames(model, args.measured, state.time)
     mask = None
     if args.train:
@@ -308,10 +342,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     c = sub.add_parser("convert", help="convert an OpenSim model to URDF (+ .cfmest.json sidecar)",
-                       description="Convert an OpenSim 4 .osim model to a URDF and its sidecar (coordinate map, feet, up axis).")
+                       description="Convert an OpenSim .osim model (4.x, or 3.x upgraded on reading) to a URDF and its sidecar "
+                                   "(coordinate map, feet, up axis). A model without identifiable feet converts "
+                                   "without feet (inverse dynamics only); --feet names them.")
     c.add_argument("model", help="OpenSim .osim model")
     c.add_argument("-o", "--output", help="output URDF (default: MODEL with .urdf)")
     c.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml, see docs/exoskeleton.md) merged into the URDF")
+    _add_model_args(c, motion=False)
     c.set_defaults(func=cmd_convert)
 
     i = sub.add_parser("id", help="inverse dynamics with measured loads",
@@ -322,6 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it)")
     i.add_argument("-o", "--output", default=".", help="output folder (default: .)")
     _add_filter_args(i)
+    _add_model_args(i)
     i.set_defaults(func=cmd_id)
 
     e = sub.add_parser("estimate", help="estimate foot loads and joint moments from kinematics",
@@ -341,6 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-plots", action="store_true", help="do not write the figures")
     e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the dynamics)")
     _add_filter_args(e)
+    _add_model_args(e)
     e.set_defaults(func=cmd_estimate)
 
     k = sub.add_parser("calibrate", help="fit the joint factors (q1 knee, q2 ankle) to measured loads",
@@ -358,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--flight-force", type=_finite, default=20.0, help="flight threshold (N)")
     k.add_argument("-o", "--output", default=".", help="output folder")
     _add_filter_args(k)
+    _add_model_args(k)
     k.set_defaults(func=cmd_calibrate)
 
     from .compare import add_compare_parser, add_split_parser

@@ -239,6 +239,12 @@ def window_state(state: MotionState, window) -> MotionState:
     return MotionState(state.time[m], state.c[m], state.cd[m], state.cdd[m], state.q[m], state.v[m], state.a[m])
 
 
+def _motion_path(motion) -> str:
+    """The file of a motion given as a path or as a table read from one."""
+    path = getattr(motion, "path", None)
+    return str(path) if path else str(motion)
+
+
 def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, combined=None,
                    spec: FilterSpec | None = None, config: EstimatorConfig | None = None, mu: float = 0.8,
                    window=None, title: str | None = None) -> Comparison:
@@ -272,7 +278,7 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
     state = window_state(motion_kinematics(model, motion, spec), window)
     est = Estimator(model, config)
     mf, mc = measured_at_frames(model, measured, state.time)
-    cmp = Comparison(title or Path(str(motion)).stem, model, str(getattr(motion, "path", motion)), str(measured),
+    cmp = Comparison(title or Path(_motion_path(motion)).stem, model, _motion_path(motion), str(measured),
                      None if combined is None else str(combined), spec, state, methods, modes,
                      measured_force=mf, measured_cop=mc)
     for mode in modes:
@@ -380,16 +386,17 @@ def run_split(model: Model, motion, combined, method: str = "ddcs", spec: Filter
     estimate = dist.to_estimate(model, ctxs)
     t2 = _time.perf_counter()
     timings = {"kinematics_s": t1 - t0, "estimation_s": t2 - t1, "frames_per_s": len(state) / max(t2 - t1, 1e-12)}
-    run = EstimationRun(model, str(motion), state, estimate, est.config, spec, timings)
+    run = EstimationRun(model, _motion_path(motion), state, estimate, est.config, spec, timings)
     return run, dist
 
 
 # ---------------------------------------------------------------------- command line
 def _filter_args(p):
     """The filter options of ``cfmest estimate`` (one definition, in cli.py), plus the flight force and μ."""
-    from .cli import _add_filter_args, _finite
+    from .cli import _add_filter_args, _add_model_args, _finite
 
     _add_filter_args(p)
+    _add_model_args(p)
     p.add_argument("--flight-force", type=_finite, default=20.0, help="flight below this vertical force (N, default 20)")
     p.add_argument("--mu", type=_finite, default=0.8, help="friction coefficient of the qp method (default 0.8)")
 
@@ -398,6 +405,20 @@ def _spec(args) -> FilterSpec:
     from .cli import _filter_spec
 
     return _filter_spec(args)
+
+
+def _model(args) -> Model:
+    from .cli import _load_model
+
+    model = _load_model(args)
+    model.require_feet()
+    return model
+
+
+def _motion(model: Model, args):
+    from .cli import _complete_motion, _read_motion
+
+    return _complete_motion(model, _read_motion(args.motion), args)
 
 
 def _config(args) -> EstimatorConfig:
@@ -417,8 +438,8 @@ def _check_mu(mu: float):
 def cmd_compare(args) -> int:
     _check_mu(args.mu)
     modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
-    model = Model.load(args.model)
-    cmp = run_comparison(model, args.motion, args.measured, methods=args.methods, modes=modes,
+    model = _model(args)
+    cmp = run_comparison(model, _motion(model, args), args.measured, methods=args.methods, modes=modes,
                          combined=args.combined, spec=_spec(args), config=_config(args), mu=args.mu)
     paths = write_comparison(cmp, args.output, plots=not args.no_plots)
     if not getattr(args, "quiet", False):
@@ -436,8 +457,8 @@ def cmd_split(args) -> int:
     from .pipeline import measured_at_frames, write_outputs
 
     _check_mu(args.mu)
-    model = Model.load(args.model)
-    run, dist = run_split(model, args.motion, args.combined, args.method, _spec(args), _config(args), args.mu)
+    model = _model(args)
+    run, dist = run_split(model, _motion(model, args), args.combined, args.method, _spec(args), _config(args), args.mu)
     paths = write_outputs(run, args.output, measured=args.measured, plots=False)
     out = Path(args.output)
     if not args.no_plots:

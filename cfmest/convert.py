@@ -60,6 +60,9 @@ class UrdfJoint:
     coordinate: str | None = None
     function: Function | None = None
     limits: tuple[float, float] = (-np.pi, np.pi)
+    #: the dependent coordinate (of a CoordinateCouplerConstraint) whose axis this joint is;
+    #: then ``coordinate`` is its independent one and ``function`` the composition ``f_j ∘ g``
+    via: str | None = None
 
 
 @dataclass(frozen=True)
@@ -94,7 +97,8 @@ class Conversion:
                 for c in m.couplers
             ],
             "joints": [
-                {"name": j.name, "coordinate": j.coordinate, "function": j.function.to_dict()}
+                {"name": j.name, "coordinate": j.coordinate, "function": j.function.to_dict(),
+                 **({"via": j.via} if j.via else {})}
                 for j in self.moving_joints
             ],
             "feet": {side: g.to_dict() for side, g in self.feet.items()},
@@ -202,8 +206,12 @@ def convert(model: OsimModel | str | Path, feet: FeetSpec = None) -> Conversion:
         for j in joints:
             if j.coordinate in dependent:
                 cp = dependent[j.coordinate]
+                if cp.independent in dependent:
+                    raise ModelError(f"CoordinateCouplerConstraint {cp.name!r}: its independent coordinate "
+                                     f"{cp.independent!r} is itself dependent (chained couplers are not supported)",
+                                     model.path)
                 j = UrdfJoint(j.name, j.type, j.parent, j.child, j.origin, j.axis, cp.independent,
-                              Composite(j.function, cp.function), j.limits)
+                              Composite(j.function, cp.function), j.limits, via=cp.dependent)
             composed.append(j)
         joints = composed
     feet, note = resolve_feet(model, feet)

@@ -76,6 +76,16 @@ def scalar_kernel(fn: Function):
 
 
 @dataclass(frozen=True)
+class Dependent:
+    """A dependent coordinate of a ``CoordinateCouplerConstraint``: ``d = function(c[independent])``."""
+
+    name: str
+    independent: int  #: index into ``c`` of its independent coordinate
+    function: Function
+    motion_type: str  #: as OpenSim derives it for the dependent coordinate's own joint
+
+
+@dataclass(frozen=True)
 class CoordinateMap:
     """``q = Φ(c)`` for a model without a free-flyer root.
 
@@ -83,9 +93,18 @@ class CoordinateMap:
         coordinates: Names of the independent coordinates, in order of ``c``.
         joint_names: Names of the model's 1-DoF joints, in order of ``q``.
         source: For each joint, index into ``c`` of the coordinate that drives it.
-        functions: For each joint, ``f_j``.
+        functions: For each joint, ``f_j`` (of ``c[source[j]]``; composed with the coupler's
+            function for a joint of a dependent coordinate).
         defaults: Default value of each coordinate (used when a motion lacks it).
         motion_types: "rotational", "translational" or "coupled" per coordinate.
+        dependents: The dependent coordinates of coupler constraints (they are not in ``c``).
+        via: For each joint, the index into ``dependents`` of the dependent coordinate whose
+            axis it is, or -1 for a joint of an independent coordinate.
+
+    A joint's *own* coordinate is the one its OpenSim axis names: ``c[source[j]]``, or the
+    dependent ``dependents[via[j]]``. OpenSim's generalised forces are per own coordinate
+    (:meth:`mobility_forces`); the constrained system's force on an independent coordinate,
+    which adds the dependents' through the chain rule, is :meth:`generalized_forces`.
     """
 
     coordinates: tuple[str, ...]
@@ -95,10 +114,28 @@ class CoordinateMap:
     defaults: np.ndarray
     motion_types: tuple[str, ...]
     ranges: np.ndarray | None = None
+    dependents: tuple[Dependent, ...] = ()
+    via: np.ndarray | None = None
 
     def __post_init__(self):
         src = np.asarray(self.source, dtype=int)
         object.__setattr__(self, "source", src)
+        via = np.full(len(src), -1, int) if self.via is None else np.asarray(self.via, dtype=int)
+        object.__setattr__(self, "via", via)
+        nc = len(self.coordinates)
+        own = np.where(via >= 0, nc + via, src)
+        object.__setattr__(self, "own_source", own)
+        S_own = np.zeros((len(self.functions), nc + len(self.dependents)))
+        S_own[np.arange(len(self.functions)), own] = 1.0
+        object.__setattr__(self, "_S_own", S_own)
+        # joints of dependent coordinates: their own derivative is outer'(g(c)), without g'
+        own_kernels = []
+        for j in np.flatnonzero(via >= 0):
+            fn = self.functions[j]
+            if not isinstance(fn, Composite):
+                raise InputError(f"joint {self.joint_names[j]!r} of a dependent coordinate has no composed function")
+            own_kernels.append((int(j), int(src[j]), fn.inner, fn.outer, scalar_kernel(fn.inner), scalar_kernel(fn.outer)))
+        object.__setattr__(self, "_own_kernels", own_kernels)
         lin = np.array([isinstance(f, Linear) for f in self.functions], dtype=bool)
         slope = np.array([f.slope if isinstance(f, Linear) else 0.0 for f in self.functions])
         icpt = np.array([f.intercept if isinstance(f, Linear) else 0.0 for f in self.functions])
@@ -123,8 +160,57 @@ class CoordinateMap:
             raise InputError(f"joint names differ between model and coordinate map: {', '.join(sorted(extra))}")
         perm = [self.joint_names.index(n) for n in joint_names]
         return CoordinateMap(self.coordinates, joint_names, self.source[perm], tuple(self.functions[i] for i in perm),
-                             self.defaults, self.motion_types, self.ranges)
+                             self.defaults, self.motion_types, self.ranges, self.dependents, self.via[perm])
 
+    @property
+    def all_coordinates(self) -> tuple[str, ...]:
+        """Independent then dependent coordinate names: the columns of :meth:`mobility_forces`."""
+        return self.coordinates + tuple(d.name for d in self.dependents)
+
+    @property
+    def all_motion_types(self) -> tuple[str, ...]:
+        """Motion type of each of :attr:`all_coordinates`."""
+        return self.motion_types + tuple(d.motion_type for d in self.dependents)
+
+    def own_joints_of(self, coordinate: str) -> list[int]:
+        """Indices in ``q`` of the joints whose own coordinate (an independent or a dependent one) is ``coordinate``."""
+        names = self.all_coordinates
+        if coordinate not in names:
+            raise InputError(f"no coordinate {coordinate!r} (coordinates: {', '.join(names)})")
+        k = names.index(coordinate)
+        return [int(j) for j in np.flatnonzero(self.own_source == k)]
+
+    def dependent_values(self, c) -> np.ndarray:
+        """Values of the dependent coordinates, ``d_i = g_i(c[independent_i])``, shape ``(..., nd)``."""
+        c = np.asarray(c, dtype=float)
+        out = np.empty(c.shape[:-1] + (len(self.dependents),))
+        for i, d in enumerate(self.dependents):
+            out[..., i] = d.function(c[..., d.independent])[0]
+        return out
+
+    def own_derivatives(self, c) -> np.ndarray:
+        """``∂q_j/∂(own coordinate of j)`` for every joint, shape ``(..., nq)``: :meth:`derivatives`, except that a
+        joint of a dependent coordinate ``d = g(c_k)`` gets ``f_j'(g(c_k))`` (without the factor ``g'``)."""
+        d = self.derivatives(c)
+        if not self._own_kernels:
+            return d
+        c = np.asarray(c, dtype=float)
+        if c.ndim == 1:
+            cl = c.tolist()
+            for j, k, _inner, _outer, kin, kout in self._own_kernels:
+                d[j] = kout(kin(cl[k])[0])[1]
+            return d
+        for j, k, inner, outer, _kin, _kout in self._own_kernels:
+            d[..., j] = outer(inner(c[..., k])[0])[1]
+        return d
+
+    def mobility_forces(self, c, tau, own_derivatives=None) -> np.ndarray:
+        """OpenSim's generalised forces, one per coordinate of :attr:`all_coordinates`, shape ``(..., nc + nd)``:
+        ``τ_k = Σ_{j: own(j) = k} ∂q_j/∂x_k τ_j``, each coordinate's own force with constraints ignored
+        (what OpenSim's inverse dynamics reports, dependent coordinates included)."""
+        tau = np.asarray(tau, dtype=float)
+        w = (self.own_derivatives(c) if own_derivatives is None else own_derivatives) * tau
+        return w @ self._S_own
     @property
     def nc(self) -> int:
         return len(self.coordinates)

@@ -114,6 +114,16 @@ def data_path(relpath: str, download: bool = True) -> Path:
     return Path(fetched)
 
 
+#: Folder of the OpenSim model zoo below the data folder.
+ZOO = "opensim-models-zoo"
+
+
+def zoo_models() -> tuple[str, ...]:
+    """Relative paths (for :func:`data_path`) of the OpenSim models of the zoo: the models users bring
+    (gait2354/2392, gait10dof18musc, Rajagopal, Hamner, single-leg, contact, no-feet and OpenSim 3.x models)."""
+    return tuple(sorted(r for r in registry() if r.startswith(ZOO + "/")))
+
+
 def trial_path(trial: str, name: str, download: bool = True) -> Path:
     """Shorthand for ``data_path(f"{trial}/{name}")``."""
     return data_path(f"{trial}/{name}", download=download)

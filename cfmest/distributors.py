@@ -915,7 +915,7 @@ class Distribution:
         from .estimator import Estimate
 
         n = len(self)
-        jm = np.zeros((n, len(model.coordinates)))
+        jm = np.zeros((n, len(model.output_coordinates)))
         for i in range(n):
             if not np.all(np.isfinite(self.tau[i])):
                 continue
@@ -924,7 +924,7 @@ class Distribution:
         return Estimate(self.time.copy(), self.state.copy(), self.force.copy(), self.cop.copy(),
                         self.free_moment.copy(), self.a.copy(), self.k.copy(), self.energy.copy(),
                         self.residual.copy(), self.total_force.copy(), self.total_moment.copy(),
-                        self.flagged.copy(), np.zeros((n, 3)), jm, tuple(model.coordinates))
+                        self.flagged.copy(), np.zeros((n, 3)), jm, tuple(model.output_coordinates))
 
 
 def distribute(distributor: Distributor, contexts: list[Context]) -> Distribution:

@@ -273,15 +273,15 @@ class Estimator:
         m = self.model
         names = list(weights)
         for n in names:
-            if n not in m.coordinates:
+            if n not in m.output_coordinates:
                 raise ModelError(f"energy coordinate {n!r} is not a coordinate of the model "
-                                 f"(coordinates: {', '.join(m.coordinates)})", m.source)
+                                 f"(coordinates: {', '.join(m.output_coordinates)})", m.source)
         self._w = np.array([weights[n] for n in names], float)
         self._energy_names = tuple(names)
         rows, cols, joints = [], [], []
         if m.cmap is not None:
             for r, n in enumerate(names):
-                for j in m.cmap.joints_of(n):
+                for j in m.cmap.own_joints_of(n):
                     rows.append(r)
                     cols.append(m.model.joints[j + 1].idx_v)
                     joints.append(j)
@@ -376,7 +376,7 @@ class Estimator:
         self._dynamics(q, v, a, b, 0)
         b.velocity[0] = v
         if m.cmap is not None:
-            b.slopes[0] = m.cmap.derivatives(self._coordinates_from_q(q) if c is None else np.asarray(c, float))
+            b.slopes[0] = m.cmap.own_derivatives(self._coordinates_from_q(q) if c is None else np.asarray(c, float))
         o = _Outputs(1, self._nc, self.config.joint_moments)  # fresh arrays: the result owns them
         solve_frames(*b.inputs, *self._const, *o.args)
         return FrameEstimate(float(time), Support(int(o.state[0])), o.force[0], o.cop[0], o.free_moment[0],
@@ -424,7 +424,7 @@ class Estimator:
                     self._dynamics(Q[i], V[i], A[i], b, j)
                 b.velocity[:len(idx)] = V[idx]
                 if C is not None:
-                    b.slopes[:len(idx)] = m.cmap.derivatives(C[idx])
+                    b.slopes[:len(idx)] = m.cmap.own_derivatives(C[idx])
                 jobs.append((worker.submit(self._run, b, len(idx)), idx, b))
             for job in jobs:
                 collect(job)
@@ -441,7 +441,7 @@ class Estimator:
         if self._local[0].shape[0] != self._local[1].shape[0]:  # unequal soles: pad with the last point
             for k, p in enumerate(self._local):
                 local[k, len(p):] = p[-1]
-        source = (np.asarray(m.cmap.source, np.int64) if m.cmap is not None else np.zeros(0, np.int64))
+        source = (np.asarray(m.cmap.own_source, np.int64) if m.cmap is not None else np.zeros(0, np.int64))
         self._const = (local, np.array([len(p) for p in self._local], np.int64),
                        np.concatenate([self.up, [self.h], self._e1, self._e2]).astype(float),
                        np.array([self._flight, cfg.support.max_contact_height, cfg.support.max_relative_speed,
@@ -450,7 +450,7 @@ class Estimator:
                                  bool(cfg.joint_moments)], np.int64),
                        self._w, self._G_rows.astype(np.int64), self._G_cols.astype(np.int64),
                        self._G_joints.astype(np.int64), source, self._unit_grid, self._unit_refine)
-        self._nc = len(m.coordinates) if m.cmap is not None else m.nv  # free-flyer models: forces on v
+        self._nc = len(m.output_coordinates) if m.cmap is not None else m.nv  # free-flyer models: forces on v
         self._one = _Buffers(self, 1)
 
     def _dynamics(self, q, v, a, b: "_Buffers", j: int):
@@ -481,7 +481,7 @@ class Estimator:
                         np.full((n, 2, 3), np.nan), np.zeros((n, 2, 3)), np.full(n, np.nan), np.full(n, np.nan),
                         np.full(n, np.nan), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, bool),
                         np.zeros((n, 3)), np.zeros((n, self._nc)) if self.config.joint_moments else None,
-                        tuple(self.model.coordinates))
+                        tuple(self.model.output_coordinates))
 
     def _solve(self, frs: list) -> "Estimate":
         """States and loads of prepared frames (:meth:`_prepare`, possibly with another total
@@ -503,9 +503,9 @@ class Estimator:
         """Coordinate-map slopes ``f_j'(c)`` (n, nq) of frames of a converted model, each computed once."""
         missing = [fr for fr in frs if fr.derivatives is None]
         if len(missing) == 1:  # one frame: the scalar path (bit-identical to the array path)
-            missing[0].derivatives = self.model.cmap.derivatives(missing[0].c)
+            missing[0].derivatives = self.model.cmap.own_derivatives(missing[0].c)
         elif missing:
-            for fr, d in zip(missing, self.model.cmap.derivatives(np.array([fr.c for fr in missing]))):
+            for fr, d in zip(missing, self.model.cmap.own_derivatives(np.array([fr.c for fr in missing]))):
                 fr.derivatives = d
         return np.array([fr.derivatives for fr in frs])
 
@@ -611,7 +611,7 @@ class Estimator:
 
     def _invalid(self, time) -> FrameEstimate:
         z = np.zeros((2, 3))
-        nc = len(self.model.coordinates) if self.model.cmap is not None else self.model.nv
+        nc = len(self.model.output_coordinates) if self.model.cmap is not None else self.model.nv
         return FrameEstimate(float(time), Support.INVALID, z, np.full((2, 3), np.nan), z.copy(), np.nan, np.nan, np.nan,
                              np.zeros(3), np.zeros(3), np.zeros(3), False, np.zeros(3),
                              np.zeros(nc) if self.config.joint_moments else None)

@@ -828,4 +828,4 @@ def run(estimator, log: SensorLog, config: ObserverConfig | None = None, use_vel
                               v=np.array([s.v for s in states]), a=np.array([s.a for s in states]),
                               c=np.array([s.c for s in states]))
         return estimator.estimate(arr), states
-    return Estimate.stack(frames, model.coordinates), states
+    return Estimate.stack(frames, model.output_coordinates), states

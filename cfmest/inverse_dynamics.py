@@ -3,8 +3,9 @@
 Pipeline: motion → coordinates (SI) → zero-lag low-pass → quintic-spline
 derivatives → coordinate map → RNEA with every measured external force applied
 at its point (world frame) → coordinate forces ``Φ'ᵀ τ`` → a table whose
-columns are OpenSim's (``<coordinate>_moment`` for rotational and coupled
-coordinates, ``<coordinate>_force`` for translational ones).
+columns are OpenSim's (``<coordinate>_moment`` for rotational coordinates,
+``<coordinate>_force`` for translational and coupled ones), dependent coordinates
+of coupler constraints included, each coordinate's own generalised force.
 """
 from __future__ import annotations
 
@@ -22,11 +23,13 @@ from .motion import MotionState, motion_kinematics
 
 
 def generalized_force_labels(model: Model) -> tuple[str, ...]:
-    """OpenSim's inverse-dynamics column names for the model's coordinates."""
+    """OpenSim's inverse-dynamics column names for :attr:`Model.output_coordinates`:
+    ``<coordinate>_moment`` for rotational coordinates, ``<coordinate>_force`` for
+    translational and coupled ones (as OpenSim's ``InverseDynamicsTool`` labels them)."""
     if model.cmap is None:
         return tuple(f"{n}_moment" for n in model.coordinates)
-    return tuple(f"{n}_force" if mt == "translational" else f"{n}_moment"
-                 for n, mt in zip(model.cmap.coordinates, model.cmap.motion_types))
+    return tuple(f"{n}_moment" if mt == "rotational" else f"{n}_force"
+                 for n, mt in zip(model.cmap.all_coordinates, model.cmap.all_motion_types))
 
 
 def interpolate_wrench(w: MeasuredWrench, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from .convert import SIDECAR_FORMAT, convert, sidecar_path, to_urdf_string
-from .coordinates import CoordinateMap
+from .coordinates import CoordinateMap, Dependent
 from .errors import InputError, ModelError
 from .feet import SIDES, FootGeometry, find_foot_bodies
 from .functions import function_from_dict
@@ -93,6 +93,8 @@ class Model:
         self.free_flyer = cmap is None
         #: coupled (dependent) coordinates: motion files may hold them; they follow their independent one
         self.dependent_coordinates: tuple[str, ...] = ()
+        #: coordinates the model locks: a motion may omit them (they stay at their defaults)
+        self.locked_coordinates: tuple[str, ...] = ()
         if cmap is not None:
             if any(j.nq != 1 or j.nv != 1 for j in self.model.joints[1:]):
                 raise ModelError("a model with a coordinate map must have only 1-DoF joints", source)
@@ -216,6 +218,7 @@ class Model:
         model = cls(pm, cmap, feet, up, gravity, name, source, ground_height, note)
         if side is not None:
             model.dependent_coordinates = tuple(c["dependent"] for c in side.get("couplers", []))
+            model.locked_coordinates = tuple(c["name"] for c in side["coordinates"] if c.get("locked"))
         return model
 
     # ------------------------------------------------------------------ state
@@ -234,11 +237,18 @@ class Model:
                     None if cdd is None else np.asarray(cdd, float)) if cd is not None else np.asarray(c, float)
         return self.cmap.map(c, cd, cdd)
 
+    @property
+    def output_coordinates(self) -> tuple[str, ...]:
+        """The coordinates joint moments are reported on, in OpenSim's sense: every coordinate of
+        the model, the dependent ones of coupler constraints included (``coordinates`` for free-flyer models)."""
+        return self.coordinates if self.cmap is None else self.cmap.all_coordinates
+
     def coordinate_forces(self, c, tau) -> np.ndarray:
-        """Generalised forces on the coordinates from joint torques (``Φ'ᵀ τ``)."""
+        """Generalised forces from joint torques as OpenSim's inverse dynamics reports them: one per
+        coordinate of :attr:`output_coordinates`, each its own (:meth:`CoordinateMap.mobility_forces`)."""
         if self.cmap is None:
             return np.asarray(tau, float)
-        return self.cmap.generalized_forces(c, tau)
+        return self.cmap.mobility_forces(c, tau)
 
     def coordinate_jacobian_T(self, c) -> np.ndarray:
         """``Φ'(c)ᵀ`` (nc × nv) for one frame; identity for free-flyer models."""
@@ -366,10 +376,15 @@ def _read_sidecar(path) -> dict:
 
 
 def _cmap_from_sidecar(side: dict) -> CoordinateMap:
-    dependent = {c["dependent"] for c in side.get("couplers", [])}
+    couplers = side.get("couplers", [])
+    dependent = {c["dependent"] for c in couplers}
     coords = [c for c in side["coordinates"] if c["name"] not in dependent]
     names = tuple(c["name"] for c in coords)
     index = {n: i for i, n in enumerate(names)}
+    motion = {c["name"]: c["motion_type"] for c in side["coordinates"]}
+    dependents = tuple(Dependent(c["dependent"], index[c["independent"]], function_from_dict(c["function"]),
+                                 motion.get(c["dependent"], "coupled")) for c in couplers)
+    dep_index = {d.name: i for i, d in enumerate(dependents)}
     joints = side["joints"]
     return CoordinateMap(
         coordinates=names,
@@ -379,6 +394,8 @@ def _cmap_from_sidecar(side: dict) -> CoordinateMap:
         defaults=np.array([c["default"] for c in coords], float),
         motion_types=tuple(c["motion_type"] for c in coords),
         ranges=np.array([c["range"] for c in coords], float),
+        dependents=dependents,
+        via=np.array([dep_index[j["via"]] if j.get("via") else -1 for j in joints], dtype=int),
     )
 
 

@@ -3,8 +3,9 @@
 :func:`coordinates_from_table` turns a motion table into the model's
 coordinate array ``c`` (frames × coordinates), converting degrees to radians
 for rotational coordinates only (never translations, never coupled
-coordinates — OpenSim's rule), filling coordinates the file lacks with their
-defaults, and refusing values that are plainly in the wrong unit.
+coordinates — OpenSim's rule), refusing a motion that lacks a coordinate of
+the model (unless :func:`with_defaults` fills it) and values that are plainly
+in the wrong unit.
 
 :func:`motion_kinematics` then filters and differentiates them
 (:mod:`cfmest.kinematics`) and maps them onto the model's joints
@@ -132,21 +133,80 @@ def _check_units(model: Model, table: Table, present: list[str], warn: bool) -> 
                       "if the values are radians, the header should say inDegrees=no", stacklevel=3)
 
 
+#: A dependent coordinate's column may differ from its coupler's value by this much (rad or m)
+#: before the motion is said not to satisfy the model's constraint (files hold ~8 digits;
+#: OpenSim's assembly accuracy is 1e-5 or better).
+COUPLING_TOLERANCE = 1e-4
+
+
+def _locked(model: Model) -> frozenset[str]:
+    """Coordinates the model locks (a motion need not hold them)."""
+    return frozenset(model.locked_coordinates)
+
+
+def with_defaults(model: Model, table: Table) -> Table:
+    """The motion with every unlocked coordinate it lacks added as a column held at the model's default.
+
+    This is what ``--allow-missing-coordinates`` does: without it a missing coordinate is an error
+    (:func:`coordinates_from_table`). One warning names the coordinates held.
+    """
+    import dataclasses
+
+    cmap = model.cmap
+    if cmap is None:
+        return table
+    missing = [n for n in cmap.coordinates if n not in table.columns]
+    if not missing:
+        return table
+    warnings.warn(f"{table.path}: coordinates not in the motion, held at their defaults: {', '.join(missing)}",
+                  stacklevel=2)
+    vals = []
+    for n in missing:
+        k = cmap.index(n)
+        d = float(cmap.defaults[k])
+        vals.append(np.rad2deg(d) if table.in_degrees and cmap.motion_types[k] == "rotational" else d)
+    data = np.hstack([table.data, np.tile(vals, (len(table.time), 1))])
+    return dataclasses.replace(table, columns=table.columns + tuple(missing), data=data)
+
+
+def _check_dependents(model: Model, table: Table, c: np.ndarray) -> None:
+    """Warn when a dependent coordinate's column disagrees with its coupler (the model's value is used)."""
+    cmap = model.cmap
+    present = [(i, d) for i, d in enumerate(cmap.dependents) if d.name in table.columns]
+    if not present:
+        return
+    expected = cmap.dependent_values(c)
+    for i, d in present:
+        col = np.asarray(table.column(d.name), float)
+        if table.in_degrees and d.motion_type == "rotational":  # OpenSim converts rotational columns only
+            col = np.deg2rad(col)
+        err = np.abs(col - expected[:, i])
+        worst = int(np.argmax(err)) if len(err) else 0
+        if len(err) and not err[worst] <= COUPLING_TOLERANCE:
+            warnings.warn(f"{table.path}: column {d.name!r} differs from its coupling to "
+                          f"{cmap.coordinates[d.independent]!r} by up to {err[worst]:.3g} (at t = {table.time[worst]:g} s): "
+                          "the motion does not satisfy the model's constraint; the model's coupling is used", stacklevel=3)
+
+
 def coordinates_from_table(model: Model, table: Table, warn: bool = True) -> np.ndarray:
     """The model's coordinates over a motion table, SI units, shape (N, nc).
 
-    Coordinates the file lacks are held at their defaults (one warning names
-    them); columns that are not coordinates of the model are ignored (one
-    warning names them).
+    Degrees are converted for rotational coordinates only, OpenSim's rule (translational and
+    coupled columns are in their own units). Columns of dependent coordinates (coupler
+    constraints) are checked against the coupling and otherwise not used: the dependent
+    coordinates follow their independent ones. Columns that are not coordinates of the model
+    are ignored (one warning names them).
 
     Raises:
-        InputError: No model coordinate in the file, or rotational values that look
-            like degrees in a file that says radians (naming file and column; see
+        InputError: No model coordinate in the file; an unlocked coordinate of the model
+            missing from it (:func:`with_defaults` holds such coordinates at their defaults,
+            ``--allow-missing-coordinates`` on the command line); or rotational values that
+            look like degrees in a file that says radians (naming file and column; see
             :func:`_check_units` for the rules and their limits).
 
     Warns:
-        UserWarning: missing coordinates, unknown columns, or values that look like
-            radians in a file that says degrees.
+        UserWarning: unknown columns, dependent columns that disagree with their coupling,
+            or values that look like radians in a file that says degrees.
         ExtrapolationWarning: coordinates beyond the model's ranges by more than 5 %.
     """
     if model.cmap is None:
@@ -156,10 +216,12 @@ def coordinates_from_table(model: Model, table: Table, warn: bool = True) -> np.
     if not present:
         raise InputError(f"none of the model's coordinates are columns of the motion (model: {_some(cmap.coordinates)}; "
                          f"file: {_some(table.columns)})", table.path)
-    missing = [n for n in cmap.coordinates if n not in table.columns]
-    if missing and warn:
-        warnings.warn(f"{table.path}: coordinates not in the motion, held at their defaults: {', '.join(missing)}", stacklevel=2)
-    known = set(cmap.coordinates) | set(getattr(model, "dependent_coordinates", ()))
+    locked = _locked(model)
+    missing = [n for n in cmap.coordinates if n not in table.columns and n not in locked]
+    if missing:
+        raise InputError(f"the motion lacks {len(missing)} coordinate(s) of the model: {_some(missing, 8)} "
+                         "(--allow-missing-coordinates holds them at their defaults)", table.path)
+    known = set(cmap.coordinates) | {d.name for d in cmap.dependents}
     unknown = [n for n in table.columns if n not in known]
     if unknown and warn:
         warnings.warn(f"{table.path}: columns that are not coordinates of the model, ignored: {_some(unknown, 8)}",
@@ -173,6 +235,8 @@ def coordinates_from_table(model: Model, table: Table, warn: bool = True) -> np.
         if cmap.motion_types[k] == "rotational" and in_deg:
             col = np.deg2rad(col)
         c[:, k] = col
+    if warn:
+        _check_dependents(model, table, c)
     if warn and cmap.ranges is not None:
         lo, hi = cmap.ranges[:, 0], cmap.ranges[:, 1]
         tol = 1e-6 + 0.05 * (hi - lo)

@@ -97,7 +97,7 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
         bar.update(i + 1)
     bar.close()
     t2 = _time.perf_counter()
-    estimate = Estimate.stack(frames, model.coordinates)
+    estimate = Estimate.stack(frames, model.output_coordinates)
     timings = {"kinematics_s": t1 - t0, "estimation_s": t2 - t1,
                "frames_per_s": len(state) / max(t2 - t1, 1e-12)}
     return EstimationRun(model, motion_path, state, estimate, est.config, spec, timings)
