@@ -242,11 +242,26 @@ _XML_NAMES = {
 }
 
 
+_FUNCTION_TAGS = frozenset(("Constant", "LinearFunction", "PolynomialFunction", "MultiplierFunction", *_XML_NAMES))
+
+
 def _floats(elem: ET.Element, tag: str) -> list[float]:
     text = elem.findtext(tag)
     if text is None:
         raise ModelError(f"{elem.tag} {elem.get('name', '')!r} has no <{tag}>")
     return [float(v) for v in text.split()]
+
+
+def named_function(parent: ET.Element, prop: str) -> ET.Element | None:
+    """The function element of the property ``prop`` of ``parent``, in either form OpenSim writes:
+    wrapped (``<prop><SimmSpline>...</SimmSpline></prop>``) or named (``<SimmSpline name="prop">``)."""
+    wrapped = parent.find(prop)
+    if wrapped is not None and len(wrapped):
+        return wrapped[0]
+    for child in parent:
+        if child.get("name") == prop and child.tag in _FUNCTION_TAGS:
+            return child
+    return None
 
 
 def function_from_xml(elem: ET.Element) -> Function:
@@ -264,10 +279,10 @@ def function_from_xml(elem: ET.Element) -> Function:
     if tag == "PolynomialFunction":
         return Polynomial(tuple(_floats(elem, "coefficients")))
     if tag == "MultiplierFunction":
-        inner = elem.find("function")
-        if inner is None or len(inner) == 0:
+        inner = named_function(elem, "function")
+        if inner is None:
             raise ModelError("MultiplierFunction without an inner <function>")
-        return Multiplier(function_from_xml(inner[0]), float(elem.findtext("scale", "1")))
+        return Multiplier(function_from_xml(inner), float(elem.findtext("scale", "1")))
     if tag in _XML_NAMES:
         return function_from_dict({"type": _XML_NAMES[tag], "x": _floats(elem, "x"), "y": _floats(elem, "y")})
     raise ModelError(

@@ -1,13 +1,18 @@
-"""Reading OpenSim 4 model files (``.osim``) into plain dataclasses.
+"""Reading OpenSim model files (``.osim``, 4.x and 3.x) into plain dataclasses.
 
 Only what the dynamics needs is read: bodies (mass, centre of mass, inertia),
 joints (parent/child offset frames and their spatial transform), coordinates,
 coordinate-coupler constraints and markers. Muscles, wrapping and geometry are
 ignored (they do not change the rigid-body dynamics that cfmest computes).
 
-OpenSim 3.x files (``Version`` < 40000: joints nested inside bodies) are
-refused with a message telling how to upgrade them: opening and saving the
-model in OpenSim 4 (GUI or ``opensim.Model(path).printToXML(new)``) converts it.
+OpenSim 3.x files (``Version`` < 40000: joints nested inside bodies) are first
+upgraded to the OpenSim 4 structure, as OpenSim 4 does on loading them
+(:mod:`cfmest.osim_upgrade`). Element names OpenSim writes for nested classes
+(``HuntCrossleyForce::ContactParametersSet``) are accepted.
+
+Each coordinate's motion type (rotational, translational, coupled) is derived
+as OpenSim derives it (:func:`_motion_types`); it decides which motion-file
+columns are in degrees and how inverse-dynamics columns are named.
 
 Joint types are reduced to one form, :class:`Joint` with an ordered list of
 :class:`TransformAxis` (rotations first, then translations), which is how
@@ -34,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ModelError
-from .functions import Constant, Function, Linear, function_from_xml, simplify
+from .functions import Constant, Function, Linear, Multiplier, function_from_xml, named_function, simplify
 
 GROUND = "ground"
 
@@ -459,10 +464,15 @@ def _read_osim(path: str) -> OsimModel:
             ind = (c.findtext("independent_coordinate_names") or "").split()
             if len(ind) != 1:
                 raise ModelError(f"CoordinateCouplerConstraint {c.get('name')!r}: only one independent coordinate is supported", path)
-            fe = c.find("coupled_coordinates_function")
-            if fe is None or len(fe) == 0:
+            fe = named_function(c, "coupled_coordinates_function")
+            if fe is None:
                 raise ModelError(f"CoordinateCouplerConstraint {c.get('name')!r} has no function", path)
-            couplers.append(Coupler(c.get("name"), (c.findtext("dependent_coordinate_name") or "").strip(), ind[0], simplify(function_from_xml(fe[0]))))
+            fn = function_from_xml(fe)
+            scale = _finite(c.findtext("scale_factor"), f"scale_factor of {c.get('name')!r}", path, default=1.0)
+            if scale != 1.0:  # OpenSim: dependent = scale_factor * f(independent)
+                fn = Multiplier(fn, scale)
+            couplers.append(Coupler(c.get("name"), (c.findtext("dependent_coordinate_name") or "").strip(), ind[0],
+                                    simplify(fn)))
         else:
             raise ModelError(f"unsupported constraint {c.tag} ({c.get('name')!r}); supported: CoordinateCouplerConstraint", path)
 

@@ -76,6 +76,13 @@ def test_inverse_dynamics(model_id):
         problems.append(f"columns OpenSim writes and cfmest does not: {list(cmp.missing)} (cfmest extra: {list(cmp.extra)})")
     bad = {k: e for k, e in cmp.errors.items() if e > Z.ID_RTOL}
     if bad:
+        # Where OpenSim's tool is itself that far from OpenSim's own solver at the motion's exact
+        # derivatives (its spline of a column cannot follow a sharply curved coupler, leg39's patella),
+        # the tool's differentiation is the difference: cfmest must then match the exact solver.
+        tool_vs_exact, cf_vs_exact = Z.exact_comparisons(p, model_id)
+        bad = {k: e for k, e in bad.items()
+               if not (tool_vs_exact.errors[k] > Z.ID_RTOL and cf_vs_exact.errors[k] <= Z.ID_RTOL / 100)}
+    if bad:
         problems.append(f"{len(bad)}/{len(cmp.errors)} columns beyond {Z.ID_RTOL:.1%} of their range: "
                         + ", ".join(f"{k} {100 * e:.3g} % ({cmp.abs_errors[k]:.3g} of range {cmp.ranges[k]:.3g})"
                                     for k, e in sorted(bad.items(), key=lambda kv: -kv[1])))
