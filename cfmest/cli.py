@@ -408,6 +408,9 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run the whole pipeline on subject01 walk1 and print the validation table")
     d.add_argument("-o", "--output", default=None, help="output folder (default: a temporary folder)")
     d.set_defaults(func=cmd_demo)
+    for command in sub.choices.values():  # -q after the command too (SUPPRESS keeps one given before it)
+        command.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
+                             help="print nothing but errors")
     return p
 
 

@@ -13,6 +13,9 @@ from collections.abc import Mapping
 from .errors import ModelError
 
 PAPER_FACTORS = {"hip_flexion": 1.0, "hip_adduction": 1.0, "knee": 2.1, "ankle": 0.1}
+#: Roles a model may lack on both legs: a planar (sagittal) model has no hip adduction, and its
+#: energy is then the sagittal terms alone (the summary's weights show which coordinates entered).
+OPTIONAL_ROLES = frozenset({"hip_adduction"})
 
 #: candidate coordinate names per role; ``{s}`` is r/l, ``{side}`` right/left
 ROLE_NAMES = {
@@ -43,7 +46,8 @@ def default_weights(coordinates, factors: Mapping[str, float] | None = None) -> 
         factors: ``{role: factor}`` for roles hip_flexion, hip_adduction, knee, ankle.
 
     Raises:
-        ModelError: when a role's coordinate is not found on both sides.
+        ModelError: when a role's coordinate is not found on both sides (roles of
+            :data:`OPTIONAL_ROLES` may be absent on both).
     """
     factors = dict(PAPER_FACTORS if factors is None else factors)
     coordinates = tuple(coordinates)
@@ -52,6 +56,8 @@ def default_weights(coordinates, factors: Mapping[str, float] | None = None) -> 
         if role not in ROLE_NAMES:
             raise ModelError(f"unknown energy role {role!r} (roles: {', '.join(ROLE_NAMES)})")
         found = role_coordinates(coordinates, role)
+        if not found and role in OPTIONAL_ROLES:
+            continue
         if len(found) != 2:
             raise ModelError(f"cannot find the {role} coordinates of both legs among: {', '.join(coordinates)}; "
                              "give the energy weights explicitly as {coordinate: weight}")
