@@ -60,10 +60,13 @@ def row(model_id: str, path: Path) -> tuple[list[str], list[str]]:
     if exc is not None:
         return cells + [_short(exc), "—"], [f"`{model_id}`"] + ["—"] * 4
     col, err = cmp.worst
-    flag = " **✗**" if err > Z.ID_RTOL else ""
+    tool, cf = Z.exact_comparisons(path, model_id)
+    flag = ""
+    if err > Z.ID_RTOL:  # as the test decides: OpenSim's tool off its own exact solver, cfmest on it
+        flag = (" ‡" if tool.errors.get(col, 0) > Z.ID_RTOL and cf.errors.get(col, 1) <= Z.ID_RTOL / 100
+                else " **✗**")
     cells.append(f"{100 * err:.4f} % (`{col}`){flag}")
     cells.append(f"{', '.join(cmp.missing) or '—'} / {', '.join(cmp.extra) or '—'}")
-    tool, cf = Z.exact_comparisons(path, model_id)
     diag = [f"`{model_id}`"]
     for c in (tool, cf):
         k, e = c.worst
@@ -151,7 +154,9 @@ def main() -> int:
         "  `run_inverse_dynamics` for the others). Per column: the largest |cfmest − OpenSim| over the frames",
         f"  between {Z.EDGE:.0%} and {1 - Z.EDGE:.0%} of the duration (the splines' end effects differ), divided by",
         "  the range of OpenSim's column over those frames (a constant column — a locked platform — by its",
-        "  magnitude). The worst column is shown; ✗ marks one beyond the bound.",
+        "  magnitude). The worst column is shown; ✗ marks one beyond the bound; ‡ one beyond it where OpenSim's "
+        "tool is itself that far from OpenSim's own solver at the motion's exact derivatives and cfmest is within "
+        "1 % of the bound of that solver (the test then holds cfmest to the solver; see below).",
         "* **`excluded_forces = All`**: OpenSim's tool takes `All` (any case) as every force of the ForceSet.",
         "  Checked on `WalkerModel` (contact and coordinate-limit forces): with `All` its result equals OpenSim's",
         "  `InverseDynamicsSolver` with every force's `appliesForce` off (to 2e-6 of each column's range, the",
