@@ -115,25 +115,63 @@ def find_foot_bodies(body_names: list[str]) -> dict[str, str]:
     return out
 
 
-def _marker(markers: dict[str, np.ndarray], side: str, *keys: str) -> np.ndarray | None:
+def _letters(name: str, side: str) -> str:
+    """A marker name reduced to lower-case letters and digits, its side mark removed
+    (``R.Toe.Lat`` → ``toelat``, ``RMT5`` → ``mt5``, ``r_5meta_study`` → ``5metastudy``)."""
+    low = name.lower()
+    s = side[0]
+    low = re.sub(rf"(^|[._\-\s]){s}([._\-\s]|$)", " ", low)  # r_..., ..._r, R.
+    low = re.sub(rf"(^|[._\-\s]){side}", " ", low)  # right..., left...
+    low = re.sub(r"[^a-z0-9]", "", low)
+    if name[:1].upper() == s.upper() and name[1:2].isupper() and low.startswith(s):  # RCAL, LMT5
+        low = low[1:]
+    return low
+
+
+#: Marker roles on a foot body, recognised in the marker's reduced name (:func:`_letters`), first match wins.
+#: Plug-in-Gait/OpenCap names (CAL, MT5, TOE) and OpenSim's gait models' (Heel, Toe.Lat, Toe.Med, Toe.Tip).
+_ROLES = (
+    ("heel", re.compile(r"heel|hee$|^cal|calc")),
+    ("lateral", re.compile(r"toelat|lattoe|mt5|5mt|5meta|meta5|mth5|vmh")),
+    ("medial", re.compile(r"toemed|medtoe|mt1|1mt|1meta|meta1|mth1")),
+    ("tip", re.compile(r"toetip|tiptoe|hallux|^hlx")),
+    ("midfoot_lat", re.compile(r"midfootlat|latmidfoot")),
+    ("toe", re.compile(r"toe")),
+)
+
+
+def marker_roles(markers: dict[str, np.ndarray], side: str) -> dict[str, np.ndarray]:
+    """``{role: location}`` of the markers on one foot body (roles of :data:`_ROLES`; the first marker per role).
+
+    Markers that name the other side are skipped; a name without a side mark is taken for this foot
+    (it is on this foot's body)."""
+    other = "left" if side == "right" else "right"
+    out: dict[str, np.ndarray] = {}
     for name, loc in markers.items():
-        if side_of(name) != side:
+        if side_of(name) == other:
             continue
-        low = re.sub(r"[^a-z]", "", name.lower())
-        if all(k in low for k in keys):
-            return loc
-    return None
+        letters = _letters(name, side)
+        for role, pattern in _ROLES:
+            if pattern.search(letters):
+                out.setdefault(role, np.asarray(loc, float))
+                break
+    return out
 
 
 def geometry_from_markers(body: str, side: str, markers: dict[str, np.ndarray]) -> FootGeometry | None:
-    """Default geometry (module docstring) from the markers on ``body``; None if they are missing."""
-    heel = _marker(markers, side, "heel")
-    lat = _marker(markers, side, "toe", "lat")
-    med = _marker(markers, side, "toe", "med")
+    """Default geometry (module docstring) from the markers on ``body``; None if they are missing.
+
+    Needs a heel marker and the lateral and medial metatarsal heads; where only a toe marker
+    stands beside the fifth metatarsal (Plug-in-Gait's and OpenCap's CAL, MT5, TOE), the toe
+    marker, on the second metatarsal head, is taken for the medial point.
+    """
+    roles = marker_roles(markers, side)
+    heel, lat = roles.get("heel"), roles.get("lateral")
+    med = roles.get("medial", roles.get("toe"))
     if heel is None or lat is None or med is None:
         return None
-    tip = _marker(markers, side, "toe", "tip")
-    mid_lat = _marker(markers, side, "midfoot", "lat")
+    tip = roles.get("tip")
+    mid_lat = roles.get("midfoot_lat")
     toe = 0.5 * (lat + med)
     across = lat - med
     if tip is None:

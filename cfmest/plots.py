@@ -77,7 +77,8 @@ def energy_figure(run, n_frames: int = 4):
     ax.set_xlabel("a: centre of pressure from the left heel (cm)")
     ax.set_ylabel("E*(a)  (weighted N²m²)")
     ax.set_title("minimum-energy choice of a (dots: chosen)")
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
 
