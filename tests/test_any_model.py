@@ -192,3 +192,15 @@ def test_every_command_works_or_says_why_in_one_line(name, tmp_path, capsys):
     assert codes["convert"] == 0 and codes["id"] == 0, codes
     has_feet = bool(Model.from_osim(p).feet)
     assert (codes["estimate"] == 0) == has_feet, codes
+
+
+def test_plug_in_gait_foot_markers_give_the_feet(rajagopal):
+    """Rajagopal's feet carry CAL, MT5 and TOE markers (Plug-in-Gait, as OpenCap's calc/5meta/toe): heel = CAL,
+    toe point = midway between MT5 (lateral) and TOE (second metatarsal head, medial)."""
+    from cfmest.osim import read_osim
+
+    markers = {m.name: m.location for m in read_osim(need(RAJAGOPAL)).markers}
+    for side, s in (("right", "R"), ("left", "L")):
+        g = rajagopal.feet[side].geometry
+        assert np.array_equal(g.heel, markers[f"{s}CAL"])
+        assert np.allclose(g.toe, 0.5 * (markers[f"{s}MT5"] + markers[f"{s}TOE"]), rtol=0, atol=1e-15)
