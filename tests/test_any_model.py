@@ -204,3 +204,19 @@ def test_plug_in_gait_foot_markers_give_the_feet(rajagopal):
         g = rajagopal.feet[side].geometry
         assert np.array_equal(g.heel, markers[f"{s}CAL"])
         assert np.allclose(g.toe, 0.5 * (markers[f"{s}MT5"] + markers[f"{s}TOE"]), rtol=0, atol=1e-15)
+
+
+def test_the_zoo_is_in_the_data_registry_with_its_checksums():
+    """Every zoo model is found through the data function, and the local copy is the registered one (SHA-256), so
+    that users elsewhere download the same files at the pinned commit."""
+    import hashlib
+
+    from cfmest.data import BASE_URL, registry, zoo_models
+
+    names = {r.split("/", 1)[1] for r in zoo_models()}
+    assert {"Rajagopal2016.osim", "gait10dof18musc_v30000.osim", "double_pendulum_v30501.osim", "arm26.osim"} <= names
+    for rel in zoo_models():
+        entry = registry()[rel]
+        assert entry.origin and " " not in entry.origin and (BASE_URL + entry.origin).startswith("https://")
+        p = need(rel)
+        assert hashlib.sha256(p.read_bytes()).hexdigest() == entry.sha256, rel
