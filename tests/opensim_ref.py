@@ -448,19 +448,19 @@ def coupler_constraints(osim_path) -> list[dict]:
         ``[{"name": str, "dependent": str, "independent": [str, ...]}]``.
     """
     model, state = _load(osim_path)
-    out = []
+    return [{"name": cc.getName(), "dependent": cc.getDependentCoordinateName(), "independent": ind}
+            for cc, ind in _enforced_couplers(model, state)]
+
+
+def _enforced_couplers(model, state):
+    """``(constraint, independent coordinate names)`` of each enforced CoordinateCouplerConstraint, in order."""
     cset = model.getConstraintSet()
     for i in range(cset.getSize()):
         cc = opensim.CoordinateCouplerConstraint.safeDownCast(cset.get(i))
         if cc is None or not cc.isEnforced(state):
             continue
         names = cc.getIndependentCoordinateNames()
-        out.append({
-            "name": cc.getName(),
-            "dependent": cc.getDependentCoordinateName(),
-            "independent": [names.get(k) for k in range(names.getSize())],
-        })
-    return out
+        yield cc, [names.get(k) for k in range(names.getSize())]
 
 
 def coupled_values(osim_path, coord_values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -481,13 +481,7 @@ def coupled_values(osim_path, coord_values: dict[str, np.ndarray]) -> dict[str, 
     model, state = _load(osim_path)
     values = {k: np.asarray(v, dtype=float) for k, v in coord_values.items()}
     out: dict[str, np.ndarray] = {}
-    cset = model.getConstraintSet()
-    for i in range(cset.getSize()):
-        cc = opensim.CoordinateCouplerConstraint.safeDownCast(cset.get(i))
-        if cc is None or not cc.isEnforced(state):
-            continue
-        names = cc.getIndependentCoordinateNames()
-        ind = [names.get(k) for k in range(names.getSize())]
+    for cc, ind in _enforced_couplers(model, state):
         missing = [n for n in ind if n not in values]
         if missing:
             raise KeyError(f"coupler {cc.getName()}: values of {missing} not given")
@@ -589,13 +583,7 @@ def coupled_kinematics(osim_path, q: dict[str, np.ndarray], qd: dict[str, np.nda
     qd = {k: np.asarray(v, float) for k, v in qd.items()}
     qdd = {k: np.asarray(v, float) for k, v in qdd.items()}
     out = ({}, {}, {})
-    cset = model.getConstraintSet()
-    for i in range(cset.getSize()):
-        cc = opensim.CoordinateCouplerConstraint.safeDownCast(cset.get(i))
-        if cc is None or not cc.isEnforced(state):
-            continue
-        names = cc.getIndependentCoordinateNames()
-        ind = [names.get(k) for k in range(names.getSize())]
+    for cc, ind in _enforced_couplers(model, state):
         func = cc.getFunction()
         n_frames = len(q[ind[0]])
         d, dd, ddd = np.empty(n_frames), np.empty(n_frames), np.empty(n_frames)
