@@ -101,6 +101,7 @@ class Conversion:
                  **({"via": j.via} if j.via else {})}
                 for j in self.moving_joints
             ],
+            "multibody_order": list(m.multibody_order()),
             "feet": {side: g.to_dict() for side, g in self.feet.items()},
             **({"feet_note": self.feet_note} if self.feet_note else {}),
         }

@@ -32,6 +32,19 @@ def generalized_force_labels(model: Model) -> tuple[str, ...]:
                  for n, mt in zip(model.cmap.all_coordinates, model.cmap.all_motion_types))
 
 
+def generalized_force_table(model: Model, time, forces, name: str = "Inverse Dynamics Generalized Forces") -> Table:
+    """A table of generalised forces on :attr:`Model.output_coordinates` (``forces``: (N, n)) with OpenSim's
+    column names, in OpenSim's column order (its multibody-tree order) when the model knows it."""
+    labels = generalized_force_labels(model)
+    forces = np.asarray(forces, float)
+    order = list(range(len(labels)))
+    if model.multibody_order and sorted(model.multibody_order) == sorted(model.output_coordinates):
+        index = {n: i for i, n in enumerate(model.output_coordinates)}
+        order = [index[n] for n in model.multibody_order]
+    return Table(time=time, columns=tuple(labels[i] for i in order), data=forces[:, order], name=name,
+                 in_degrees=False)
+
+
 def interpolate_wrench(w: MeasuredWrench, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Measured force, point and torque linearly interpolated to ``times`` (zero outside the record)."""
     def lerp(Y):
@@ -81,6 +94,4 @@ def run_inverse_dynamics(model: Model, motion, loads_xml: str | Path | None = No
                 t = t0 + t + np.cross(p - p0, f)
                 f, p = f0 + f, p0
             loads[w.body] = (f, p, t)
-    gen = coordinate_forces_with_loads(model, state, loads)
-    return Table(time=state.time, columns=generalized_force_labels(model), data=gen,
-                 name="Inverse Dynamics Generalized Forces", in_degrees=False)
+    return generalized_force_table(model, state.time, coordinate_forces_with_loads(model, state, loads))

@@ -95,6 +95,8 @@ class Model:
         self.dependent_coordinates: tuple[str, ...] = ()
         #: coordinates the model locks: a motion may omit them (they stay at their defaults)
         self.locked_coordinates: tuple[str, ...] = ()
+        #: every coordinate in OpenSim's multibody-tree order (the column order of its inverse dynamics)
+        self.multibody_order: tuple[str, ...] = ()
         if cmap is not None:
             if any(j.nq != 1 or j.nv != 1 for j in self.model.joints[1:]):
                 raise ModelError("a model with a coordinate map must have only 1-DoF joints", source)
@@ -219,6 +221,7 @@ class Model:
         if side is not None:
             model.dependent_coordinates = tuple(c["dependent"] for c in side.get("couplers", []))
             model.locked_coordinates = tuple(c["name"] for c in side["coordinates"] if c.get("locked"))
+            model.multibody_order = tuple(side.get("multibody_order", ()))
         return model
 
     # ------------------------------------------------------------------ state

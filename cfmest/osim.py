@@ -178,6 +178,20 @@ class OsimModel:
     def total_mass(self) -> float:
         return float(sum(b.mass for b in self.bodies))
 
+    def multibody_order(self) -> tuple[str, ...]:
+        """Coordinate names in OpenSim's multibody-tree order (``getCoordinatesInMultibodyTreeOrder``,
+        the column order of its inverse dynamics): joints level by level from ground (breadth first),
+        in JointSet order within a level, each joint's coordinates in their order."""
+        order, level = [], [GROUND]
+        while level:
+            nxt = []
+            for j in self.joints:
+                if j.parent in level:
+                    order += [c.name for c in j.coordinates]
+                    nxt.append(j.child)
+            level = nxt
+        return tuple(order)
+
 
 def _vec(elem: ET.Element | None, tag: str, n: int, default=None, path=None) -> np.ndarray:
     text = None if elem is None else elem.findtext(tag)

@@ -18,7 +18,7 @@ import numpy as np
 from .errors import InputError
 from .estimator import Estimate, Estimator, EstimatorConfig
 from .feet import side_of
-from .inverse_dynamics import check_load_bodies, generalized_force_labels
+from .inverse_dynamics import check_load_bodies, generalized_force_table
 from .io import (ExternalForce, ExternalLoads, Table, atomic_write_text, check_output_folder,  # noqa: F401 (re-exported)
                  load_measured_wrenches, prepare_output_folder, write_external_loads, write_storage)
 from .kinematics import FilterSpec, lowpass
@@ -196,8 +196,8 @@ def external_loads(run: EstimationRun, datafile: str) -> ExternalLoads:
 def id_table(run: EstimationRun) -> Table:
     """Joint moments with the estimated loads, OpenSim's column names."""
     e = run.estimate
-    return Table(time=e.time, columns=generalized_force_labels(run.model), data=e.joint_moments,
-                 name="Inverse Dynamics Generalized Forces (cfmest estimated loads)", in_degrees=False)
+    return generalized_force_table(run.model, e.time, e.joint_moments,
+                                   "Inverse Dynamics Generalized Forces (cfmest estimated loads)")
 
 
 def states_csv(run: EstimationRun) -> str:

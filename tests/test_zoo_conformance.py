@@ -141,3 +141,12 @@ def test_cfmest_spline_matches_analytic_derivatives():
     for k, n in enumerate(names):
         for got, exact in ((kin.qd[:, k], mo.qd[n]), (kin.qdd[:, k], mo.qdd[n])):
             assert np.max(np.abs(got - exact)[keep]) < 1e-4 * np.ptp(exact[keep]), n
+
+
+@pytest.mark.parametrize("model_id", MODELS)
+def test_id_columns_in_opensim_order(model_id):
+    """cfmest's inverse-dynamics file has OpenSim's columns in OpenSim's order (its multibody-tree order)."""
+    p = _path(model_id)
+    _, os_labels, _ = Z.os_inverse_dynamics(p, model_id)
+    _, cf_labels, _ = Z.cf_inverse_dynamics(p, model_id)
+    assert tuple(cf_labels) == tuple(os_labels)
