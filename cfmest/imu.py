@@ -74,6 +74,170 @@ def _skew(w):
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
+# ---------------------------------------------------------------------------- compiled per-sample arithmetic
+# The observer runs once per control tick. Its arithmetic is on 3- and 6-vectors, where each NumPy call costs
+# 1-5 µs of overhead for a few flops (and np.linalg.solve of a 6x6 system ~18 µs): these kernels do that
+# arithmetic in one compiled call each (Numba, IEEE arithmetic, cached on disk; docs/performance.md).
+_JIT = dict(cache=True, error_model="numpy", nogil=True)
+
+
+@njit(**_JIT)
+def _quaternion_matrix(o, R):
+    """``R`` ← the rotation of the quaternion ``o = (x, y, z, w)`` normalised (Eigen's formula:
+    ``R = I + 2w[u]× + 2[u]×²``, ``u = (x, y, z)``); returns False (``R`` untouched) when ``o`` is not
+    finite or ``|o| < 1e-9``."""
+    n = np.sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2] + o[3] * o[3])
+    if not (np.isfinite(n) and n >= 1e-9):
+        return False
+    x, y, z, w = o[0] / n, o[1] / n, o[2] / n, o[3] / n
+    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
+    twx, twy, twz = tx * w, ty * w, tz * w
+    txx, txy, txz = tx * x, ty * x, tz * x
+    tyy, tyz, tzz = ty * y, tz * y, tz * z
+    R[0, 0], R[0, 1], R[0, 2] = 1.0 - (tyy + tzz), txy - twz, txz + twy
+    R[1, 0], R[1, 1], R[1, 2] = txy + twz, 1.0 - (txx + tzz), tyz - twx
+    R[2, 0], R[2, 1], R[2, 2] = txz - twy, tyz + twx, 1.0 - (txx + tyy)
+    return True
+
+
+@njit(**_JIT)
+def _matrix_quaternion(R, out):
+    """``out`` ← the unit quaternion ``(x, y, z, w)`` of the rotation matrix ``R`` (Shepperd's method, as
+    Eigen: from the trace when it is positive, ``w = √(1 + tr R) / 2``, ``u = vee(R − Rᵀ) / 4w``; else from
+    the largest diagonal element)."""
+    t = R[0, 0] + R[1, 1] + R[2, 2]
+    if t > 0.0:
+        t = np.sqrt(t + 1.0)
+        out[3] = 0.5 * t
+        t = 0.5 / t
+        out[0] = (R[2, 1] - R[1, 2]) * t
+        out[1] = (R[0, 2] - R[2, 0]) * t
+        out[2] = (R[1, 0] - R[0, 1]) * t
+    else:
+        i = 0
+        if R[1, 1] > R[0, 0]:
+            i = 1
+        if R[2, 2] > R[i, i]:
+            i = 2
+        j = (i + 1) % 3
+        k = (j + 1) % 3
+        t = np.sqrt(R[i, i] - R[j, j] - R[k, k] + 1.0)
+        out[i] = 0.5 * t
+        t = 0.5 / t
+        out[3] = (R[k, j] - R[j, k]) * t
+        out[j] = (R[j, i] + R[i, j]) * t
+        out[k] = (R[k, i] + R[i, k]) * t
+
+
+@njit(**_JIT)
+def _free_flyer_root(R, p, v_w, w_b, a_w, al_b, q, v, a):
+    """The free-flyer's ``q[:7], v[:6], a[:6]`` (in place) from the base's rotation ``R``, position ``p``,
+    world velocity ``v_w`` and classical acceleration ``a_w`` of its origin, body-frame angular velocity
+    ``w_b`` and acceleration ``al_b``: ``q = (p, quat R)``, ``v = (v_b, w_b)`` with ``v_b = Rᵀ v_w``, and
+    ``a = (Rᵀ a_w − w_b × v_b, al_b)`` (Pinocchio's spatial acceleration of the origin, body frame)."""
+    for i in range(3):
+        v[i] = R[0, i] * v_w[0] + R[1, i] * v_w[1] + R[2, i] * v_w[2]
+        q[i] = p[i]
+        v[3 + i] = w_b[i]
+        a[3 + i] = al_b[i]
+    _matrix_quaternion(R, q[3:7])
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        a[i] = (R[0, i] * a_w[0] + R[1, i] * a_w[1] + R[2, i] * a_w[2]) - (w_b[j] * v[k] - w_b[k] * v[j])
+
+
+@njit(**_JIT)
+def _points_motion(P, M, V, up, pos, vel):
+    """World positions and velocities of the points ``P`` (K, 3) fixed in a joint's frame, from the joint's
+    placement ``M`` (4×4: ``R``, ``t``) and spatial velocity ``V`` (linear ``ν``, angular ``ω``, joint frame):
+    ``pos = R p + t``, ``vel = R (ν + ω × p)``, written into ``pos``, ``vel`` (K, 3). Returns the index and
+    the height (``pos · up``) of the lowest point (the first of equal ones)."""
+    low, i_low = np.inf, 0
+    for n in range(P.shape[0]):
+        p0, p1, p2 = P[n, 0], P[n, 1], P[n, 2]
+        l0 = V[0] + (V[4] * p2 - V[5] * p1)
+        l1 = V[1] + (V[5] * p0 - V[3] * p2)
+        l2 = V[2] + (V[3] * p1 - V[4] * p0)
+        for i in range(3):
+            pos[n, i] = M[i, 0] * p0 + M[i, 1] * p1 + M[i, 2] * p2 + M[i, 3]
+            vel[n, i] = M[i, 0] * l0 + M[i, 1] * l1 + M[i, 2] * l2
+        h = pos[n, 0] * up[0] + pos[n, 1] * up[1] + pos[n, 2] * up[2]
+        if h < low:
+            low, i_low = h, n
+    return i_low, low
+
+
+@njit(**_JIT)
+def _momentum(Ag, v, mass, v_ref, v_r, y):
+    """``y ← A_G v + (m (v̂_r − v_r), 0)``: the centroidal momentum with the reference point's velocity
+    ``v_r = J_r v`` (from the rates) replaced by ``v̂_r`` (module docstring, step 5)."""
+    for i in range(6):
+        s = 0.0
+        for j in range(v.shape[0]):
+            s += Ag[i, j] * v[j]
+        y[i] = s
+    for i in range(3):
+        y[i] += mass * (v_ref[i] - v_r[i])
+
+
+@njit(**_JIT)
+def _lu_solve(A, b):
+    """``A⁻¹ b`` for a small square ``A`` (Gaussian elimination with partial pivoting, as LAPACK's gesv;
+    ``A`` and ``b`` are not modified). A singular ``A`` gives inf/nan."""
+    n = b.shape[0]
+    U = A.copy()
+    x = b.copy()
+    for c in range(n):
+        r = c
+        for i in range(c + 1, n):
+            if abs(U[i, c]) > abs(U[r, c]):
+                r = i
+        if r != c:
+            for j in range(n):
+                U[c, j], U[r, j] = U[r, j], U[c, j]
+            x[c], x[r] = x[r], x[c]
+        for i in range(c + 1, n):
+            f = U[i, c] / U[c, c]
+            for j in range(c + 1, n):
+                U[i, j] -= f * U[c, j]
+            x[i] -= f * x[c]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for j in range(i + 1, n):
+            s -= U[i, j] * x[j]
+        x[i] = s / U[i, i]
+    return x
+
+
+@njit(**_JIT)
+def _root_accelerations(Ag, rv, hdot, dh0, a):
+    """``a[rv] += A_G[:, rv]⁻¹ (ḣ − ḣ₀)``: the root accelerations that make the model's momentum rate
+    ``A_G a + Ȧ_G v`` (``ḣ₀`` at the current ``a``) equal ``ḣ`` (module docstring, step 7); in place."""
+    n = rv.shape[0]
+    A = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = Ag[i, rv[j]]
+    x = _lu_solve(A, hdot - dh0)
+    for j in range(n):
+        a[rv[j]] += x[j]
+
+
+@njit(**_JIT)
+def _kalman_update(F, K, x, y):
+    """One step of a steady-state Kalman filter, in place, per channel ``c``: ``x⁻ = F x[:, c]``,
+    ``x[:, c] = x⁻ + K[:, c] (y[c] − x⁻[0])`` (``x``, ``K``: (3, channels))."""
+    for c in range(x.shape[1]):
+        x0, x1, x2 = x[0, c], x[1, c], x[2, c]
+        p0 = F[0, 0] * x0 + F[0, 1] * x1 + F[0, 2] * x2
+        p1 = F[1, 0] * x0 + F[1, 1] * x1 + F[1, 2] * x2
+        p2 = F[2, 0] * x0 + F[2, 1] * x1 + F[2, 2] * x2
+        e = y[c] - p0
+        x[0, c] = p0 + K[0, c] * e
+        x[1, c] = p1 + K[1, c] * e
+        x[2, c] = p2 + K[2, c] * e
+
+
 # ---------------------------------------------------------------------------- inputs
 @dataclass(frozen=True)
 class ImuMount:
@@ -109,9 +273,10 @@ class ImuSample:
         o = np.asarray(self.orientation, float)
         if o.shape == (3, 3):
             return o
-        if o.shape != (4,) or not np.isfinite(o).all() or np.linalg.norm(o) < 1e-9:
+        R = np.empty((3, 3))
+        if o.shape != (4,) or not _quaternion_matrix(o, R):
             raise InputError(f"IMU orientation must be a quaternion (x, y, z, w) or a 3x3 matrix, got {o.tolist()}")
-        return pin.Quaternion(o / np.linalg.norm(o)).toRotationMatrix()
+        return R
 
 
 @dataclass(frozen=True)
@@ -220,6 +385,7 @@ class KalmanDifferentiator:
             raise InputError(f"cut-off and sample period must be positive, got {cutoff_hz!r}, {dt!r}")
         self.F, self.K = _white_jerk(dt, cutoff_hz)
         self.channels = int(channels)
+        self._K_channels = np.ascontiguousarray(np.repeat(self.K[:, None], self.channels, 1))  # (3, channels)
         self.x = None
 
     def reset(self):
@@ -237,8 +403,7 @@ class KalmanDifferentiator:
         y = np.asarray(y, float)
         if self.x is None:
             return self._start(y, rate)
-        xp = self.F @ self.x
-        self.x = xp + np.outer(self.K, y - xp[0])
+        _kalman_update(self.F, self._K_channels, self.x, y)
         return self.x.copy()
 
 
@@ -336,9 +501,7 @@ class AdaptiveDifferentiator(KalmanDifferentiator):
             lf = np.log(self.cutoff)
             self._K = np.stack([np.interp(lf, self._log_grid, self._gains[:, j]) for j in range(3)])
             self._K_cutoff = self.cutoff.copy()
-        K = self._K
-        xp = self.F @ self.x
-        self.x = xp + K * (y - xp[0])
+        _kalman_update(self.F, self._K, self.x, y)
         return self.x.copy()
 
 
@@ -395,11 +558,7 @@ class _FreeFlyerRoot(_Root):
         return self._rates
 
     def set_base(self, R, p, v_w, w_b, a_w, al_b):
-        vb = R.T @ v_w
-        self.q[:3] = p
-        self.q[3:7] = pin.Quaternion(R).coeffs()
-        self.v[:3], self.v[3:6] = vb, w_b
-        self.a[:3], self.a[3:6] = R.T @ a_w - _cross(w_b, vb), al_b
+        _free_flyer_root(R, p, v_w, w_b, a_w, al_b, self.q, self.v, self.a)
         return self.q.copy(), self.v.copy(), self.a.copy(), None
 
 
@@ -470,18 +629,18 @@ class _ChainRoot(_Root):
             err = pin.log6(data.oMf[fid].actInv(target)).vector
             if np.linalg.norm(err) < 1e-12:
                 break
-            self.q[self.root_q] += np.linalg.solve(self._jacobian(), err)
+            self.q[self.root_q] += _lu_solve(self._jacobian(), err)
         else:
             raise ModelError("cannot place the base body: the root chain is singular at this orientation", self.model.source)
         J = self._jacobian()
         vb = R.T @ v_w
         V = np.concatenate([vb, w_b])
-        self.v[self.root_v] = np.linalg.solve(J, V)
+        self.v[self.root_v] = _lu_solve(J, V)
         self.a[self.root_v] = 0.0
         pin.forwardKinematics(pm, data, self.q, self.v, self.a)
         A0 = pin.getFrameAcceleration(pm, data, fid, pin.ReferenceFrame.LOCAL).vector
         A = np.concatenate([R.T @ a_w - _cross(w_b, vb), al_b])
-        self.a[self.root_v] = np.linalg.solve(J, A - A0)
+        self.a[self.root_v] = _lu_solve(J, A - A0)
         rc = self.root_coords
         self.c[rc], self.cd[rc], self.cdd[rc] = self.q[self.root_q], self.v[self.root_v], self.a[self.root_v]
         return self.q.copy(), self.v.copy(), self.a.copy(), self.c.copy()
@@ -542,7 +701,31 @@ class ImuStateObserver:
         self._fit_rq = KalmanDifferentiator(3, self.dt, cfg.angle_cutoff)
         self._ground_v = np.asarray(cfg.ground_velocity, float)
         self._adapt_every = max(1, int(round(0.01 / self.dt)))  # samples between bandwidth updates
+        # per-sample constants and buffers
+        self._zero3 = np.zeros(3)
+        self._rv = np.asarray(self.root.root_v, np.int64)
+        if self._on_base:  # IMU axes in the base frame: fixed
+            self._R_rel = np.ascontiguousarray(self._base_in_joint.rotation.T @ self._imu_in_joint.rotation)
+        self._sole_pos = [np.empty_like(pj) for pj in self._sole_j]
+        self._sole_vel = [np.empty_like(pj) for pj in self._sole_j]
+        self._imu_point = np.ascontiguousarray(self._imu_in_joint.translation[None, :])
+        self._imu_pos, self._imu_vel = np.empty((1, 3)), np.empty((1, 3))
+        self._y = np.empty(6)
+        self._warm_up()
         self.reset(base_position)
+
+    def _warm_up(self):
+        """Two samples at the default pose, then :meth:`reset` (by the caller): the compiled kernels are
+        loaded (compiled, on their first use in an installation) at construction, not on a control loop's
+        first ticks (~0.3 s). A failure here is left for the real samples to report."""
+        self.reset()
+        imu = ImuSample(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), -self.g)
+        th = np.zeros(self._nj)
+        try:
+            for _ in range(2):
+                self.update(th, imu, th)
+        except (InputError, ModelError, np.linalg.LinAlgError, ValueError):
+            pass
 
     @property
     def momentum_cutoff(self) -> np.ndarray:
@@ -597,7 +780,7 @@ class ImuStateObserver:
             imu: the IMU sample.
             velocities: encoder velocities in the same order, if the drives give them.
         """
-        cfg, up, pm, d = self.config, self.up, self.pm, self.data
+        cfg, up, pm, d, z3 = self.config, self.up, self.pm, self.data, self._zero3
         angles = np.asarray(angles, float)
         if angles.shape != (self._nj,):
             raise InputError(f"expected {self._nj} encoder values ({', '.join(self.encoder_names[:4])}, ...), got {angles.shape}")
@@ -612,12 +795,10 @@ class ImuStateObserver:
         R_imu = imu.rotation()
         w_imu = np.asarray(imu.gyro, float)
         # 2. base orientation and angular velocity
-        Rm = self._imu_in_joint.rotation
         if self._on_base:
-            R_rel = self._base_in_joint.rotation.T @ Rm  # IMU axes in the base frame
-            w_rel_b = np.zeros(3)
+            R_rel, w_rel_b = self._R_rel, z3  # IMU axes in the base frame
         else:
-            q, v, _, _ = root.set_base(self._R_prev, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+            q, v, _, _ = root.set_base(self._R_prev, z3, z3, z3, z3, z3)
             self._fk(q, v)
             oMb = d.oMi[self._base_joint] * self._base_in_joint
             oMi = d.oMi[self._imu_joint] * self._imu_in_joint
@@ -630,15 +811,22 @@ class ImuStateObserver:
             w_b = self._filtered_rate(self._fit_wq, "gyro", w_b)
         self._R_prev = R_b
         # 3. pose with the base at the origin, not moving: the soles' heights and the contact point
-        q, v, _, _ = root.set_base(R_b, np.zeros(3), np.zeros(3), w_b, np.zeros(3), np.zeros(3))
+        #    (and the IMU's velocity: with the base's translation velocity v_w, every point's is + v_w)
+        q, v, _, _ = root.set_base(R_b, z3, z3, w_b, z3, z3)
         self._fk(q, v)
-        soles = [self._point(f.joint_id, pj, False) for f, pj in zip(self._feet, self._sole_j)]
-        heights = [s[0] @ up for s in soles]
-        lows = [float(h.min()) for h in heights]
-        k = int(np.argmin(lows))
+        oMi, vel = d.oMi, d.v
+        lows, i_lows = [0.0, 0.0], [0, 0]
+        for s, (f, pj) in enumerate(zip(self._feet, self._sole_j)):
+            i_lows[s], lows[s] = _points_motion(pj, oMi[f.joint_id].np, vel[f.joint_id].vector, up,
+                                                self._sole_pos[s], self._sole_vel[s])
+        k = 0 if lows[0] <= lows[1] else 1
         anchor = ("left", "right")[k]
-        i_low = int(np.argmin(heights[k]))
-        v_noslip = self._ground_v - soles[k][1][i_low]
+        i_low = i_lows[k]
+        if cfg.acceleration == "imu":
+            j = self._imu_joint
+            _points_motion(self._imu_point, oMi[j].np, vel[j].vector, up, self._imu_pos, self._imu_vel)
+        v_contact = self._sole_vel[k][i_low]
+        v_noslip = self._ground_v - v_contact
         # 4. velocity (the previous sample's base acceleration for the integration)
         if cfg.velocity == "no_slip" or self._v_w is None:
             v_w = v_noslip
@@ -651,53 +839,61 @@ class ImuStateObserver:
             self._p_h = self._p_h + self.dt * (vh - (vh @ up) * up)
         self._v_w = v_w
         p = self._p_h + (self.model.ground_height - lows[k]) * up
-        q, v, a, c = root.set_base(R_b, p, v_w, w_b, np.zeros(3), np.zeros(3))
-        # 6. centroidal momentum from the measured rates, relative to the reference point
+        q, v, a, c = root.set_base(R_b, p, v_w, w_b, z3, z3)
+        # 6. centroidal momentum from the measured rates, relative to the reference point r:
+        #    y = A_G v − m (J_r v − v̂_r) (linear rows), J_r v the point's velocity from the rates
         Ag = pin.ccrba(pm, d, q, v)
         if cfg.acceleration == "imu":
             if imu.accel is None:
                 raise InputError("acceleration='imu' needs the IMU's specific force (accel)")
-            J_r = self._point_jacobian(q, self._imu_joint, self._imu_in_joint.translation)
+            v_r = self._imu_vel[0] + v_w
             a_ref = R_imu @ np.asarray(imu.accel, float) + self.g
             if self._started:  # trapezoidal: the integral of a straight line is exact
                 self._v_ref = self._v_ref + 0.5 * (a_ref + self._a_ref) * self.dt
             self._a_ref = a_ref
         else:
-            J_r = self._point_jacobian(q, self._feet[k].joint_id, self._sole_j[k][i_low])
-            a_ref = np.zeros(3)
+            v_r = v_contact + v_w
+            a_ref = z3
             if self._ref is not None and self._ref != (k, i_low):  # a new contact point: y must not jump
                 kk, ii = self._ref
-                self._v_ref = self._v_ref + soles[k][1][i_low] - soles[kk][1][ii]
+                self._v_ref = self._v_ref + v_contact - self._sole_vel[kk][ii]
             elif self._ref is None:
                 self._v_ref = self._ground_v.copy()
             self._ref = (k, i_low)
         v_ref = self._v_ref
         if velocities is None and cfg.acceleration == "imu":
             v_ref = self._filtered_rate(self._fit_rq, "reference", v_ref)
-        W = Ag.copy()
-        W[:3] -= self.mass * J_r  # rows of y: the part of the momentum the rates give
-        y = W @ v
-        y[:3] += self.mass * v_ref
+        y = self._y
+        _momentum(Ag, v, self.mass, v_ref, v_r, y)
         # the bandwidths follow a band power averaged over adapt_time: updating them every ~10 ms is as
         # good as every sample, and spares the noise propagation in between
         self._samples += 1
         adapt_now = cfg.adapt and velocities is not None and self._samples % self._adapt_every == 0
-        sigma = self._momentum_noise(W) if adapt_now else None
-        rate0 = np.concatenate([self.mass * a_ref, np.zeros(3)])
+        sigma = self._momentum_noise(self._momentum_map(q, Ag, k, i_low)) if adapt_now else None
+        fit = self._fit_hq if velocities is None else self._fit_h
+        rate0 = np.concatenate([self.mass * a_ref, z3]) if fit.x is None else None  # first sample
         if velocities is None:  # every rate is the angles' filter's: one bandwidth throughout
-            hdot = self._fit_hq.push(y, rate0)[1]
+            hdot = fit.push(y, rate0)[1]
         else:
-            hdot = self._fit_h.push(y, sigma, rate0)[1]
+            hdot = fit.push(y, sigma, rate0)[1]
         # 7. the six root accelerations that give the model this momentum rate
-        dh0 = pin.computeCentroidalMomentumTimeVariation(pm, d, q, v, a)
-        rv = root.root_v
-        a = a.copy()
-        a[rv] += np.linalg.solve(Ag[:, rv], hdot - np.concatenate([dh0.linear, dh0.angular]))
+        dh0 = pin.computeCentroidalMomentumTimeVariation(pm, d, q, v, a).vector
+        _root_accelerations(Ag, self._rv, hdot, dh0, a)
         self._started = True
         if cfg.velocity == "imu":
             self._fk(q, v, a)
             self._a_w = self._point(self._base_joint, self._base_in_joint.translation[None, :], True)[2][0]
         return ObservedState(float(time), q, v, a, c, pin.SE3(R_b, p), anchor)
+
+    def _momentum_map(self, q, Ag, k, i_low) -> np.ndarray:
+        """``W = A_G − (m J_r, 0)`` (6, nv): ``y = W v + (m v̂_r, 0)`` as a map of the rates (for the noise)."""
+        if self.config.acceleration == "imu":
+            J_r = self._point_jacobian(q, self._imu_joint, self._imu_in_joint.translation)
+        else:
+            J_r = self._point_jacobian(q, self._feet[k].joint_id, self._sole_j[k][i_low])
+        W = Ag.copy()
+        W[:3] -= self.mass * J_r
+        return W
 
     def _filtered_rate(self, fit: KalmanDifferentiator, name: str, rate):
         """``rate`` through the transfer function that ``fit`` has from an angle to its rate: ``fit``'s rate
