@@ -28,17 +28,18 @@ def _one_line_warnings():
 def _filter_spec(args):
     from .kinematics import FilterSpec
 
-    cutoff = None if args.cutoff is not None and args.cutoff <= 0 else args.cutoff
+    cutoff = None if args.cutoff == 0 else args.cutoff
     return FilterSpec(cutoff, order=args.filter_order, method=args.filter)
 
 
 def _add_filter_args(p):
-    p.add_argument("--cutoff", type=_finite, default=6.0, metavar="HZ",
+    p.add_argument("--cutoff", type=_number(0.0), default=6.0, metavar="HZ",
                    help="low-pass cut-off for the coordinates before differentiation (Hz; 0 = none; default 6)")
     p.add_argument("--filter", choices=("opensim", "butter"), default="opensim",
                    help="'opensim': OpenSim's scheme (reflective padding, Butterworth IIR forward-backward; default); "
                         "'butter': scipy sosfiltfilt")
-    p.add_argument("--filter-order", type=int, default=3, help="Butterworth order of one pass (default 3, OpenSim's)")
+    p.add_argument("--filter-order", type=_whole(1, MAX_FILTER_ORDER), default=3,
+                   help=f"Butterworth order of one pass, 1 to {MAX_FILTER_ORDER} (default 3, OpenSim's)")
 
 
 def _read_motion(path):
@@ -118,20 +119,34 @@ def _estimator_config(args):
 
 
 def _parse_weights(text: str) -> dict:
-    """``name=w,name=w`` or ``q0,q1,q2`` (the paper's factors) or a JSON file from ``cfmest calibrate``."""
+    """``name=w,name=w``, ``q0,q1,q2`` (the paper's factors), a JSON object ``{"name": w, ...}``, or a
+    JSON file from ``cfmest calibrate``; every weight finite and > 0."""
     import json
+    import math
 
     from .errors import InputError
+    from .weights import check_weights
 
     p = Path(text)
-    if p.suffix == ".json" and p.is_file():
+    if p.suffix == ".json":
+        if not p.is_file():
+            raise InputError("--weights: no such file", p)
         try:
             d = json.loads(p.read_text())
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise InputError(f"not valid JSON ({exc})", p) from None
-        if "weights" not in d:
+        if not isinstance(d, dict) or "weights" not in d:
             raise InputError("no 'weights' entry (expected a file written by cfmest calibrate)", p)
-        return {str(k): float(v) for k, v in d["weights"].items()}
+        try:
+            return check_weights(d["weights"], "'weights' entry")
+        except InputError as exc:
+            raise InputError(exc.message, p) from None
+    if text.lstrip().startswith("{"):
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"--weights: {text!r} is not a valid JSON object ({exc})") from None
+        return check_weights(d, "--weights")
     if "=" in text:
         out = {}
         for item in text.split(","):
@@ -140,11 +155,15 @@ def _parse_weights(text: str) -> dict:
                 out[name.strip()] = float(val)
             except ValueError:
                 raise InputError(f"--weights: {item!r} is not name=number") from None
-        return out
+        return check_weights(out, "--weights")
     try:
         q0, q1, q2 = (float(x) for x in text.split(","))
     except ValueError:
-        raise InputError(f"--weights: {text!r} is neither 'q0,q1,q2', 'name=w,...' nor a calibration .json") from None
+        raise InputError(f"--weights: {text!r} is neither 'q0,q1,q2', 'name=w,...', a JSON object "
+                         "nor a calibration .json") from None
+    for name, x in (("q0", q0), ("q1", q1), ("q2", q2)):
+        if not math.isfinite(x) or x <= 0:
+            raise InputError(f"--weights: factor {name} = {x:g}; factors must be finite and > 0")
     return {"__factors__": (q0, q1, q2)}
 
 
@@ -204,8 +223,14 @@ def _grid(text: str, name: str):
         lo, hi, step = (float(x) for x in text.split(":"))
     except ValueError:
         raise InputError(f"{name}: {text!r} is not START:STOP:STEP") from None
+    if not all(np.isfinite((lo, hi, step))):
+        raise InputError(f"{name}: {text!r} has a non-finite number")
     if step <= 0 or hi < lo:
         raise InputError(f"{name}: empty grid {text!r}")
+    if lo <= 0:
+        raise InputError(f"{name}: {text!r} starts at {lo:g}; energy factors must be > 0")
+    if (hi - lo) / step > 10000:
+        raise InputError(f"{name}: {text!r} has more than 10000 points")
     return np.round(np.arange(lo, hi + step / 2, step), 10)
 
 
@@ -291,6 +316,33 @@ def _grid_points(text: str) -> int:
     return n
 
 
+#: highest --filter-order (cfmest.kinematics.MAX_ORDER, not imported here to keep --help fast)
+MAX_FILTER_ORDER = 8
+
+
+def _whole(lo: int, hi: int):
+    """argparse type: a whole number in ``[lo, hi]``."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"{n} is outside {lo} to {hi}")
+        return n
+    return parse
+
+
+def _number(lo: float, positive: bool = False):
+    """argparse type: a finite number ``>= lo`` (``> lo`` when ``positive``)."""
+    def parse(text: str) -> float:
+        x = _finite(text)
+        if x < lo or (positive and x == lo):
+            raise argparse.ArgumentTypeError(f"{text!r} must be {'>' if positive else '>='} {lo:g}")
+        return x
+    return parse
+
+
 def _finite(text: str) -> float:
     try:
         x = float(text)
@@ -334,10 +386,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("motion", help="coordinates .mot/.sto (OpenSim IK or RRA output)")
     e.add_argument("-o", "--output", required=True, help="output folder")
     e.add_argument("--measured", metavar="LOADS.xml", help="measured loads (ExternalLoads XML) to compare with")
-    e.add_argument("--weights", help="energy weights: 'q0,q1,q2' (hip adduction, knee, ankle; hip flexion 1), "
-                                     "'coordinate=w,...', or a .json from cfmest calibrate (default: the paper's 1,2.1,0.1)")
+    e.add_argument("--weights", help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
+                                     "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
+                                     "calibrate (default: the paper's 1,2.1,0.1)")
     e.add_argument("--grid", type=_grid_points, default=200, help="grid points on the left sole for a (default 200)")
-    e.add_argument("--flight-force", type=_finite, default=20.0, help="flight below this vertical force (N, default 20)")
+    e.add_argument("--flight-force", type=_number(0.0), default=20.0,
+                   help="flight below this vertical force (N, >= 0, default 20)")
     e.add_argument("--no-plots", action="store_true", help="do not write the figures")
     e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the dynamics)")
     _add_filter_args(e)
@@ -350,12 +404,12 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("model")
     k.add_argument("motion")
     k.add_argument("--measured", required=True, metavar="LOADS.xml", help="measured loads (ExternalLoads XML)")
-    k.add_argument("--q0", type=_finite, default=1.0, help="hip-adduction factor, fixed (default 1)")
+    k.add_argument("--q0", type=_number(0.0, positive=True), default=1.0, help="hip-adduction factor, fixed, > 0 (default 1)")
     k.add_argument("--q1", default="0.1:5.0:0.1", help="knee factor grid START:STOP:STEP (default 0.1:5.0:0.1)")
     k.add_argument("--q2", default="0.1:5.0:0.1", help="ankle factor grid (default 0.1:5.0:0.1)")
     k.add_argument("--train", metavar="T0:T1", help="fit on frames in this time window only and report the rest out of sample")
     k.add_argument("--grid", type=_grid_points, default=200, help="grid points for a (default 200)")
-    k.add_argument("--flight-force", type=_finite, default=20.0, help="flight threshold (N)")
+    k.add_argument("--flight-force", type=_number(0.0), default=20.0, help="flight threshold (N, >= 0)")
     k.add_argument("-o", "--output", default=".", help="output folder")
     _add_filter_args(k)
     k.set_defaults(func=cmd_calibrate)

@@ -53,7 +53,8 @@ from .kernel import _axis as kernel_axis
 from .kernel import _foot as kernel_foot
 from .kernel import solve_frames
 from .support import Support, SupportConfig, convex_hull_2d
-from .weights import default_weights
+from .errors import InputError
+from .weights import check_weights, default_weights
 
 LEFT, RIGHT = 0, 1
 SIDE_INDEX = {"left": LEFT, "right": RIGHT}
@@ -89,10 +90,23 @@ class EstimatorConfig:
     joint_moments: bool = True
 
     def __post_init__(self):
-        if self.grid_points < 3 or self.refine_points < 3:
-            raise ValueError("grid_points and refine_points must be >= 3")
+        for name in ("grid_points", "refine_points", "refine_rounds"):
+            n = getattr(self, name)
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+                raise InputError(f"EstimatorConfig.{name} must be a whole number, got {n!r}")
+        if not 3 <= self.grid_points <= 100_000 or not 3 <= self.refine_points <= 10_000:
+            raise InputError(f"grid_points must be 3 to 100000 and refine_points 3 to 10000, "
+                             f"got {self.grid_points} and {self.refine_points}")
+        if not 0 <= self.refine_rounds <= 20:
+            raise InputError(f"refine_rounds must be 0 to 20, got {self.refine_rounds}")
         if self.infeasible not in ("project", "skip"):
-            raise ValueError(f"infeasible must be 'project' or 'skip', got {self.infeasible!r}")
+            raise InputError(f"infeasible must be 'project' or 'skip', got {self.infeasible!r}")
+        if not (isinstance(self.shrink, (int, float)) and 0 <= self.shrink < 0.05):
+            raise InputError(f"shrink must be a number in [0, 0.05) m, got {self.shrink!r}")
+        if not isinstance(self.support, SupportConfig):
+            raise InputError(f"support must be a SupportConfig, got {type(self.support).__name__}")
+        if self.weights:  # None or {}: the paper's factors
+            check_weights(self.weights)
 
 
 @dataclass(frozen=True)
@@ -114,6 +128,8 @@ class FrameEstimate:
         shift: (3,) m, how far the central axis was moved (zero unless projected); the residual
             is then ``T_X X − shift × f``.
         joint_moments: (nc,) generalised forces on the model's coordinates (None if not computed).
+        placement: (2, 4, 4) world placements of the left and right foot joints (NaN for an
+            invalid frame), for the plausibility flags (:mod:`cfmest.flags`).
     """
 
     time: float
@@ -130,6 +146,7 @@ class FrameEstimate:
     projected: bool = False
     shift: np.ndarray = field(default_factory=lambda: np.zeros(3))
     joint_moments: np.ndarray | None = None
+    placement: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -151,6 +168,7 @@ class Estimate:
     shift: np.ndarray  #: (N, 3)
     joint_moments: np.ndarray | None
     coordinates: tuple[str, ...] = ()
+    placement: np.ndarray | None = None  #: (N, 2, 4, 4) foot joint placements (None if not kept)
 
     @classmethod
     def stack(cls, frames: list[FrameEstimate], coordinates=()) -> "Estimate":
@@ -158,9 +176,10 @@ class Estimate:
             return np.array([getattr(f, name) for f in frames])
 
         jm = None if not frames or frames[0].joint_moments is None else arr("joint_moments")
+        pl = arr("placement") if frames and all(f.placement is not None for f in frames) else None
         return cls(arr("time"), np.array([int(f.state) for f in frames], int), arr("force"), arr("cop"),
                    arr("free_moment"), arr("a"), arr("k"), arr("energy"), arr("residual"), arr("total_force"),
-                   arr("total_moment"), arr("projected"), arr("shift"), jm, tuple(coordinates))
+                   arr("total_moment"), arr("projected"), arr("shift"), jm, tuple(coordinates), pl)
 
     def __len__(self):
         return self.time.shape[0]
@@ -245,7 +264,7 @@ class Estimator:
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
         self.model = model
         self.config = config or EstimatorConfig()
-        weights = self.config.weights or default_weights(model.coordinates)
+        weights = check_weights(self.config.weights) if self.config.weights else default_weights(model.coordinates)
         self.weights = dict(weights)
         self._setup_energy(weights)
         self.up = model.up
@@ -381,7 +400,7 @@ class Estimator:
         return FrameEstimate(float(time), Support(int(o.state[0])), o.force[0], o.cop[0], o.free_moment[0],
                              float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
                              o.total_moment[0], bool(o.projected[0]), o.shift[0],
-                             None if o.joint_moments is None else o.joint_moments[0])
+                             None if o.joint_moments is None else o.joint_moments[0], b.placement[0].copy())
 
     def estimate(self, state) -> Estimate:
         """Estimate every frame of a motion (a :class:`~cfmest.motion.MotionState` or anything with
@@ -412,6 +431,7 @@ class Estimator:
                 dst = getattr(out, name)
                 if dst is not None:
                     dst[idx] = getattr(b.out, name)[:len(idx)]
+            out.placement[idx] = b.placement[:len(idx)]
 
         with ThreadPoolExecutor(max_workers=1) as worker:
             jobs = []
@@ -480,7 +500,7 @@ class Estimator:
                         np.full((n, 2, 3), np.nan), np.zeros((n, 2, 3)), np.full(n, np.nan), np.full(n, np.nan),
                         np.full(n, np.nan), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, bool),
                         np.zeros((n, 3)), np.zeros((n, self._nc)) if self.config.joint_moments else None,
-                        tuple(self.model.coordinates))
+                        tuple(self.model.coordinates), np.full((n, 2, 4, 4), np.nan))
 
     def _solve(self, frs: list) -> "Estimate":
         """States and loads of prepared frames (:meth:`_prepare`, possibly with another total
@@ -613,7 +633,7 @@ class Estimator:
         nc = len(self.model.coordinates) if self.model.cmap is not None else self.model.nv
         return FrameEstimate(float(time), Support.INVALID, z, np.full((2, 3), np.nan), z.copy(), np.nan, np.nan, np.nan,
                              np.zeros(3), np.zeros(3), np.zeros(3), False, np.zeros(3),
-                             np.zeros(nc) if self.config.joint_moments else None)
+                             np.zeros(nc) if self.config.joint_moments else None, np.full((2, 4, 4), np.nan))
 
 
 class _Outputs:

@@ -96,34 +96,43 @@ TIME_RANGE_RTOL = 1e-9
 FloatArray = NDArray[np.float64]
 
 
+#: Highest Butterworth order of one pass that :class:`FilterSpec` accepts.
+MAX_ORDER = 8
+
+
 @dataclass(frozen=True)
 class FilterSpec:
     """How to low-pass coordinates before differentiating them.
 
     Attributes:
-        cutoff_hz: Cut-off frequency :math:`f_c` in Hz. ``None`` or a value
-            :math:`\\le 0` means no filtering.
+        cutoff_hz: Cut-off frequency :math:`f_c` in Hz. ``None`` or ``0`` means no
+            filtering; a negative or non-finite value is refused.
         order: Order :math:`n` of the Butterworth design used in ONE pass. The
             signal is filtered twice (forward and backward), so the overall
             magnitude response is :math:`1/(1 + (f/f_c)^{2n})` and the gain at
-            the cut-off is 1/2. OpenSim uses 3.
+            the cut-off is 1/2. OpenSim uses 3. At most :data:`MAX_ORDER`.
         method: ``"butter"`` (:func:`scipy.signal.sosfiltfilt`, scipy's odd
             padding) or ``"opensim"`` (OpenSim's half-length odd reflection and
             forward-backward IIR); see the module docstring.
 
+    The defaults are the command line's (:data:`DEFAULT_FILTER`): OpenSim's own scheme,
+    6 Hz, order 3.
+
     Raises:
-        InputError: For an order below 1, an unknown method or a NaN cut-off.
+        InputError: For an order outside 1..:data:`MAX_ORDER`, an unknown method or a
+            negative or non-finite cut-off.
     """
 
     cutoff_hz: float | None = 6.0
-    order: int = 4
-    method: str = "butter"
+    order: int = 3
+    method: str = "opensim"
 
     def __post_init__(self) -> None:
         if isinstance(self.order, bool) or not isinstance(self.order, (int, np.integer)):
             raise InputError(f"filter order must be an integer, got {self.order!r}")
-        if self.order < 1:
-            raise InputError(f"filter order must be at least 1, got {self.order}")
+        if not 1 <= self.order <= MAX_ORDER:
+            raise InputError(f"filter order must be between 1 and {MAX_ORDER}, got {self.order} (biomechanics uses "
+                             "2-4; higher orders are numerically unstable in the forward-backward IIR form)")
         if self.method not in METHODS:
             raise InputError(
                 f"unknown filter method {self.method!r} (known: {', '.join(METHODS)})"
@@ -133,8 +142,8 @@ class FilterSpec:
                 c = float(self.cutoff_hz)
             except (TypeError, ValueError):
                 raise InputError(f"cut-off frequency must be a number, got {self.cutoff_hz!r}") from None
-            if np.isnan(c):
-                raise InputError("cut-off frequency is NaN")
+            if not np.isfinite(c) or c < 0:
+                raise InputError(f"cut-off frequency must be a finite number >= 0 Hz (0 = no filter), got {c:g}")
 
     @property
     def enabled(self) -> bool:
@@ -155,6 +164,11 @@ class FilterSpec:
             sos = _signal().butter(self.order, 0.25, output="sos")
             return _sosfiltfilt_padlen(sos) + 1
         return self.order + 1
+
+
+#: The filter cfmest uses unless told otherwise, in Python as on the command line: OpenSim's own
+#: (6 Hz, 3rd order, forward-backward).
+DEFAULT_FILTER = FilterSpec(6.0, order=3, method="opensim")
 
 
 @dataclass(frozen=True)

@@ -21,13 +21,11 @@ from .feet import side_of
 from .inverse_dynamics import check_load_bodies, generalized_force_labels
 from .io import (ExternalForce, ExternalLoads, Table, atomic_write_text, check_output_folder,  # noqa: F401 (re-exported)
                  load_measured_wrenches, prepare_output_folder, write_external_loads, write_storage)
-from .kinematics import FilterSpec, lowpass
+from .kinematics import DEFAULT_FILTER, FilterSpec, lowpass
 from .model import Model
 from .motion import MotionState, motion_kinematics
 from .support import Support
 
-#: the filter cfmest uses unless told otherwise: OpenSim's own (6 Hz, 3rd order, forward-backward)
-DEFAULT_FILTER = FilterSpec(6.0, order=3, method="opensim")
 SIDES = ("left", "right")
 SHORT = {"left": "l", "right": "r"}
 

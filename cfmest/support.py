@@ -65,9 +65,15 @@ class SupportConfig:
     max_relative_speed: float = 0.8
 
     def __post_init__(self):
-        if (self.flight_force < 0 or self.flight_fraction < 0 or self.max_contact_height <= 0
-                or self.max_relative_speed < 0):
-            raise ValueError(f"invalid support thresholds: {self}")
+        from .errors import InputError
+
+        limits = {"flight_force": (0.0, math.inf, "N"), "flight_fraction": (0.0, 1.0, "of body weight"),
+                  "max_contact_height": (1e-4, 1.0, "m"), "max_relative_speed": (0.0, 20.0, "m/s")}
+        for name, (lo, hi, unit) in limits.items():
+            x = getattr(self, name)
+            ok = isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and lo <= x <= hi
+            if not ok:
+                raise InputError(f"support threshold {name} = {x!r} is outside [{lo:g}, {hi:g}] {unit}")
 
 
 def convex_hull_2d(pts: np.ndarray) -> np.ndarray:

@@ -8,9 +8,10 @@ takes an explicit ``{coordinate: weight}`` mapping.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
-from .errors import ModelError
+from .errors import InputError, ModelError
 
 PAPER_FACTORS = {"hip_flexion": 1.0, "hip_adduction": 1.0, "knee": 2.1, "ankle": 0.1}
 
@@ -63,3 +64,34 @@ def default_weights(coordinates, factors: Mapping[str, float] | None = None) -> 
 def factors_to_weights(coordinates, q0: float, q1: float, q2: float) -> dict[str, float]:
     """The paper's parametrisation: hip flexion 1, hip adduction q0, knee q1, ankle q2."""
     return default_weights(coordinates, {"hip_flexion": 1.0, "hip_adduction": q0, "knee": q1, "ankle": q2})
+
+
+def check_weights(weights, where: str = "energy weights") -> dict[str, float]:
+    """``{coordinate: weight}`` as floats, each finite and > 0.
+
+    The energy ``E = Σ w_i τ_i²`` is a weighted norm only for positive weights: a zero
+    weight leaves that joint's torque free, a negative one rewards it (``E`` unbounded
+    below, the minimum at the end of the sole), NaN or infinity propagate into every
+    double-support frame.
+
+    Raises:
+        InputError: naming the offending entry and the accepted range.
+    """
+    if not isinstance(weights, Mapping):
+        raise InputError(f"{where} must be a mapping {{coordinate: weight}}, got {type(weights).__name__}")
+    if not weights:
+        raise InputError(f"{where}: no weight given")
+    out = {}
+    for name, w in weights.items():
+        if not isinstance(name, str):
+            raise InputError(f"{where}: coordinate name {name!r} is not a string")
+        if isinstance(w, bool) or not isinstance(w, (int, float)) and not hasattr(w, "__float__"):
+            raise InputError(f"{where}: weight of {name!r} is {w!r}, not a number")
+        try:
+            x = float(w)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: weight of {name!r} is {w!r}, not a number") from None
+        if not math.isfinite(x) or x <= 0:
+            raise InputError(f"{where}: weight of {name!r} is {x:g}; weights must be finite and > 0")
+        out[name] = x
+    return out

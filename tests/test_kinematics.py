@@ -45,15 +45,21 @@ def test_filterspec_validation():
     assert FilterSpec().enabled
     assert not FilterSpec(cutoff_hz=None).enabled
     assert not FilterSpec(cutoff_hz=0.0).enabled
-    assert not FilterSpec(cutoff_hz=-1.0).enabled
+    with pytest.raises(InputError, match=">= 0 Hz"):
+        FilterSpec(cutoff_hz=-1.0)  # not silently "no filter"
     with pytest.raises(InputError, match="order"):
         FilterSpec(order=0)
+    with pytest.raises(InputError, match="between 1 and 8"):
+        FilterSpec(order=50)
     with pytest.raises(InputError, match="order"):
         FilterSpec(order=2.5)
     with pytest.raises(InputError, match="unknown filter method"):
         FilterSpec(method="gcv")
-    with pytest.raises(InputError, match="NaN"):
+    with pytest.raises(InputError, match="finite"):
         FilterSpec(cutoff_hz=float("nan"))
+    from cfmest.kinematics import DEFAULT_FILTER
+    from cfmest.pipeline import DEFAULT_FILTER as PIPELINE_DEFAULT
+    assert FilterSpec() == DEFAULT_FILTER == PIPELINE_DEFAULT  # the API's default is the CLI's
     with pytest.raises(Exception):  # frozen
         FilterSpec().order = 3  # type: ignore[misc]
 
