@@ -49,12 +49,21 @@ def _read_motion(path):
     return read_storage(path)
 
 
-def _read_loads(path) -> None:
-    """Read an ExternalLoads document and its data once, early, so that a bad file fails fast."""
+def _read_loads(path, grf_ok: bool = True) -> None:
+    """Read an ExternalLoads document and its data (or a plain GRF file, when ``grf_ok``) once,
+    early, so that a bad file fails fast."""
     if path:
+        from .errors import InputError
+        from .grf import is_grf_storage, read_grf_plates
         from .io import load_measured_wrenches
 
-        load_measured_wrenches(path)
+        if is_grf_storage(path):
+            if not grf_ok:
+                raise InputError("a plain GRF file does not say which body each plate acts on; cfmest id needs an "
+                                 "ExternalLoads XML (estimate and calibrate --measured accept a GRF file)", path)
+            read_grf_plates(path)
+        else:
+            load_measured_wrenches(path)
 
 
 def _check_output(folder) -> None:
@@ -89,7 +98,7 @@ def cmd_convert(args) -> int:
 def cmd_id(args) -> int:
     t0 = time.perf_counter()
     motion = _read_motion(args.motion)
-    _read_loads(args.loads)
+    _read_loads(args.loads, grf_ok=False)
     _check_output(args.output)
 
     from .inverse_dynamics import run_inverse_dynamics
@@ -100,7 +109,8 @@ def cmd_id(args) -> int:
     model = Model.load(args.model)
     table = run_inverse_dynamics(model, motion, args.loads, spec)
     outdir, _ = prepare_output_folder(args.output)
-    out = outdir / f"{Path(args.motion).stem}_id.sto"
+    # its own stem: never overwrite the _id.sto (estimated loads) of cfmest estimate in the same folder
+    out = outdir / f"{Path(args.motion).stem}_inverse_dynamics.sto"
     write_storage(out, table)
     if not args.quiet:
         print(f"wrote {out} ({len(table.time)} frames, {time.perf_counter() - t0:.2f} s)")
@@ -194,9 +204,11 @@ def cmd_estimate(args) -> int:
 
         model = apply_exo(model, args.exo)
     config = _resolve_weights(model, config)
-    if args.measured:  # check the measured loads (bodies, columns, time range) before the long part
+    from .grf import is_grf_storage
+
+    if args.measured and not is_grf_storage(args.measured):  # check bodies, columns, time range before the long part
         measured_at_frames(model, args.measured, motion.time)
-    run = run_estimation(model, motion, config, spec, progress=not args.quiet)
+    run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
     paths = write_outputs(run, args.output, measured=args.measured, plots=not args.no_plots)
     if not args.quiet:
         e = run.estimate
@@ -254,7 +266,7 @@ def cmd_calibrate(args) -> int:
     spec = _filter_spec(args)
     model = Model.load(args.model)
     state = motion_kinematics(model, motion, spec)
-    meas, _ = measured_at_frames(model, args.measured, state.time)
+    meas, _ = measured_at_frames(model, args.measured, state.time, q=state.q)
     mask = None
     if args.train:
         try:
@@ -368,7 +380,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("id", help="inverse dynamics with measured loads",
                        description="Inverse dynamics of a motion with the loads of an ExternalLoads XML; "
-                                   "writes OUTDIR/<motion stem>_id.sto with OpenSim's column names.")
+                                   "writes OUTDIR/<motion stem>_inverse_dynamics.sto with OpenSim's column names "
+                                   "(cfmest estimate's <stem>_id.sto holds the moments with the estimated loads).")
     i.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
     i.add_argument("motion", help="coordinates .mot/.sto")
     i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it)")
@@ -385,13 +398,18 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
     e.add_argument("motion", help="coordinates .mot/.sto (OpenSim IK or RRA output)")
     e.add_argument("-o", "--output", required=True, help="output folder")
-    e.add_argument("--measured", metavar="LOADS.xml", help="measured loads (ExternalLoads XML) to compare with")
+    e.add_argument("--measured", metavar="LOADS", help="measured loads to compare with: an ExternalLoads XML (several "
+                   "forces on one foot are summed) or a plain GRF .mot (each plate's stances go to the foot under "
+                   "its centre of pressure; the assignment is printed)")
     e.add_argument("--weights", help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
                                      "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
                                      "calibrate (default: the paper's 1,2.1,0.1)")
     e.add_argument("--grid", type=_grid_points, default=200, help="grid points on the left sole for a (default 200)")
     e.add_argument("--flight-force", type=_number(0.0), default=20.0,
                    help="flight below this vertical force (N, >= 0, default 20)")
+    e.add_argument("--ground-height", type=_finite, default=None, metavar="M",
+                   help="height of the ground plane along the model's up axis (m; default: the model's, 0, unless "
+                        "the feet never come within 0.1 m of it: then the lowest point the soles reach, with a warning)")
     e.add_argument("--no-plots", action="store_true", help="do not write the figures")
     e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the dynamics)")
     _add_filter_args(e)

@@ -21,6 +21,8 @@ The command-line subcommands are registered by :func:`add_compare_parser` and
 """
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import time as _time
@@ -271,7 +273,7 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
         raise InputError("no mode to run")
     state = window_state(motion_kinematics(model, motion, spec), window)
     est = Estimator(model, config)
-    mf, mc = measured_at_frames(model, measured, state.time)
+    mf, mc = measured_at_frames(model, measured, state.time, q=state.q)
     cmp = Comparison(title or Path(str(motion)).stem, model, str(getattr(motion, "path", motion)), str(measured),
                      None if combined is None else str(combined), spec, state, methods, modes,
                      measured_force=mf, measured_cop=mc)
@@ -440,12 +442,14 @@ def cmd_split(args) -> int:
     _check_mu(args.mu)
     model = Model.load(args.model)
     run, dist = run_split(model, args.motion, args.combined, args.method, _spec(args), _config(args), args.mu)
+    # its own stem: never overwrite the files of cfmest estimate on the same motion in the same folder
+    run = dataclasses.replace(run, name=f"{run.stem}_split")
     paths = write_outputs(run, args.output, measured=args.measured, plots=False)
     out = Path(args.output)
     if not args.no_plots:
         from .plots import cfm_figure, save_figure
 
-        meas = measured_at_frames(model, args.measured, run.state.time)[0] if args.measured else None
+        meas = measured_at_frames(model, args.measured, run.state.time, q=run.state.q)[0] if args.measured else None
         p = out / f"{run.stem}_cfm.png"
         save_figure(cfm_figure(run, meas), p)
         paths.append(p)
@@ -454,7 +458,7 @@ def cmd_split(args) -> int:
             "double_support_frames": int(ds.sum()), "flagged_frames": int(dist.flagged.sum()),
             "max_residual_force_N": float(np.nanmax(np.abs(dist.residual_force))) if len(dist) else None,
             "max_residual_moment_Nm": float(np.nanmax(np.abs(dist.residual))) if len(dist) else None}
-    p = out / f"{run.stem}_split.json"
+    p = out / f"{run.stem}.json"
     atomic_write_text(p, _json.dumps(info, indent=1) + "\n")
     paths.append(p)
     if not getattr(args, "quiet", False):
@@ -498,8 +502,9 @@ def add_split_parser(subparsers):
         "split", help="distribute a measured combined ground wrench (one plate under both feet) to the feet",
         description="Split mode: the combined ground wrench of a loads file (the sum of all its forces; one force for "
                     "a single plate under both feet) is distributed to the two feet with one method, using the "
-                    "kinematics for everything else. Writes the files of cfmest estimate (<stem>_cfm.mot, _cfm.xml, "
-                    "_id.sto, _states.csv, _summary.json, _cfm.png) and <stem>_split.json.")
+                    "kinematics for everything else. Writes the files of cfmest estimate under the stem <stem>_split "
+                    "(<stem>_split_cfm.mot, _cfm.xml, _id.sto, _states.csv, _summary.json, _cfm.png) and "
+                    "<stem>_split.json, so that they never overwrite cfmest estimate's.")
     p.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
     p.add_argument("motion", help="coordinates .mot/.sto")
     p.add_argument("--combined", required=True, metavar="LOADS.xml", help="loads whose summed wrench is split")

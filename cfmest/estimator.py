@@ -262,8 +262,13 @@ class Estimator:
     block_frames = 256
 
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
+        from .plausibility import check_model_mass
+
+        check_model_mass(model, warn=False)
         self.model = model
         self.config = config or EstimatorConfig()
+        if not isinstance(self.config, EstimatorConfig):
+            raise InputError(f"config must be an EstimatorConfig, got {type(self.config).__name__}")
         weights = check_weights(self.config.weights) if self.config.weights else default_weights(model.coordinates)
         self.weights = dict(weights)
         self._setup_energy(weights)

@@ -18,6 +18,7 @@ import numpy as np
 from .errors import InputError
 from .estimator import Estimate, Estimator, EstimatorConfig
 from .feet import side_of
+from .flags import FrameFlags, frame_flags
 from .inverse_dynamics import check_load_bodies, generalized_force_labels
 from .io import (ExternalForce, ExternalLoads, Table, atomic_write_text, check_output_folder,  # noqa: F401 (re-exported)
                  load_measured_wrenches, prepare_output_folder, write_external_loads, write_storage)
@@ -27,6 +28,8 @@ from .motion import MotionState, motion_kinematics
 from .support import Support
 
 SIDES = ("left", "right")
+#: m; the automatic ground is refused beyond this offset from the model's (a unit or axis error)
+MAX_GROUND_OFFSET = 3.0
 SHORT = {"left": "l", "right": "r"}
 
 
@@ -41,10 +44,13 @@ class EstimationRun:
     config: EstimatorConfig
     spec: FilterSpec
     timings: dict = field(default_factory=dict)
+    flags: FrameFlags | None = None  #: plausibility flags per frame (:mod:`cfmest.flags`)
+    ground: dict = field(default_factory=dict)  #: how the ground height was chosen
+    name: str = ""  #: stem of the output files (default: the motion's); ``cfmest split`` uses ``<stem>_split``
 
     @property
     def stem(self) -> str:
-        return Path(self.motion_path).stem
+        return self.name or Path(self.motion_path).stem
 
 
 class _Progress:
@@ -76,11 +82,35 @@ class _Progress:
 
 
 def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
-                   spec: FilterSpec = DEFAULT_FILTER, progress: bool = False) -> EstimationRun:
-    """Kinematics → estimate over every frame of a motion file."""
+                   spec: FilterSpec = DEFAULT_FILTER, progress: bool = False,
+                   ground_height: float | None = None) -> EstimationRun:
+    """Kinematics → estimate over every frame of a motion file, with the plausibility flags.
+
+    Args:
+        ground_height: height of the ground plane along the model's up axis (m). ``None``:
+            the model's own (0 unless set), unless the feet never come within
+            ``max_contact_height`` of it — then the lowest point the soles reach over the
+            motion, with a warning (:func:`choose_ground`).
+
+    Warns:
+        One line when frames are flagged (:meth:`cfmest.flags.FrameFlags.summary_line`).
+    """
+    import warnings
+
+    from .plausibility import check_model_mass, check_motion_state, check_motion_table
+
     t0 = _time.perf_counter()
+    check_model_mass(model)
     motion_path = motion.path if isinstance(motion, Table) and motion.path else str(motion)
-    state = motion_kinematics(model, motion, spec)
+    table = motion if isinstance(motion, Table) else _read(motion)
+    check_motion_table(model, table)
+    with np.errstate(over="ignore", invalid="ignore"):
+        state = motion_kinematics(model, table, spec)
+    check_motion_state(model, state, motion_path)
+    if ground_height is not None:
+        if not np.isfinite(ground_height) or abs(ground_height) > 100:
+            raise InputError(f"ground height {ground_height!r} m is not a finite height within 100 m")
+        model = _with_ground(model, float(ground_height))
     t1 = _time.perf_counter()
     try:
         est = Estimator(model, config)
@@ -88,51 +118,151 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
         if exc.path is not None:
             raise
         raise type(exc)(exc.message, model.source or None, exc.line) from None
+    estimate = _estimate(est, state, progress)
+    ground = {"height_m": model.ground_height, "chosen": "given" if ground_height is not None else "model"}
+    flags = frame_flags(model, estimate, est.config.support)
+    if ground_height is None:
+        h, why = choose_ground(model, flags, est.config.support.max_contact_height)
+        if why:
+            warnings.warn(f"{motion_path}: {why}", stacklevel=2)
+            model = _with_ground(model, h)
+            est = Estimator(model, config)
+            estimate = _estimate(est, state, progress)
+            flags = frame_flags(model, estimate, est.config.support)
+            ground = {"height_m": h, "chosen": "automatic", "reason": why}
+    t2 = _time.perf_counter()
+    line = flags.summary_line()
+    if line:
+        warnings.warn(f"{motion_path}: {line}", stacklevel=2)
+    timings = {"kinematics_s": t1 - t0, "estimation_s": t2 - t1,
+               "frames_per_s": len(state) / max(t2 - t1, 1e-12)}
+    return EstimationRun(model, motion_path, state, estimate, est.config, spec, timings, flags, ground)
+
+
+def _read(path) -> Table:
+    from .io import read_storage
+
+    return read_storage(path)
+
+
+def _estimate(est: Estimator, state, progress: bool) -> Estimate:
     bar = _Progress(len(state), progress)
     frames = []
     for i in range(len(state)):
         frames.append(est.step(state.q[i], state.v[i], state.a[i], state.c[i], state.time[i]))
         bar.update(i + 1)
     bar.close()
-    t2 = _time.perf_counter()
-    estimate = Estimate.stack(frames, model.coordinates)
-    timings = {"kinematics_s": t1 - t0, "estimation_s": t2 - t1,
-               "frames_per_s": len(state) / max(t2 - t1, 1e-12)}
-    return EstimationRun(model, motion_path, state, estimate, est.config, spec, timings)
+    return Estimate.stack(frames, est.model.coordinates)
+
+
+def _with_ground(model: Model, height: float) -> Model:
+    """The same model with its ground plane at ``height`` (m along its up axis)."""
+    import copy
+
+    out = copy.copy(model)
+    out.ground_height = float(height)
+    out.data = out.model.createData()
+    return out
+
+
+def choose_ground(model: Model, flags: FrameFlags, contact_height: float) -> tuple[float, str]:
+    """The automatic ground height: ``(height, reason)``, reason "" when the model's stays.
+
+    The model's ground plane stays unless it is clearly wrong: over the whole motion the
+    lowest sole point never comes within ``contact_height`` of it (it floats: a lab whose
+    origin is not on the floor, a trial on a raised platform) or goes that far below it (the
+    feet sink through it). Then the ground is put at the lowest height any sole point
+    reaches over the motion: a movement on the ground touches it at least once.
+    """
+    low = np.nanmin(flags.sole_height, axis=1) if len(flags) else np.array([])
+    low = low[np.isfinite(low)]
+    if not len(low):
+        return model.ground_height, ""
+    lowest = float(low.min())
+    if -contact_height <= lowest <= contact_height:
+        return model.ground_height, ""
+    h = model.ground_height + lowest
+    where = "above" if lowest > 0 else "below"
+    if abs(lowest) > MAX_GROUND_OFFSET:
+        raise InputError(f"the feet stay {abs(lowest):.4g} m {where} the ground plane at height {model.ground_height:g} m "
+                         f"over the whole motion (more than {MAX_GROUND_OFFSET:g} m: translations in millimetres? "
+                         "a wrong up axis?); give --ground-height if the ground really is there", model.source or None)
+    return h, (f"the feet never come within {contact_height:g} m of the ground plane at height "
+               f"{model.ground_height:g} m (their lowest sole point is {abs(lowest):.3f} m {where} it); "
+               f"using the ground at {h:.3f} m, the lowest point the soles reach (--ground-height sets it)")
 
 
 # ---------------------------------------------------------------------- measured loads
-def measured_at_frames(model: Model, loads_xml, times: np.ndarray, spec: FilterSpec | None = None):
+def measured_at_frames(model: Model, loads_xml, times: np.ndarray, spec: FilterSpec | None = None, q=None):
     """Measured force and CoP per foot at the frame times (``spec``: "matched" filter, else "raw").
+
+    ``loads_xml`` is an ExternalLoads document (several ExternalForces on one foot are summed,
+    :func:`cfmest.grf.combine`) or a plain GRF ``.mot``/``.sto``, whose plates are assigned to
+    the feet stance by stance (:mod:`cfmest.grf`; needs ``q``, the configurations at ``times``,
+    and warns with the assignment).
 
     Returns:
         ``(force, cop)``: dicts ``side → (N, 3)``.
     """
+    import warnings
+
+    from .grf import assign_plates, combine, is_grf_storage, read_grf_plates
     from .metrics import interpolate_measured
 
-    check_load_bodies(model, loads_xml)
-    wrenches = load_measured_wrenches(loads_xml)
+    grf = is_grf_storage(loads_xml)
+    if grf:
+        wrenches = read_grf_plates(loads_xml)
+    else:
+        check_load_bodies(model, loads_xml)
+        wrenches = load_measured_wrenches(loads_xml)
     bodies = {model.feet[s].geometry.body: s for s in SIDES}
-    force, cop = {}, {}
     filt = None
     if spec is not None and spec.enabled:
         def filt(t, Y):
             return lowpass(t, Y, spec)
+    raw_f, raw_p, F, P = {}, {}, {}, {}
     for name, w in wrenches.items():
-        side = bodies.get(w.body) or side_of(w.body)
-        if side not in SIDES:
-            raise InputError(f"measured load on body {w.body!r}, which is neither foot of the model "
-                             f"({', '.join(bodies)})", loads_xml)
         try:
-            force[side] = interpolate_measured(w.time, w.force, times, filt)
-            cop[side] = interpolate_measured(w.time, w.point, times)
+            raw_f[name] = interpolate_measured(w.time, w.force, times)
+            raw_p[name] = interpolate_measured(w.time, w.point, times)
+            F[name] = interpolate_measured(w.time, w.force, times, filt) if filt else raw_f[name]
         except InputError as exc:
             if exc.path is not None:
                 raise
-            raise InputError(f"ExternalForce {name!r}: {exc.message}", loads_xml) from None
-    missing = [s for s in SIDES if s not in force]
-    if missing:
-        raise InputError(f"no measured load for the {' and '.join(missing)} foot", loads_xml)
+            what = "plate" if grf else "ExternalForce"
+            raise InputError(f"{what} {name!r}: {exc.message}", loads_xml) from None
+    up = np.asarray(model.up, float)
+    parts: dict[str, list] = {s: [] for s in SIDES}
+    if grf:
+        if q is None:
+            raise InputError("a plain GRF file needs the motion's kinematics to assign its plates to the feet "
+                             "(pass q)", loads_xml)
+        from .central_axis import ground_basis
+        from .flags import foot_placements, sole_points
+
+        B = np.stack(ground_basis(up))
+        soles2 = sole_points(model, foot_placements(model, q)) @ B.T
+        owner, lines = assign_plates(list(wrenches), raw_f, {k: v @ B.T for k, v in raw_p.items()}, times, soles2,
+                                     up, loads_xml)
+        warnings.warn(f"{loads_xml}: plates assigned to the foot under their centre of pressure: "
+                      + ("; ".join(lines) or "no plate is ever loaded"), stacklevel=1)
+        for name in wrenches:
+            for k, side in enumerate(SIDES):
+                on = (owner[name] == k)[:, None]
+                parts[side].append((np.where(on, F[name], 0.0), np.where(on, raw_p[name], np.nan)))
+    else:
+        for name, w in wrenches.items():
+            side = bodies.get(w.body) or side_of(w.body)
+            if side not in SIDES:
+                raise InputError(f"measured load on body {w.body!r}, which is neither foot of the model "
+                                 f"({', '.join(bodies)})", loads_xml)
+            parts[side].append((F[name], raw_p[name]))
+        missing = [s for s in SIDES if not parts[s]]
+        if missing:
+            raise InputError(f"no measured load for the {' and '.join(missing)} foot", loads_xml)
+    force, cop = {}, {}
+    for side in SIDES:
+        force[side], cop[side] = combine([f for f, _ in parts[side]], [p for _, p in parts[side]], up)
     return force, cop
 
 
@@ -141,7 +271,7 @@ def compare(run: EstimationRun, loads_xml, comparison: str = "raw", mask=None):
     from .metrics import validation_report
 
     spec = run.spec if comparison == "matched" else None
-    mf, mc = measured_at_frames(run.model, loads_xml, run.state.time, spec)
+    mf, mc = measured_at_frames(run.model, loads_xml, run.state.time, spec, q=run.state.q)
     e = run.estimate
     ef = {s: e.foot(s)[0] for s in SIDES}
     ec = {s: e.foot(s)[1] for s in SIDES}
@@ -200,11 +330,12 @@ def id_table(run: EstimationRun) -> Table:
 
 def states_csv(run: EstimationRun) -> str:
     e = run.estimate
-    lines = ["time,state,a,k,energy,residual_x,residual_y,residual_z,projected"]
+    labels = run.flags.labels() if run.flags is not None else [""] * len(e)
+    lines = ["time,state,a,k,energy,residual_x,residual_y,residual_z,projected,flags"]
     for i in range(len(e)):
         r = e.residual[i]
         lines.append(f"{float(e.time[i])!r},{Support(e.state[i]).label},{_num(e.a[i])},{_num(e.k[i])},"
-                     f"{_num(e.energy[i])},{_num(r[0])},{_num(r[1])},{_num(r[2])},{int(e.projected[i])}")
+                     f"{_num(e.energy[i])},{_num(r[0])},{_num(r[1])},{_num(r[2])},{int(e.projected[i])},{labels[i]}")
     return "\n".join(lines) + "\n"
 
 
@@ -227,6 +358,8 @@ def summary(run: EstimationRun, report=None, report_matched=None) -> dict:
         "estimator": cfg,
         "support_frames": counts,
         "projected_frames": int(e.projected.sum()),
+        "flags": run.flags.counts() if run.flags is not None else {},
+        "ground": run.ground,
         "timings": run.timings,
     }
     if report is not None:
@@ -311,7 +444,7 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
     if measured is not None:
         report = compare(run, measured, "raw")
         report_m = compare(run, measured, "matched")
-        meas = measured_at_frames(run.model, measured, run.state.time)[0]
+        meas = measured_at_frames(run.model, measured, run.state.time, q=run.state.q)[0]
     figs = {}
     if plots:
         from .plots import cfm_figure, energy_figure
@@ -326,10 +459,29 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
         moments = id_table(run)
         writers[f"{stem}_id.sto"] = lambda p: write_storage(p, moments)
     states = states_csv(run)
-    summ = json.dumps(summary(run, report, report_m), indent=1, default=_json_default) + "\n"
+    summ = summary_json(summary(run, report, report_m))
     writers[f"{stem}_states.csv"] = lambda p: atomic_write_text(p, states)
     writers[f"{stem}_summary.json"] = lambda p: atomic_write_text(p, summ)
     return write_all(outdir, writers, figs)
+
+
+def summary_json(d: dict) -> str:
+    """Strict JSON (RFC 8259: no NaN or Infinity tokens): non-finite numbers become ``null``."""
+    return json.dumps(_finite_json(d), indent=1, default=_json_default, allow_nan=False) + "\n"
+
+
+def _finite_json(o):
+    if isinstance(o, dict):
+        return {str(k): _finite_json(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite_json(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _finite_json(o.tolist())
+    if isinstance(o, (np.floating, np.integer)):
+        o = o.item()
+    if isinstance(o, float) and not np.isfinite(o):
+        return None
+    return o
 
 
 def _json_default(o):

@@ -93,10 +93,11 @@ def test_split_command_writes_estimate_outputs(files, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert args.func(args) == 0
-    stem = files["motion"].stem
-    for suffix in ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_summary.json", "_split.json"):
+    stem = files["motion"].stem + "_split"  # its own stem: never cfmest estimate's files
+    for suffix in ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_summary.json", ".json"):
         assert (tmp_path / f"{stem}{suffix}").is_file()
-    info = json.loads((tmp_path / f"{stem}_split.json").read_text())
+    assert not (tmp_path / f"{files['motion'].stem}_cfm.mot").exists()
+    info = json.loads((tmp_path / f"{stem}.json").read_text())
     assert info["method"] == "sta" and info["max_residual_force_N"] < 1e-8
 
 

@@ -177,7 +177,7 @@ def test_cli_split_and_exo(tmp_path):
     loads = str(need(f"{GAIT}/subject01_walk1_grf.xml"))
     assert main(["--quiet", "split", model, str(need(RRA)), "--combined", loads, "-o", str(tmp_path / "s"),
                  "--cutoff", "0", "--no-plots"]) == 0
-    est = read_storage(tmp_path / "s" / f"{STEM}_cfm.mot")
+    est = read_storage(tmp_path / "s" / f"{STEM}_split_cfm.mot")
     mf, _ = measured_at_frames(__import__("cfmest.model", fromlist=["Model"]).Model.from_osim(model), loads, est.time)
     total = est.vec3("ground_force_r_v", ("x", "y", "z")) + est.vec3("ground_force_l_v", ("x", "y", "z"))
     np.testing.assert_allclose(total, mf["left"] + mf["right"], atol=1e-6)

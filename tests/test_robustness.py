@@ -102,9 +102,9 @@ CASES = [
     estimate_ok("too_short_for_filter.mot"),
     estimate_ok("radians_says_degrees.mot", ("radians_says_degrees.mot", "indegrees=no")),
     estimate_ok("outside_ranges.mot", ("outside_ranges.mot", "coordinate ranges", "knee_angle_r")),
-    Case("id-valid.mot", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads.xml"), outputs=("valid_id.sto",)),
+    Case("id-valid.mot", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads.xml"), outputs=("valid_inverse_dynamics.sto",)),
     Case("id-loads_short.xml", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads_short.xml"),
-         warns=(("loads_short.xml", "no load is applied outside"),), outputs=("valid_id.sto",)),
+         warns=(("loads_short.xml", "no load is applied outside"),), outputs=("valid_inverse_dynamics.sto",)),
     Case("convert-tiny_biped.osim", ("convert", MODEL, "-o", "{OUT}/tiny.urdf"), outputs=("tiny.urdf", "tiny.cfmest.json")),
     # ---- inverse dynamics on a bad motion (more of them in-process: test_id_on_bad_motions)
     id_error("nan_cell.mot", "non-finite value"),
