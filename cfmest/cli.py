@@ -79,19 +79,33 @@ def cmd_convert(args) -> int:
     out = Path(args.output) if args.output else Path(args.model).with_suffix(".urdf")
     if out.is_dir():
         raise InputError("the output URDF path is an existing folder", out)
+    spec = None
+    if args.exo:  # read the spec before writing anything
+        from .exo import load_exo_spec
+
+        spec = load_exo_spec(args.exo)
+    existed = {p: p.exists() for p in (out, sidecar_path(out))}
+    culprit = args.model
     try:
         conv = write_urdf(args.model, out)
-        if args.exo:
+        mass = conv.model.total_mass
+        culprit = args.exo
+        if spec is not None:
             from .exo import write_urdf_with_exo
 
-            write_urdf_with_exo(out, args.exo)
-    except InputError as exc:
-        if exc.path is not None:
-            raise
-        raise type(exc)(exc.message, args.model, exc.line) from None
+            write_urdf_with_exo(out, spec)
+            mass += sum(link.mass for link in spec.links)
+    except BaseException as exc:
+        for p, was in existed.items():  # no partial output: a human-only URDF is not what was asked for
+            if not was:
+                p.unlink(missing_ok=True)
+        if isinstance(exc, InputError) and exc.path is None:
+            raise type(exc)(exc.message, culprit, exc.line) from None
+        raise
     if not args.quiet:
+        with_exo = f" with {spec.name}" if spec is not None else ""
         print(f"wrote {out} ({len(conv.moving_joints)} joints for {len(conv.model.coordinates)} coordinates, "
-              f"{conv.model.total_mass:.3f} kg) and {sidecar_path(out)}")
+              f"{mass:.3f} kg{with_exo}) and {sidecar_path(out)}")
     return 0
 
 
@@ -276,26 +290,47 @@ def cmd_calibrate(args) -> int:
         mask = (state.time >= t0) & (state.time <= t1)
         if not mask.any():
             raise InputError(f"--train {args.train}: no frame of the motion in that window")
+    import warnings
+
     est = Estimator(model, _estimator_config(args))
     cal = calibrate(est, state, meas, mask, q0=args.q0, q1=_grid(args.q1, "--q1"), q2=_grid(args.q2, "--q2"))
+    if cal.frames == 0:
+        raise InputError(f"no double-support frame{' in --train ' + args.train if args.train else ''}: nothing to "
+                         "calibrate the energy's factors on", args.motion)
+    edges = [f"{n}={v:g} is the {'lower' if v == g[0] else 'upper'} end of --{n}"
+             for n, v, g in (("q1", cal.best[1], cal.q1), ("q2", cal.best[2], cal.q2))
+             if len(g) > 1 and v in (g[0], g[-1])]
+    if edges:
+        warnings.warn(f"{args.motion}: the best factors lie on the edge of the grid ({'; '.join(edges)}): the "
+                      "minimum may lie outside it; widen the grid", stacklevel=1)
     outdir = Path(args.output)
     stem = Path(args.motion).stem
     result = {"factors": {"q0": cal.best[0], "q1": cal.best[1], "q2": cal.best[2]}, "weights": cal.weights,
               "rmse_N": float(cal.rmse.min()), "frames": cal.frames, "seconds": cal.seconds,
               "train": args.train, "motion": str(args.motion), "model": str(args.model),
               "grid": {"q1": cal.q1.tolist(), "q2": cal.q2.tolist()}}
-    if mask is not None and (~mask).any():
-        test = calibrate(est, state, meas, ~mask, q0=args.q0, q1=np.array([cal.best[1], 2.1]), q2=np.array([cal.best[2], 0.1]))
-        result["out_of_sample"] = {"frames": test.frames, "rmse_N_calibrated": float(test.rmse[0, 0]),
-                                   "rmse_N_paper_factors": float(test.rmse[1, 1])}
-    text = json.dumps(result, indent=1) + "\n"
+    if mask is not None:
+        test = None
+        if (~mask).any():
+            test = calibrate(est, state, meas, ~mask, q0=args.q0, q1=np.array([cal.best[1], 2.1]),
+                             q2=np.array([cal.best[2], 0.1]))
+        if test is not None and test.frames > 0:
+            result["out_of_sample"] = {"frames": test.frames, "rmse_N_calibrated": float(test.rmse[0, 0]),
+                                       "rmse_N_paper_factors": float(test.rmse[1, 1])}
+        else:  # no score rather than a perfect-looking 0.00 N
+            result["out_of_sample"] = {"frames": 0, "rmse_N_calibrated": None, "rmse_N_paper_factors": None}
+            warnings.warn(f"{args.motion}: no double-support frame outside --train {args.train}: no out-of-sample "
+                          "error (the fit is judged on its own training frames only)", stacklevel=1)
+    from .pipeline import summary_json
+
+    text = summary_json(result)
     write_all(outdir, {f"{stem}_calibration.json": lambda p: atomic_write_text(p, text)},
               {f"{stem}_calibration.png": _surface_figure(cal)})
     if not args.quiet:
         print(f"best factors q0={cal.best[0]:g} q1={cal.best[1]:g} q2={cal.best[2]:g}: RMS force error "
               f"{cal.rmse.min():.2f} N over {cal.frames} double-support frames; "
               f"{cal.rmse.size} weight sets in {cal.seconds:.2f} s")
-        if "out_of_sample" in result:
+        if result.get("out_of_sample", {}).get("frames"):
             o = result["out_of_sample"]
             print(f"out of sample ({o['frames']} frames outside --train): {o['rmse_N_calibrated']:.2f} N calibrated, "
                   f"{o['rmse_N_paper_factors']:.2f} N with the paper's factors")

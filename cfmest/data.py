@@ -70,6 +70,17 @@ def local_data_dir() -> Path | None:
     return roots[0] if roots else None
 
 
+def _where(relpath: str) -> str:
+    """Where a file was looked for, and how to point cfmest at a copy."""
+    looked = [str(r) for r in _local_roots()]
+    env = os.environ.get(ENV_VAR)
+    places = (f"looked in {', '.join(looked)}" if looked else
+              f"no local data folder ({ENV_VAR} {'is ' + repr(env) if env else 'is not set'}, no ../shared/data "
+              "beside the checkout)")
+    return (f"{places}; set {ENV_VAR} to a folder holding {relpath} (e.g. a copy of the opensim-models "
+            "example files laid out as docs/data.md describes)")
+
+
 def data_path(relpath: str, download: bool = True) -> Path:
     """Path of a data file, found locally or downloaded.
 
@@ -94,11 +105,10 @@ def data_path(relpath: str, download: bool = True) -> Path:
         raise DataNotFoundError(f"{relpath}: not a known data file (known: {known})")
     if entry.origin is None:
         raise DataNotFoundError(
-            f"{relpath}: produced for cfmest and not in the public repository; "
-            f"set {ENV_VAR} to a folder that holds it"
+            f"{relpath}: produced for cfmest and not in the public repository; {_where(relpath)}"
         )
     if not download:
-        raise DataNotFoundError(f"{relpath}: not found locally and download disabled")
+        raise DataNotFoundError(f"{relpath}: not found locally and download disabled; {_where(relpath)}")
     try:
         import pooch
 
@@ -110,7 +120,9 @@ def data_path(relpath: str, download: bool = True) -> Path:
             progressbar=False,
         )
     except Exception as exc:  # network errors, checksum mismatch
-        raise DataNotFoundError(f"{relpath}: not found locally and download failed ({exc})") from None
+        reason = " ".join(str(exc).split())[:200]
+        raise DataNotFoundError(f"{relpath}: not found locally and the download from {BASE_URL} failed ({reason}); "
+                                f"{_where(relpath)}") from None
     return Path(fetched)
 
 

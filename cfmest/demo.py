@@ -30,9 +30,8 @@ def run_demo(args) -> int:
         motion = data_path(f"{TRIAL}/subject01_walk1_RRA_full_Kinematics_q.sto")
         loads = data_path(f"{TRIAL}/subject01_walk1_grf.xml")
         data_path(f"{TRIAL}/subject01_walk1_grf.mot")
-    except DataNotFoundError as exc:
-        print(f"cfmest demo: {exc}")
-        return 2
+    except DataNotFoundError as exc:  # the CLI's one-line error on stderr, exit 2
+        raise DataNotFoundError(f"cfmest demo needs OpenSim's gait2354 example: {exc}") from None
     model = Model.from_osim(model_path)
     run = run_estimation(model, motion, EstimatorConfig(), FilterSpec(None), progress=not args.quiet)
     outdir = Path(args.output) if args.output else Path(tempfile.mkdtemp(prefix="cfmest-demo-"))

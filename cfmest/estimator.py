@@ -222,6 +222,16 @@ class _Frame:
         return self.heel[0], self.toe[0], self.heel[1], self.toe[1]
 
 
+def _as_float(x, name: str, where: str) -> np.ndarray:
+    """``x`` as a float array, or an :class:`InputError` in our words (None, strings, ragged lists)."""
+    if x is None:
+        raise InputError(f"{where}: {name} is None; give an array of numbers")
+    try:
+        return np.asarray(x, float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}: {name} is not an array of numbers ({exc})") from None
+
+
 def _finite(x: np.ndarray) -> bool:
     """All entries finite (one BLAS call: ``0 · x`` sums to NaN exactly when an entry is inf or NaN)."""
     return not math.isnan(x @ np.zeros(x.shape[-1])) if x.ndim == 1 else bool(np.isfinite(x).all())
@@ -392,8 +402,8 @@ class Estimator:
         """Estimate one frame from Pinocchio ``q, v, a`` (and coordinates ``c`` when the model's
         coordinate map is not recoverable from ``q``)."""
         m = self.model
-        q, v, a = (np.asarray(x, float) for x in (q, v, a))
-        if not (_finite(q) and _finite(v) and _finite(a)):
+        q, v, a = self._arrays(q, v, a)
+        if not (_finite(q) and _finite(v) and _finite(a)):  # a NaN sensor reading: flagged, not raised
             return self._invalid(time)
         b = self._one
         self._dynamics(q, v, a, b, 0)
@@ -407,6 +417,45 @@ class Estimator:
                              o.total_moment[0], bool(o.projected[0]), o.shift[0],
                              None if o.joint_moments is None else o.joint_moments[0], b.placement[0].copy())
 
+    def step_coordinates(self, c, cd, cdd, time: float = float("nan")) -> FrameEstimate:
+        """:meth:`step` from the model's own (OpenSim) coordinates, in :attr:`Model.coordinates` order,
+        SI units (rad, m): ``c``, their velocities ``cd`` and accelerations ``cdd`` (each ``(nc,)``).
+        Pinocchio's ``q`` is ``model.state(c, cd, cdd)[0]``: one entry per joint of the converted
+        model, which is not one per coordinate (a coupled knee has several)."""
+        m = self.model
+        nc = len(m.coordinates)
+        arrs = []
+        for name, x in (("c", c), ("cd", cd), ("cdd", cdd)):
+            arr = _as_float(x, name, "Estimator.step_coordinates")
+            if arr.shape != (nc,):
+                raise InputError(f"Estimator.step_coordinates: {name} has shape {arr.shape}, expected ({nc},): one value "
+                                 f"per coordinate of the model, in this order: {', '.join(m.coordinates)}")
+            arrs.append(arr)
+        if m.cmap is None:
+            return self.step(*arrs, time=time)
+        q, v, a = m.state(*arrs)
+        return self.step(q, v, a, arrs[0], time)
+
+    def _arrays(self, q, v, a):
+        """``q, v, a`` as float arrays of the model's sizes, or an :class:`InputError` that says what q is."""
+        out = [_as_float(x, name, "Estimator.step") for name, x in (("q", q), ("v", v), ("a", a))]
+        m = self.model
+        want = (m.nq, m.nv, m.nv)
+        for name, arr, n in zip(("q", "v", "a"), out, want):
+            if arr.shape != (n,):
+                raise InputError(f"Estimator.step: {name} has shape {arr.shape}, expected ({n},); {self._what_q()}")
+        return out
+
+    def _what_q(self) -> str:
+        m = self.model
+        joints = list(m.model.names[1:])
+        text = (f"this model has nq = {m.nq}, nv = {m.nv}: one entry per Pinocchio joint ({', '.join(joints)})")
+        if m.cmap is not None:
+            text += (f"; it has {len(m.coordinates)} OpenSim coordinates, which are not q: pass them to "
+                     "Estimator.step_coordinates(c, cd, cdd), or map them with q, v, a = model.state(c, cd, cdd)")
+        text += "; for a whole motion (2-D arrays) use Estimator.estimate(state)"
+        return text
+
     def estimate(self, state) -> Estimate:
         """Estimate every frame of a motion (a :class:`~cfmest.motion.MotionState` or anything with
         ``time, q, v, a`` and optionally ``c``): frame for frame what :meth:`step` returns.
@@ -418,8 +467,22 @@ class Estimator:
         """
         m = self.model
         c_all = getattr(state, "c", None)
-        Q, V, A = (np.asarray(x, float) for x in (state.q, state.v, state.a))
-        time = np.asarray(state.time, float)
+        try:
+            Q, V, A = (_as_float(getattr(state, n), n, "Estimator.estimate") for n in ("q", "v", "a"))
+            time = _as_float(state.time, "time", "Estimator.estimate")
+        except AttributeError as exc:
+            raise InputError(f"Estimator.estimate needs a state with time, q, v, a (a cfmest.motion.MotionState): "
+                             f"{exc}") from None
+        n = time.shape[0] if time.ndim == 1 else -1
+        for name, arr, k in (("q", Q, m.nq), ("v", V, m.nv), ("a", A, m.nv)):
+            if time.ndim != 1 or arr.shape != (n, k):
+                raise InputError(f"Estimator.estimate: state.{name} has shape {arr.shape}, expected (frames, {k}) with "
+                                 f"{n} frames (time {time.shape}); {self._what_q()}")
+        if c_all is not None and m.cmap is not None:
+            c_all = _as_float(c_all, "c", "Estimator.estimate")
+            if c_all.shape != (n, len(m.coordinates)):
+                raise InputError(f"Estimator.estimate: state.c has shape {c_all.shape}, expected ({n}, "
+                                 f"{len(m.coordinates)}): the coordinates {', '.join(m.coordinates)}")
         out = self._invalid_estimate(time)
         valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
         C = None

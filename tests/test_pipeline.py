@@ -126,6 +126,9 @@ def test_calibrate_cli_full_grid(tmp_path, capsys):
 
 
 def test_demo_prints_table_beside_paper(tmp_path, capsys):
+    for name in ("subject01_simbody_adjusted.osim", "subject01_walk1_RRA_full_Kinematics_q.sto",
+                 "subject01_walk1_grf.xml", "subject01_walk1_grf.mot"):
+        need(f"{GAIT}/{name}")  # skip, saying where data is looked for, when it is unavailable
     assert main(["demo", "-o", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "14.96 ± 28.17" in out and "vertical" in out and "left" in out
