@@ -121,6 +121,7 @@ def foot_placements(model, q: np.ndarray) -> np.ndarray:
     results that do not carry them (one forward-kinematics pass per frame)."""
     pm, data = model.model, model.model.createData()
     ids = [model.feet[s].joint_id for s in ("left", "right")]
+    q = np.atleast_2d(np.asarray(q, float))
     out = np.full((len(q), 2, 4, 4), np.nan)
     for i, qi in enumerate(np.asarray(q, float)):
         if np.isfinite(qi).all():
@@ -148,8 +149,9 @@ def hull_distance(points: np.ndarray, s: np.ndarray) -> np.ndarray:
     inside = np.zeros(len(s), bool)
     for i, j, k in combinations(range(K), 3):
         a, b, c = P[:, i], P[:, j], P[:, k]
-        d1, d2, d3 = _cross(b - a, s - a), _cross(c - b, s - b), _cross(a - c, s - c)
-        inside |= ((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0))
+        o = np.sign(_cross(b - a, c - a))  # orientation; 0 for collinear points (no area: never "inside")
+        d1, d2, d3 = _cross(b - a, s - a) * o, _cross(c - b, s - b) * o, _cross(a - c, s - c) * o
+        inside |= (o != 0) & (d1 >= 0) & (d2 >= 0) & (d3 >= 0)
     best[inside] = 0.0
     best[~np.isfinite(s).all(axis=1)] = np.nan
     return best

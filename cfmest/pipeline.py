@@ -101,7 +101,10 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
 
     t0 = _time.perf_counter()
     check_model_mass(model)
-    motion_path = motion.path if isinstance(motion, Table) and motion.path else str(motion)
+    if isinstance(motion, Table):  # an in-memory table: its file, else its name
+        motion_path = motion.path or (motion.name.strip().replace("/", "_") or "motion")
+    else:
+        motion_path = str(motion)
     table = motion if isinstance(motion, Table) else _read(motion)
     check_motion_table(model, table)
     with np.errstate(over="ignore", invalid="ignore"):

@@ -135,6 +135,19 @@ CASES = [
                    culprit="loads_missing_columns.xml", name="estimate-loads_missing_columns.xml"),
     estimate_error("valid.mot", "outside the measured record", "refusing to extrapolate",
                    extra=("--measured", "{C}/loads_short.xml"), culprit="loads_short.xml", name="estimate-loads_short.xml"),
+    # ---- implausible inputs (issue 13; more in tests/test_plausibility.py)
+    estimate_error("cell_1e300.mot", "'hip_adduction_r' is 1e+300", "beyond any physical value"),
+    estimate_error("pelvis_mm.mot", "'pelvis_tx'", "exceeds 15 m/s", "millimetres"),
+    model_error("zero_mass.osim", "total mass 0 kg", "outside 1 to 1000 kg"),
+    estimate_error("valid.mot", "'weights' entry must be a mapping", extra=("--weights", "{C}/weights_string.json"),
+                   culprit="weights_string.json", name="estimate-weights_string.json"),
+    estimate_ok("box_offset.mot", ("box_offset.mot", "never come within 0.1 m", "using the ground at 0.309 m")),
+    Case("estimate-loads_two_plates.xml", ("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--no-plots", "--measured",
+                                           "{C}/loads_two_plates.xml"), outputs=tuple("valid" + s for s in EST_OUT)),
+    Case("estimate-grf.mot", ("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--no-plots", "--measured", "{C}/grf.mot"),
+         warns=(("grf.mot", "plates assigned", "-> right", "-> left"),), outputs=tuple("valid" + s for s in EST_OUT)),
+    Case("convert-exo_bad_body.toml", ("convert", MODEL, "-o", "{OUT}/t.urdf", "--exo", "{C}/exo_bad_body.toml"),
+         "exo_bad_body.toml", ("'torso'", "not a link")),
 ]
 
 
@@ -226,6 +239,14 @@ def test_corpus_case(case: Case, results):
         if name.endswith((".mot", ".sto")):
             t = read_storage(r.out / name)
             assert len(t) > 0 and np.isfinite(t.data).all()
+        if name.endswith(".json"):  # strict JSON: no NaN / Infinity tokens
+            import json
+
+            def refuse(token):
+                raise AssertionError(f"{name}: non-standard JSON token {token}")
+            d = json.loads((r.out / name).read_text(), parse_constant=refuse)
+            if name.endswith("_summary.json"):
+                assert "flags" in d and "ground" in d
         assert not name.startswith("."), f"temporary file left: {name}"
 
 
@@ -429,7 +450,9 @@ def test_internal_error_is_one_line_unless_debugging(tmp_path, monkeypatch, caps
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("option", [["--grid", "2"], ["--grid", "x"], ["--cutoff", "nan"], ["--flight-force", "inf"]])
+@pytest.mark.parametrize("option", [["--grid", "2"], ["--grid", "x"], ["--cutoff", "nan"], ["--flight-force", "inf"],
+                                    ["--cutoff", "-6"], ["--filter-order", "50"], ["--filter-order", "0"],
+                                    ["--flight-force", "-100"], ["--ground-height", "nan"]])
 def test_bad_options_are_usage_errors(option, tmp_path):
     """argparse's usual report (usage, then ``cfmest estimate: error: argument ...``), never a traceback."""
     r = run_cli(("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", *option), tmp_path / "out")

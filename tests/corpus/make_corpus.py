@@ -10,6 +10,7 @@ drive its fourteen coordinates. README.md says what each file is and what
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -179,6 +180,33 @@ def grf(bodies=("calcn_r", "calcn_l"), frames=FRAMES) -> tuple[str, str]:
     return data, forces
 
 
+def grf_two_plates() -> tuple[str, str]:
+    """The loads of :func:`grf` with the right foot's on two plates (a quarter of the weight each,
+    under the heel and under the forefoot): summed, they are the right foot's of ``grf.mot``."""
+    cols = []
+    for s in ("r", "r2", "l"):
+        cols += [f"ground_force_{s}_v{a}" for a in "xyz"] + [f"ground_force_{s}_p{a}" for a in "xyz"] + \
+                [f"ground_torque_{s}_{a}" for a in "xyz"]
+    rows = []
+    for i in range(FRAMES):
+        t = i / RATE
+        x = pose(t)["pelvis_tx"] + 0.05
+        row = [t]
+        for z, dx, fy in ((0.08, -0.04, 89.25), (0.08, 0.04, 89.25), (-0.08, 0.0, 178.5)):
+            row += [0.0, fy, 0.0, x + dx, 0.0, z, 0.0, 0.0, 0.0]
+        rows.append(row)
+    data = storage(rows, cols, "no", name="grf")
+    forces = "".join(
+        f'\t\t\t<ExternalForce name="{name}">\n\t\t\t\t<applied_to_body>{body}</applied_to_body>\n'
+        '\t\t\t\t<force_expressed_in_body>ground</force_expressed_in_body>\n'
+        '\t\t\t\t<point_expressed_in_body>ground</point_expressed_in_body>\n'
+        f'\t\t\t\t<force_identifier>ground_force_{s}_v</force_identifier>\n'
+        f'\t\t\t\t<point_identifier>ground_force_{s}_p</point_identifier>\n'
+        f'\t\t\t\t<torque_identifier>ground_torque_{s}_</torque_identifier>\n\t\t\t</ExternalForce>\n'
+        for name, body, s in (("right_heel", "calcn_r", "r"), ("right_fore", "calcn_r", "r2"), ("left", "calcn_l", "l")))
+    return data, forces
+
+
 def loads_xml(forces: str, datafile: str) -> str:
     return ('<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40000">\n'
             '\t<ExternalLoads name="loads">\n\t\t<objects>\n' + forces + '\t\t</objects>\n\t\t<groups />\n'
@@ -252,6 +280,20 @@ def files() -> dict[str, str | bytes]:
     out["loads_not_xml.xml"] = "<OpenSimDocument><ExternalLoads>\n<objects>\n"
     out["loads_missing_datafile.xml"] = loads_xml(forces, "no_such_grf.mot")
     out["loads_missing_columns.xml"] = loads_xml(forces.replace("ground_torque_l_", "ground_moment_l_"), "grf.mot")
+    # --- implausible inputs (issue 13)
+    two, two_forces = grf_two_plates()
+    out["grf_two_plates.mot"] = two
+    out["loads_two_plates.xml"] = loads_xml(two_forces, "grf_two_plates.mot")
+    out["cell_1e300.mot"] = _cell(good, first_row + 9, 8, "1e300")
+    sway = {k: (lambda t, k=k: 1000 * pose(t)[k]) for k in ("pelvis_tx", "pelvis_ty", "pelvis_tz")}
+    out["pelvis_mm.mot"] = motion(extra=sway)
+    out["box_offset.mot"] = motion(extra={"pelvis_ty": lambda t: pose(t)["pelvis_ty"] + 0.34})
+    out["zero_mass.osim"] = re.sub(r"<mass>[^<]*</mass>", "<mass>0</mass>", biped_osim(True))
+    out["weights_string.json"] = '{"weights": "knee_angle_r=2"}\n'
+    out["exo_bad_body.toml"] = ('name = "exo on a body the biped lacks"\n\n[[link]]\nname = "belt"\nbody = "torso"\n'
+                                'mass = 3.0\ncom = [0.0, 0.0, 0.0]\ninertia = [0.01, 0.01, 0.01]\n')
+    out["exo_good.toml"] = ('name = "pelvis belt"\n\n[[link]]\nname = "belt"\nbody = "pelvis"\n'
+                            'mass = 4.6\ncom = [-0.1, 0.0, 0.0]\ninertia = [0.01, 0.01, 0.01]\n')
     return out
 
 
