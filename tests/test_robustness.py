@@ -99,8 +99,12 @@ CASES = [
                                                  "hip_adduction_l", "knee_angle_l", "ankle_angle_l")),
     estimate_ok("extra_columns.mot", ("extra_columns.mot", "not coordinates of the model", "emg_1", "marker_x")),
     estimate_ok("uneven_sampling.mot", ("uneven_sampling.mot", "not uniform", "resampling")),
-    estimate_ok("too_short_for_filter.mot"),
-    estimate_ok("radians_says_degrees.mot", ("radians_says_degrees.mot", "indegrees=no")),
+    # 8 frames filtered at 6 Hz: the filter's edge effects dominate the accelerations, and the frames say so
+    estimate_ok("too_short_for_filter.mot", ("too_short_for_filter.mot", "flagged as implausible", "other_contact")),
+    # read as degrees, a rigid body gliding at 1 m/s: the filter's end effect on pelvis_tx puts the last
+    # frames' CoP 6-10 cm ahead of the toes, and they are flagged
+    estimate_ok("radians_says_degrees.mot", ("radians_says_degrees.mot", "indegrees=no"),
+                ("radians_says_degrees.mot", "3 of 40 frames flagged", "other_contact")),
     estimate_ok("outside_ranges.mot", ("outside_ranges.mot", "coordinate ranges", "knee_angle_r")),
     Case("id-valid.mot", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads.xml"), outputs=("valid_inverse_dynamics.sto",)),
     Case("id-loads_short.xml", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads_short.xml"),
