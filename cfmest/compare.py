@@ -389,13 +389,12 @@ def run_split(model: Model, motion, combined, method: str = "ddcs", spec: Filter
 # ---------------------------------------------------------------------- command line
 def _filter_args(p):
     """The filter options of ``cfmest estimate`` (one definition, in cli.py), plus the flight force and μ."""
-    from .cli import _add_filter_args, _number
+    from .cli import _add_filter_args, _finite, _number
 
     _add_filter_args(p)
     p.add_argument("--flight-force", type=_number(0.0), default=20.0,
                    help="flight below this vertical force (N, >= 0, default 20)")
-    p.add_argument("--mu", type=_number(0.0, positive=True), default=0.8,
-                   help="friction coefficient of the qp method (> 0, default 0.8)")
+    p.add_argument("--mu", type=_finite, default=0.8, help="friction coefficient of the qp method (> 0, default 0.8)")
 
 
 def _spec(args) -> FilterSpec:
