@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import warnings
 from pathlib import Path
 
@@ -19,7 +18,7 @@ import pytest
 
 from cfmest.cli import main
 from cfmest.errors import DataNotFoundError, InputError, ModelError
-from cfmest.io import Table, read_storage, write_storage
+from cfmest.io import Table, read_storage
 from conftest import GAIT, HAMNER, TENDOF, need
 
 CORPUS = Path(__file__).parent / "corpus"
