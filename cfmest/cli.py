@@ -28,17 +28,18 @@ def _one_line_warnings():
 def _filter_spec(args):
     from .kinematics import FilterSpec
 
-    cutoff = None if args.cutoff is not None and args.cutoff <= 0 else args.cutoff
+    cutoff = None if args.cutoff == 0 else args.cutoff
     return FilterSpec(cutoff, order=args.filter_order, method=args.filter)
 
 
 def _add_filter_args(p):
-    p.add_argument("--cutoff", type=_finite, default=6.0, metavar="HZ",
+    p.add_argument("--cutoff", type=_number(0.0), default=6.0, metavar="HZ",
                    help="low-pass cut-off for the coordinates before differentiation (Hz; 0 = none; default 6)")
     p.add_argument("--filter", choices=("opensim", "butter"), default="opensim",
                    help="'opensim': OpenSim's scheme (reflective padding, Butterworth IIR forward-backward; default); "
                         "'butter': scipy sosfiltfilt")
-    p.add_argument("--filter-order", type=int, default=3, help="Butterworth order of one pass (default 3, OpenSim's)")
+    p.add_argument("--filter-order", type=_whole(1, MAX_FILTER_ORDER), default=3,
+                   help=f"Butterworth order of one pass, 1 to {MAX_FILTER_ORDER} (default 3, OpenSim's)")
 
 
 def _add_model_args(p, motion: bool = True):
@@ -76,12 +77,21 @@ def _read_motion(path):
     return read_storage(path)
 
 
-def _read_loads(path) -> None:
-    """Read an ExternalLoads document and its data once, early, so that a bad file fails fast."""
+def _read_loads(path, grf_ok: bool = True) -> None:
+    """Read an ExternalLoads document and its data (or a plain GRF file, when ``grf_ok``) once,
+    early, so that a bad file fails fast."""
     if path:
+        from .errors import InputError
+        from .grf import is_grf_storage, read_grf_plates
         from .io import load_measured_wrenches
 
-        load_measured_wrenches(path)
+        if is_grf_storage(path):
+            if not grf_ok:
+                raise InputError("a plain GRF file does not say which body each plate acts on; cfmest id needs an "
+                                 "ExternalLoads XML (estimate and calibrate --measured accept a GRF file)", path)
+            read_grf_plates(path)
+        else:
+            load_measured_wrenches(path)
 
 
 def _check_output(folder) -> None:
@@ -97,19 +107,33 @@ def cmd_convert(args) -> int:
     out = Path(args.output) if args.output else Path(args.model).with_suffix(".urdf")
     if out.is_dir():
         raise InputError("the output URDF path is an existing folder", out)
+    spec = None
+    if args.exo:  # read the spec before writing anything
+        from .exo import load_exo_spec
+
+        spec = load_exo_spec(args.exo)
+    existed = {p: p.exists() for p in (out, sidecar_path(out))}
+    culprit = args.model
     try:
         conv = write_urdf(args.model, out, feet=args.feet)
-        if args.exo:
+        mass = conv.model.total_mass
+        culprit = args.exo
+        if spec is not None:
             from .exo import write_urdf_with_exo
 
-            write_urdf_with_exo(out, args.exo)
-    except InputError as exc:
-        if exc.path is not None:
-            raise
-        raise type(exc)(exc.message, args.model, exc.line) from None
+            write_urdf_with_exo(out, spec)
+            mass += sum(link.mass for link in spec.links)
+    except BaseException as exc:
+        for p, was in existed.items():  # no partial output: a human-only URDF is not what was asked for
+            if not was:
+                p.unlink(missing_ok=True)
+        if isinstance(exc, InputError) and exc.path is None:
+            raise type(exc)(exc.message, culprit, exc.line) from None
+        raise
     if not args.quiet:
+        with_exo = f" with {spec.name}" if spec is not None else ""
         print(f"wrote {out} ({len(conv.moving_joints)} joints for {len(conv.model.coordinates)} coordinates, "
-              f"{conv.model.total_mass:.3f} kg) and {sidecar_path(out)}")
+              f"{mass:.3f} kg{with_exo}) and {sidecar_path(out)}")
     if conv.feet_note:
         warnings.warn(f"{args.model}: no feet, so the model serves inverse dynamics but not estimation: "
                       f"{conv.feet_note}", stacklevel=1)
@@ -119,7 +143,7 @@ def cmd_convert(args) -> int:
 def cmd_id(args) -> int:
     t0 = time.perf_counter()
     motion = _read_motion(args.motion)
-    _read_loads(args.loads)
+    _read_loads(args.loads, grf_ok=False)
     _check_output(args.output)
 
     from .inverse_dynamics import run_inverse_dynamics
@@ -130,7 +154,8 @@ def cmd_id(args) -> int:
     model = _load_model(args)
     table = run_inverse_dynamics(model, _complete_motion(model, motion, args), args.loads, spec)
     outdir, _ = prepare_output_folder(args.output)
-    out = outdir / f"{Path(args.motion).stem}_id.sto"
+    # its own stem: never overwrite the _id.sto (estimated loads) of cfmest estimate in the same folder
+    out = outdir / f"{Path(args.motion).stem}_inverse_dynamics.sto"
     write_storage(out, table)
     if not args.quiet:
         print(f"wrote {out} ({len(table.time)} frames, {time.perf_counter() - t0:.2f} s)")
@@ -149,20 +174,34 @@ def _estimator_config(args):
 
 
 def _parse_weights(text: str) -> dict:
-    """``name=w,name=w`` or ``q0,q1,q2`` (the paper's factors) or a JSON file from ``cfmest calibrate``."""
+    """``name=w,name=w``, ``q0,q1,q2`` (the paper's factors), a JSON object ``{"name": w, ...}``, or a
+    JSON file from ``cfmest calibrate``; every weight finite and > 0."""
     import json
+    import math
 
     from .errors import InputError
+    from .weights import check_weights
 
     p = Path(text)
-    if p.suffix == ".json" and p.is_file():
+    if p.suffix == ".json":
+        if not p.is_file():
+            raise InputError("--weights: no such file", p)
         try:
             d = json.loads(p.read_text())
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise InputError(f"not valid JSON ({exc})", p) from None
-        if "weights" not in d:
+        if not isinstance(d, dict) or "weights" not in d:
             raise InputError("no 'weights' entry (expected a file written by cfmest calibrate)", p)
-        return {str(k): float(v) for k, v in d["weights"].items()}
+        try:
+            return check_weights(d["weights"], "'weights' entry")
+        except InputError as exc:
+            raise InputError(exc.message, p) from None
+    if text.lstrip().startswith("{"):
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"--weights: {text!r} is not a valid JSON object ({exc})") from None
+        return check_weights(d, "--weights")
     if "=" in text:
         out = {}
         for item in text.split(","):
@@ -171,11 +210,15 @@ def _parse_weights(text: str) -> dict:
                 out[name.strip()] = float(val)
             except ValueError:
                 raise InputError(f"--weights: {item!r} is not name=number") from None
-        return out
+        return check_weights(out, "--weights")
     try:
         q0, q1, q2 = (float(x) for x in text.split(","))
     except ValueError:
-        raise InputError(f"--weights: {text!r} is neither 'q0,q1,q2', 'name=w,...' nor a calibration .json") from None
+        raise InputError(f"--weights: {text!r} is neither 'q0,q1,q2', 'name=w,...', a JSON object "
+                         "nor a calibration .json") from None
+    for name, x in (("q0", q0), ("q1", q1), ("q2", q2)):
+        if not math.isfinite(x) or x <= 0:
+            raise InputError(f"--weights: factor {name} = {x:g}; factors must be finite and > 0")
     return {"__factors__": (q0, q1, q2)}
 
 
@@ -208,9 +251,11 @@ def cmd_estimate(args) -> int:
 
         model = apply_exo(model, args.exo)
     config = _resolve_weights(model, config)
-    if args.measured:  # check the measured loads (bodies, columns, time range) before the long part
+    from .grf import is_grf_storage
+
+    if args.measured and not is_grf_storage(args.measured):  # check bodies, columns, time range before the long part
         measured_at_frames(model, args.measured, motion.time)
-    run = run_estimation(model, motion, config, spec, progress=not args.quiet)
+    run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
     paths = write_outputs(run, args.output, measured=args.measured, plots=not args.no_plots)
     if not args.quiet:
         e = run.estimate
@@ -237,8 +282,14 @@ def _grid(text: str, name: str):
         lo, hi, step = (float(x) for x in text.split(":"))
     except ValueError:
         raise InputError(f"{name}: {text!r} is not START:STOP:STEP") from None
+    if not all(np.isfinite((lo, hi, step))):
+        raise InputError(f"{name}: {text!r} has a non-finite number")
     if step <= 0 or hi < lo:
         raise InputError(f"{name}: empty grid {text!r}")
+    if lo <= 0:
+        raise InputError(f"{name}: {text!r} starts at {lo:g}; energy factors must be > 0")
+    if (hi - lo) / step > 10000:
+        raise InputError(f"{name}: {text!r} has more than 10000 points")
     return np.round(np.arange(lo, hi + step / 2, step), 10)
 
 
@@ -263,7 +314,7 @@ def cmd_calibrate(args) -> int:
     model = _load_model(args)
     model.require_feet()
     state = motion_kinematics(model, _complete_motion(model, motion, args), spec)
-    meas, _ = measured_at_frames(model, args.measured, state.time)
+    meas, _ = measured_at_frames(model, args.measured, state.time, q=state.q)
     mask = None
     if args.train:
         try:
@@ -273,26 +324,47 @@ def cmd_calibrate(args) -> int:
         mask = (state.time >= t0) & (state.time <= t1)
         if not mask.any():
             raise InputError(f"--train {args.train}: no frame of the motion in that window")
+    import warnings
+
     est = Estimator(model, _estimator_config(args))
     cal = calibrate(est, state, meas, mask, q0=args.q0, q1=_grid(args.q1, "--q1"), q2=_grid(args.q2, "--q2"))
+    if cal.frames == 0:
+        raise InputError(f"no double-support frame{' in --train ' + args.train if args.train else ''}: nothing to "
+                         "calibrate the energy's factors on", args.motion)
+    edges = [f"{n}={v:g} is the {'lower' if v == g[0] else 'upper'} end of --{n}"
+             for n, v, g in (("q1", cal.best[1], cal.q1), ("q2", cal.best[2], cal.q2))
+             if len(g) > 1 and v in (g[0], g[-1])]
+    if edges:
+        warnings.warn(f"{args.motion}: the best factors lie on the edge of the grid ({'; '.join(edges)}): the "
+                      "minimum may lie outside it; widen the grid", stacklevel=1)
     outdir = Path(args.output)
     stem = Path(args.motion).stem
     result = {"factors": {"q0": cal.best[0], "q1": cal.best[1], "q2": cal.best[2]}, "weights": cal.weights,
               "rmse_N": float(cal.rmse.min()), "frames": cal.frames, "seconds": cal.seconds,
               "train": args.train, "motion": str(args.motion), "model": str(args.model),
               "grid": {"q1": cal.q1.tolist(), "q2": cal.q2.tolist()}}
-    if mask is not None and (~mask).any():
-        test = calibrate(est, state, meas, ~mask, q0=args.q0, q1=np.array([cal.best[1], 2.1]), q2=np.array([cal.best[2], 0.1]))
-        result["out_of_sample"] = {"frames": test.frames, "rmse_N_calibrated": float(test.rmse[0, 0]),
-                                   "rmse_N_paper_factors": float(test.rmse[1, 1])}
-    text = json.dumps(result, indent=1) + "\n"
+    if mask is not None:
+        test = None
+        if (~mask).any():
+            test = calibrate(est, state, meas, ~mask, q0=args.q0, q1=np.array([cal.best[1], 2.1]),
+                             q2=np.array([cal.best[2], 0.1]))
+        if test is not None and test.frames > 0:
+            result["out_of_sample"] = {"frames": test.frames, "rmse_N_calibrated": float(test.rmse[0, 0]),
+                                       "rmse_N_paper_factors": float(test.rmse[1, 1])}
+        else:  # no score rather than a perfect-looking 0.00 N
+            result["out_of_sample"] = {"frames": 0, "rmse_N_calibrated": None, "rmse_N_paper_factors": None}
+            warnings.warn(f"{args.motion}: no double-support frame outside --train {args.train}: no out-of-sample "
+                          "error (the fit is judged on its own training frames only)", stacklevel=1)
+    from .pipeline import summary_json
+
+    text = summary_json(result)
     write_all(outdir, {f"{stem}_calibration.json": lambda p: atomic_write_text(p, text)},
               {f"{stem}_calibration.png": _surface_figure(cal)})
     if not args.quiet:
         print(f"best factors q0={cal.best[0]:g} q1={cal.best[1]:g} q2={cal.best[2]:g}: RMS force error "
               f"{cal.rmse.min():.2f} N over {cal.frames} double-support frames; "
               f"{cal.rmse.size} weight sets in {cal.seconds:.2f} s")
-        if "out_of_sample" in result:
+        if result.get("out_of_sample", {}).get("frames"):
             o = result["out_of_sample"]
             print(f"out of sample ({o['frames']} frames outside --train): {o['rmse_N_calibrated']:.2f} N calibrated, "
                   f"{o['rmse_N_paper_factors']:.2f} N with the paper's factors")
@@ -325,6 +397,33 @@ def _grid_points(text: str) -> int:
     return n
 
 
+#: highest --filter-order (cfmest.kinematics.MAX_ORDER, not imported here to keep --help fast)
+MAX_FILTER_ORDER = 8
+
+
+def _whole(lo: int, hi: int):
+    """argparse type: a whole number in ``[lo, hi]``."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"{n} is outside {lo} to {hi}")
+        return n
+    return parse
+
+
+def _number(lo: float, positive: bool = False):
+    """argparse type: a finite number ``>= lo`` (``> lo`` when ``positive``)."""
+    def parse(text: str) -> float:
+        x = _finite(text)
+        if x < lo or (positive and x == lo):
+            raise argparse.ArgumentTypeError(f"{text!r} must be {'>' if positive else '>='} {lo:g}")
+        return x
+    return parse
+
+
 def _finite(text: str) -> float:
     try:
         x = float(text)
@@ -353,7 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("id", help="inverse dynamics with measured loads",
                        description="Inverse dynamics of a motion with the loads of an ExternalLoads XML; "
-                                   "writes OUTDIR/<motion stem>_id.sto with OpenSim's column names.")
+                                   "writes OUTDIR/<motion stem>_inverse_dynamics.sto with OpenSim's column names "
+                                   "(cfmest estimate's <stem>_id.sto holds the moments with the estimated loads).")
     i.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
     i.add_argument("motion", help="coordinates .mot/.sto")
     i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it)")
@@ -371,11 +471,18 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
     e.add_argument("motion", help="coordinates .mot/.sto (OpenSim IK or RRA output)")
     e.add_argument("-o", "--output", required=True, help="output folder")
-    e.add_argument("--measured", metavar="LOADS.xml", help="measured loads (ExternalLoads XML) to compare with")
-    e.add_argument("--weights", help="energy weights: 'q0,q1,q2' (hip adduction, knee, ankle; hip flexion 1), "
-                                     "'coordinate=w,...', or a .json from cfmest calibrate (default: the paper's 1,2.1,0.1)")
+    e.add_argument("--measured", metavar="LOADS", help="measured loads to compare with: an ExternalLoads XML (several "
+                   "forces on one foot are summed) or a plain GRF .mot (each plate's stances go to the foot under "
+                   "its centre of pressure; the assignment is printed)")
+    e.add_argument("--weights", help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
+                                     "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
+                                     "calibrate (default: the paper's 1,2.1,0.1)")
     e.add_argument("--grid", type=_grid_points, default=200, help="grid points on the left sole for a (default 200)")
-    e.add_argument("--flight-force", type=_finite, default=20.0, help="flight below this vertical force (N, default 20)")
+    e.add_argument("--flight-force", type=_number(0.0), default=20.0,
+                   help="flight below this vertical force (N, >= 0, default 20)")
+    e.add_argument("--ground-height", type=_finite, default=None, metavar="M",
+                   help="height of the ground plane along the model's up axis (m; default: the model's, 0, unless "
+                        "the feet never come within 0.1 m of it: then the lowest point the soles reach, with a warning)")
     e.add_argument("--no-plots", action="store_true", help="do not write the figures")
     e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the dynamics)")
     _add_filter_args(e)
@@ -389,12 +496,12 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("model")
     k.add_argument("motion")
     k.add_argument("--measured", required=True, metavar="LOADS.xml", help="measured loads (ExternalLoads XML)")
-    k.add_argument("--q0", type=_finite, default=1.0, help="hip-adduction factor, fixed (default 1)")
+    k.add_argument("--q0", type=_number(0.0, positive=True), default=1.0, help="hip-adduction factor, fixed, > 0 (default 1)")
     k.add_argument("--q1", default="0.1:5.0:0.1", help="knee factor grid START:STOP:STEP (default 0.1:5.0:0.1)")
     k.add_argument("--q2", default="0.1:5.0:0.1", help="ankle factor grid (default 0.1:5.0:0.1)")
     k.add_argument("--train", metavar="T0:T1", help="fit on frames in this time window only and report the rest out of sample")
     k.add_argument("--grid", type=_grid_points, default=200, help="grid points for a (default 200)")
-    k.add_argument("--flight-force", type=_finite, default=20.0, help="flight threshold (N)")
+    k.add_argument("--flight-force", type=_number(0.0), default=20.0, help="flight threshold (N, >= 0)")
     k.add_argument("-o", "--output", default=".", help="output folder")
     _add_filter_args(k)
     _add_model_args(k)

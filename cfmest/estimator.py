@@ -53,7 +53,8 @@ from .kernel import _axis as kernel_axis
 from .kernel import _foot as kernel_foot
 from .kernel import solve_frames
 from .support import Support, SupportConfig, convex_hull_2d
-from .weights import default_weights
+from .errors import InputError
+from .weights import check_weights, default_weights
 
 LEFT, RIGHT = 0, 1
 SIDE_INDEX = {"left": LEFT, "right": RIGHT}
@@ -89,10 +90,23 @@ class EstimatorConfig:
     joint_moments: bool = True
 
     def __post_init__(self):
-        if self.grid_points < 3 or self.refine_points < 3:
-            raise ValueError("grid_points and refine_points must be >= 3")
+        for name in ("grid_points", "refine_points", "refine_rounds"):
+            n = getattr(self, name)
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+                raise InputError(f"EstimatorConfig.{name} must be a whole number, got {n!r}")
+        if not 3 <= self.grid_points <= 100_000 or not 3 <= self.refine_points <= 10_000:
+            raise InputError(f"grid_points must be 3 to 100000 and refine_points 3 to 10000, "
+                             f"got {self.grid_points} and {self.refine_points}")
+        if not 0 <= self.refine_rounds <= 20:
+            raise InputError(f"refine_rounds must be 0 to 20, got {self.refine_rounds}")
         if self.infeasible not in ("project", "skip"):
-            raise ValueError(f"infeasible must be 'project' or 'skip', got {self.infeasible!r}")
+            raise InputError(f"infeasible must be 'project' or 'skip', got {self.infeasible!r}")
+        if not (isinstance(self.shrink, (int, float)) and 0 <= self.shrink < 0.05):
+            raise InputError(f"shrink must be a number in [0, 0.05) m, got {self.shrink!r}")
+        if not isinstance(self.support, SupportConfig):
+            raise InputError(f"support must be a SupportConfig, got {type(self.support).__name__}")
+        if self.weights:  # None or {}: the paper's factors
+            check_weights(self.weights)
 
 
 @dataclass(frozen=True)
@@ -114,6 +128,8 @@ class FrameEstimate:
         shift: (3,) m, how far the central axis was moved (zero unless projected); the residual
             is then ``T_X X − shift × f``.
         joint_moments: (nc,) generalised forces on the model's coordinates (None if not computed).
+        placement: (2, 4, 4) world placements of the left and right foot joints (NaN for an
+            invalid frame), for the plausibility flags (:mod:`cfmest.flags`).
     """
 
     time: float
@@ -130,6 +146,7 @@ class FrameEstimate:
     projected: bool = False
     shift: np.ndarray = field(default_factory=lambda: np.zeros(3))
     joint_moments: np.ndarray | None = None
+    placement: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -151,6 +168,7 @@ class Estimate:
     shift: np.ndarray  #: (N, 3)
     joint_moments: np.ndarray | None
     coordinates: tuple[str, ...] = ()
+    placement: np.ndarray | None = None  #: (N, 2, 4, 4) foot joint placements (None if not kept)
 
     @classmethod
     def stack(cls, frames: list[FrameEstimate], coordinates=()) -> "Estimate":
@@ -158,9 +176,10 @@ class Estimate:
             return np.array([getattr(f, name) for f in frames])
 
         jm = None if not frames or frames[0].joint_moments is None else arr("joint_moments")
+        pl = arr("placement") if frames and all(f.placement is not None for f in frames) else None
         return cls(arr("time"), np.array([int(f.state) for f in frames], int), arr("force"), arr("cop"),
                    arr("free_moment"), arr("a"), arr("k"), arr("energy"), arr("residual"), arr("total_force"),
-                   arr("total_moment"), arr("projected"), arr("shift"), jm, tuple(coordinates))
+                   arr("total_moment"), arr("projected"), arr("shift"), jm, tuple(coordinates), pl)
 
     def __len__(self):
         return self.time.shape[0]
@@ -201,6 +220,16 @@ class _Frame:
     @property
     def feet(self):  # (A, B, C, D) as the DDCS names them
         return self.heel[0], self.toe[0], self.heel[1], self.toe[1]
+
+
+def _as_float(x, name: str, where: str) -> np.ndarray:
+    """``x`` as a float array, or an :class:`InputError` in our words (None, strings, ragged lists)."""
+    if x is None:
+        raise InputError(f"{where}: {name} is None; give an array of numbers")
+    try:
+        return np.asarray(x, float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}: {name} is not an array of numbers ({exc})") from None
 
 
 def _finite(x: np.ndarray) -> bool:
@@ -244,9 +273,14 @@ class Estimator:
 
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
         model.require_feet()
+        from .plausibility import check_model_mass
+
+        check_model_mass(model, warn=False)
         self.model = model
         self.config = config or EstimatorConfig()
-        weights = self.config.weights or default_weights(model.coordinates)
+        if not isinstance(self.config, EstimatorConfig):
+            raise InputError(f"config must be an EstimatorConfig, got {type(self.config).__name__}")
+        weights = check_weights(self.config.weights) if self.config.weights else default_weights(model.coordinates)
         self.weights = dict(weights)
         self._setup_energy(weights)
         self.up = model.up
@@ -369,8 +403,8 @@ class Estimator:
         """Estimate one frame from Pinocchio ``q, v, a`` (and coordinates ``c`` when the model's
         coordinate map is not recoverable from ``q``)."""
         m = self.model
-        q, v, a = (np.asarray(x, float) for x in (q, v, a))
-        if not (_finite(q) and _finite(v) and _finite(a)):
+        q, v, a = self._arrays(q, v, a)
+        if not (_finite(q) and _finite(v) and _finite(a)):  # a NaN sensor reading: flagged, not raised
             return self._invalid(time)
         b = self._one
         self._dynamics(q, v, a, b, 0)
@@ -382,7 +416,46 @@ class Estimator:
         return FrameEstimate(float(time), Support(int(o.state[0])), o.force[0], o.cop[0], o.free_moment[0],
                              float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
                              o.total_moment[0], bool(o.projected[0]), o.shift[0],
-                             None if o.joint_moments is None else o.joint_moments[0])
+                             None if o.joint_moments is None else o.joint_moments[0], b.placement[0].copy())
+
+    def step_coordinates(self, c, cd, cdd, time: float = float("nan")) -> FrameEstimate:
+        """:meth:`step` from the model's own (OpenSim) coordinates, in :attr:`Model.coordinates` order,
+        SI units (rad, m): ``c``, their velocities ``cd`` and accelerations ``cdd`` (each ``(nc,)``).
+        Pinocchio's ``q`` is ``model.state(c, cd, cdd)[0]``: one entry per joint of the converted
+        model, which is not one per coordinate (a coupled knee has several)."""
+        m = self.model
+        nc = len(m.coordinates)
+        arrs = []
+        for name, x in (("c", c), ("cd", cd), ("cdd", cdd)):
+            arr = _as_float(x, name, "Estimator.step_coordinates")
+            if arr.shape != (nc,):
+                raise InputError(f"Estimator.step_coordinates: {name} has shape {arr.shape}, expected ({nc},): one value "
+                                 f"per coordinate of the model, in this order: {', '.join(m.coordinates)}")
+            arrs.append(arr)
+        if m.cmap is None:
+            return self.step(*arrs, time=time)
+        q, v, a = m.state(*arrs)
+        return self.step(q, v, a, arrs[0], time)
+
+    def _arrays(self, q, v, a):
+        """``q, v, a`` as float arrays of the model's sizes, or an :class:`InputError` that says what q is."""
+        out = [_as_float(x, name, "Estimator.step") for name, x in (("q", q), ("v", v), ("a", a))]
+        m = self.model
+        want = (m.nq, m.nv, m.nv)
+        for name, arr, n in zip(("q", "v", "a"), out, want):
+            if arr.shape != (n,):
+                raise InputError(f"Estimator.step: {name} has shape {arr.shape}, expected ({n},); {self._what_q()}")
+        return out
+
+    def _what_q(self) -> str:
+        m = self.model
+        joints = list(m.model.names[1:])
+        text = (f"this model has nq = {m.nq}, nv = {m.nv}: one entry per Pinocchio joint ({', '.join(joints)})")
+        if m.cmap is not None:
+            text += (f"; it has {len(m.coordinates)} OpenSim coordinates, which are not q: pass them to "
+                     "Estimator.step_coordinates(c, cd, cdd), or map them with q, v, a = model.state(c, cd, cdd)")
+        text += "; for a whole motion (2-D arrays) use Estimator.estimate(state)"
+        return text
 
     def estimate(self, state) -> Estimate:
         """Estimate every frame of a motion (a :class:`~cfmest.motion.MotionState` or anything with
@@ -395,8 +468,22 @@ class Estimator:
         """
         m = self.model
         c_all = getattr(state, "c", None)
-        Q, V, A = (np.asarray(x, float) for x in (state.q, state.v, state.a))
-        time = np.asarray(state.time, float)
+        try:
+            Q, V, A = (_as_float(getattr(state, n), n, "Estimator.estimate") for n in ("q", "v", "a"))
+            time = _as_float(state.time, "time", "Estimator.estimate")
+        except AttributeError as exc:
+            raise InputError(f"Estimator.estimate needs a state with time, q, v, a (a cfmest.motion.MotionState): "
+                             f"{exc}") from None
+        n = time.shape[0] if time.ndim == 1 else -1
+        for name, arr, k in (("q", Q, m.nq), ("v", V, m.nv), ("a", A, m.nv)):
+            if time.ndim != 1 or arr.shape != (n, k):
+                raise InputError(f"Estimator.estimate: state.{name} has shape {arr.shape}, expected (frames, {k}) with "
+                                 f"{n} frames (time {time.shape}); {self._what_q()}")
+        if c_all is not None and m.cmap is not None:
+            c_all = _as_float(c_all, "c", "Estimator.estimate")
+            if c_all.shape != (n, len(m.coordinates)):
+                raise InputError(f"Estimator.estimate: state.c has shape {c_all.shape}, expected ({n}, "
+                                 f"{len(m.coordinates)}): the coordinates {', '.join(m.coordinates)}")
         out = self._invalid_estimate(time)
         valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
         C = None
@@ -413,6 +500,7 @@ class Estimator:
                 dst = getattr(out, name)
                 if dst is not None:
                     dst[idx] = getattr(b.out, name)[:len(idx)]
+            out.placement[idx] = b.placement[:len(idx)]
 
         with ThreadPoolExecutor(max_workers=1) as worker:
             jobs = []
@@ -481,7 +569,7 @@ class Estimator:
                         np.full((n, 2, 3), np.nan), np.zeros((n, 2, 3)), np.full(n, np.nan), np.full(n, np.nan),
                         np.full(n, np.nan), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, bool),
                         np.zeros((n, 3)), np.zeros((n, self._nc)) if self.config.joint_moments else None,
-                        tuple(self.model.output_coordinates))
+                        tuple(self.model.output_coordinates), np.full((n, 2, 4, 4), np.nan))
 
     def _solve(self, frs: list) -> "Estimate":
         """States and loads of prepared frames (:meth:`_prepare`, possibly with another total
@@ -614,7 +702,7 @@ class Estimator:
         nc = len(self.model.output_coordinates) if self.model.cmap is not None else self.model.nv
         return FrameEstimate(float(time), Support.INVALID, z, np.full((2, 3), np.nan), z.copy(), np.nan, np.nan, np.nan,
                              np.zeros(3), np.zeros(3), np.zeros(3), False, np.zeros(3),
-                             np.zeros(nc) if self.config.joint_moments else None)
+                             np.zeros(nc) if self.config.joint_moments else None, np.full((2, 4, 4), np.nan))
 
 
 class _Outputs:

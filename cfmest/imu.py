@@ -168,16 +168,115 @@ def _points_motion(P, M, V, up, pos, vel):
 
 
 @njit(**_JIT)
-def _momentum(Ag, v, mass, v_ref, v_r, y):
+def _base_rotation(R_imu, R_rel, w_imu, w_rel_b):
+    """The base's rotation ``R_b = R_imu R_relᵀ`` and body-frame angular velocity ``ω_b = R_rel ω_imu − ω_rel``
+    (``R_rel``: IMU axes in the base frame; ``ω_rel``: the joints' part of the IMU's rate, base frame)."""
+    R_b, w_b = np.empty((3, 3)), np.empty(3)
+    for i in range(3):
+        for j in range(3):
+            R_b[i, j] = R_imu[i, 0] * R_rel[j, 0] + R_imu[i, 1] * R_rel[j, 1] + R_imu[i, 2] * R_rel[j, 2]
+        w_b[i] = (R_rel[i, 0] * w_imu[0] + R_rel[i, 1] * w_imu[1] + R_rel[i, 2] * w_imu[2]) - w_rel_b[i]
+    return R_b, w_b
+
+
+@njit(**_JIT)
+def _base_translation(v_ground, v_contact, v_prev, a_prev, first, integrate, dt, leak, up, rise, p_h):
+    """Steps 4-5 of the module docstring: the base's world velocity ``v_w`` and position ``p``.
+
+    ``v_ns = v_ground − v_contact`` is the no-slip velocity (``v_contact``: the contact point's velocity
+    with the base not translating). ``v_w = v_ns``, or (``integrate``, not ``first``) the previous one
+    advanced by the previous acceleration and pulled to ``v_ns``: ``v⁻ = v_prev + a_prev dt``,
+    ``v_w = v⁻ + (dt / leak)(v_ns − v⁻)``. Odometry (not ``first``), trapezoidal and horizontal, in place:
+    ``p_h += dt (v̄ − (v̄·up) up)``, ``v̄ = (v_w + v_prev) / 2``. Then ``p = p_h + rise·up``.
+    Returns ``(v_w, p)``."""
+    v_w, p = np.empty(3), np.empty(3)
+    for i in range(3):
+        v_ns = v_ground[i] - v_contact[i]
+        if integrate and not first:
+            vm = v_prev[i] + a_prev[i] * dt
+            v_w[i] = vm + (dt / leak) * (v_ns - vm)
+        else:
+            v_w[i] = v_ns
+    if not first:
+        vh = np.empty(3)
+        for i in range(3):
+            vh[i] = 0.5 * (v_w[i] + v_prev[i])
+        vu = vh[0] * up[0] + vh[1] * up[1] + vh[2] * up[2]
+        for i in range(3):
+            p_h[i] = p_h[i] + dt * (vh[i] - vu * up[i])
+    for i in range(3):
+        p[i] = p_h[i] + rise * up[i]
+    return v_w, p
+
+
+@njit(**_JIT)
+def _imu_reference(R_imu, f, g, dt, started, a_ref, v_ref):
+    """The IMU's world acceleration ``a = R_imu f + g`` (``f`` the specific force) into ``a_ref``, after
+    (``started``) integrating ``v_ref += (a + a_ref) dt / 2`` (trapezoidal: exact on a straight line); in place."""
+    for i in range(3):
+        a = (R_imu[i, 0] * f[0] + R_imu[i, 1] * f[1] + R_imu[i, 2] * f[2]) + g[i]
+        if started:
+            v_ref[i] = v_ref[i] + 0.5 * (a + a_ref[i]) * dt
+        a_ref[i] = a
+
+
+@njit(**_JIT)
+def _momentum(Ag, v, mass, v_ref, v_point, v_w, y):
     """``y ← A_G v + (m (v̂_r − v_r), 0)``: the centroidal momentum with the reference point's velocity
-    ``v_r = J_r v`` (from the rates) replaced by ``v̂_r`` (module docstring, step 5)."""
+    from the rates, ``v_r = J_r v = v_point + v_w`` (``v_point``: with the base not translating), replaced
+    by ``v̂_r`` (module docstring, step 5)."""
     for i in range(6):
         s = 0.0
         for j in range(v.shape[0]):
             s += Ag[i, j] * v[j]
         y[i] = s
     for i in range(3):
-        y[i] += mass * (v_ref[i] - v_r[i])
+        y[i] += mass * (v_ref[i] - (v_point[i] + v_w[i]))
+
+
+@njit(**_JIT)
+def _point_jacobian_world(J, R, p):
+    """World-axes Jacobian (3, nv) of the velocity of the point ``p`` fixed in a joint's frame, from the joint's
+    LOCAL Jacobian ``J`` (6, nv: linear rows, then angular) and rotation ``R``: ``R (J_lin − [p]× J_ang)``."""
+    nv = J.shape[1]
+    L = np.empty((3, nv))
+    for c in range(nv):
+        L[0, c] = J[0, c] - (p[1] * J[5, c] - p[2] * J[4, c])
+        L[1, c] = J[1, c] - (p[2] * J[3, c] - p[0] * J[5, c])
+        L[2, c] = J[2, c] - (p[0] * J[4, c] - p[1] * J[3, c])
+    out = np.empty((3, nv))
+    for i in range(3):
+        for c in range(nv):
+            out[i, c] = R[i, 0] * L[0, c] + R[i, 1] * L[1, c] + R[i, 2] * L[2, c]
+    return out
+
+
+@njit(**_JIT)
+def _momentum_noise_std(Ag, J_r, mass, E, rv, A_w, s_enc, s_gyro):
+    """Standard deviation (6,) of ``y = W v``, ``W = A_G − (m J_r, 0)``, from white noise ``s_enc`` on each
+    encoder rate (``∂v/∂θ̇ = E``) and ``s_gyro`` on each gyro axis (``∂v[rv]/∂ω_b = A_w``):
+    ``σ_i² = s_enc² Σ_c (W E)_ic² + s_gyro² Σ_c (W[:, rv] A_w)_ic²``."""
+    nv = Ag.shape[1]
+    W = Ag.copy()
+    for i in range(3):
+        for j in range(nv):
+            W[i, j] -= mass * J_r[i, j]
+    out = np.empty(6)
+    for i in range(6):
+        se = 0.0
+        for c in range(E.shape[1]):
+            u = 0.0
+            for j in range(nv):
+                u += W[i, j] * E[j, c]
+            se += u * u
+        sg = 0.0
+        for c in range(A_w.shape[1]):
+            u = 0.0
+            for j in range(rv.shape[0]):
+                u += W[i, rv[j]] * A_w[j, c]
+            sg += u * u
+        out[i] = np.sqrt(s_enc * s_enc * se + s_gyro * s_gyro * sg)
+    return out
 
 
 @njit(**_JIT)
@@ -423,6 +522,33 @@ def _band_power(y, y0, sos, zi, power, weight):
             power[ch] += weight * (band * band - power[ch])
 
 
+@njit(**_JIT)
+def _kalman_bandwidths(power, sigma, c_noise, c_signal, dt, prior, f_min, f_max):
+    """Per channel, the white-jerk bandwidth ``f_c = (S / (σ² dt))^(1/6) / 2π`` with ``S = max(P − c_noise σ², 0)
+    / c_signal`` (:class:`AdaptiveDifferentiator`), kept in ``[f_min, f_max]``; ``prior`` where it is undefined
+    (``0/0``), ``f_max`` where infinite (``σ = 0``)."""
+    out = np.empty(power.shape[0])
+    for c in range(power.shape[0]):
+        var = sigma[c] * sigma[c]
+        S = max(power[c] - c_noise * var, 0.0) / c_signal
+        f = (S / (var * dt)) ** (1.0 / 6.0) / (2.0 * np.pi)
+        if np.isnan(f):
+            f = prior
+        out[c] = min(max(f, f_min), f_max)
+    return out
+
+
+@njit(**_JIT)
+def _interpolated_gains(cutoff, log_grid, gains):
+    """Kalman gains (3, channels) of the bandwidths ``cutoff``, interpolated in log f from the table
+    ``gains`` (grid points, 3) computed on ``log_grid``."""
+    lf = np.log(cutoff)
+    K = np.empty((3, cutoff.shape[0]))
+    for j in range(3):
+        K[j] = np.interp(lf, log_grid, np.ascontiguousarray(gains[:, j]))
+    return K
+
+
 class AdaptiveDifferentiator(KalmanDifferentiator):
     """:class:`KalmanDifferentiator` whose bandwidth, per channel, is set by the channel's noise and spectrum.
 
@@ -490,17 +616,12 @@ class AdaptiveDifferentiator(KalmanDifferentiator):
         self._n += 1
         t = self._n * self.dt - self._settle  # time the band power has been averaged
         _band_power(y, self._y0, self._sos, self._zi, self._power, self.dt / min(t, self.adapt_time) if t > 0 else 0.0)
-        if t > 0:
-            if sigma is not None:
-                var = np.asarray(sigma, float) ** 2
-                S = np.maximum(self._power - self._c_noise * var, 0.0) / self._c_signal
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    fc = (S / (var * self.dt)) ** (1.0 / 6.0) / (2.0 * np.pi)
-                self.cutoff = np.clip(np.nan_to_num(fc, nan=self.prior, posinf=self.f_max), self.f_min, self.f_max)
-        if self._K is None or not np.array_equal(self._K_cutoff, self.cutoff):  # gains of the current bandwidths
-            lf = np.log(self.cutoff)
-            self._K = np.stack([np.interp(lf, self._log_grid, self._gains[:, j]) for j in range(3)])
-            self._K_cutoff = self.cutoff.copy()
+        if t > 0 and sigma is not None:
+            self.cutoff = _kalman_bandwidths(self._power, np.asarray(sigma, float), self._c_noise, self._c_signal,
+                                             self.dt, self.prior, self.f_min, self.f_max)
+        if self._K is None or self._K_cutoff is not self.cutoff:  # gains of the current bandwidths
+            self._K = _interpolated_gains(self.cutoff, self._log_grid, self._gains)
+            self._K_cutoff = self.cutoff
         _kalman_update(self.F, self._K, self.x, y)
         return self.x.copy()
 
@@ -547,12 +668,13 @@ class _FreeFlyerRoot(_Root):
         self.q, self.v, self.a = pin.neutral(pm), np.zeros(pm.nv), np.zeros(pm.nv)
         self.root_v = np.arange(6)
         self._rates = np.vstack([np.zeros((6, pm.nv - 6)), np.eye(pm.nv - 6)])
+        self._angular = np.vstack([np.zeros((3, 3)), np.eye(3)])
 
     def set_joints(self, th, thd, thdd):
         self.q[7:], self.v[6:], self.a[6:] = th, thd, thdd
 
     def angular_rate_map(self):
-        return np.vstack([np.zeros((3, 3)), np.eye(3)])
+        return self._angular
 
     def encoder_rate_map(self):
         return self._rates
@@ -722,10 +844,11 @@ class ImuStateObserver:
         imu = ImuSample(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), -self.g)
         th = np.zeros(self._nj)
         try:
-            for _ in range(2):
+            for _ in range(self._adapt_every + 1):  # through a bandwidth update
                 self.update(th, imu, th)
         except (InputError, ModelError, np.linalg.LinAlgError, ValueError):
             pass
+        _kalman_bandwidths(np.ones(6), np.ones(6), 1.0, 1.0, self.dt, 1.0, 0.5, 2.0)  # every ~10 ms only
 
     @property
     def momentum_cutoff(self) -> np.ndarray:
@@ -769,7 +892,7 @@ class ImuStateObserver:
     def _point_jacobian(self, q, jid, p_j):
         """World-axes Jacobian (3, nv) of the velocity of point ``p_j`` fixed in joint ``jid``'s frame."""
         J = pin.computeJointJacobian(self.pm, self.data, q, jid)  # LOCAL
-        return self.data.oMi[jid].rotation @ (J[:3] - _skew(p_j) @ J[3:])
+        return _point_jacobian_world(J, self.data.oMi[jid].rotation, p_j)
 
     # -------------------------------------------------------------- one sample
     def update(self, angles, imu: ImuSample, velocities=None, time: float = float("nan")) -> ObservedState:
@@ -805,8 +928,7 @@ class ImuStateObserver:
             R_rel = oMb.rotation.T @ oMi.rotation
             w_imu_rel = self._imu_in_joint.actInv(d.v[self._imu_joint]).angular  # IMU frame, base still
             w_rel_b = R_rel @ w_imu_rel
-        R_b = R_imu @ R_rel.T
-        w_b = R_rel @ w_imu - w_rel_b
+        R_b, w_b = _base_rotation(R_imu, R_rel, w_imu, w_rel_b)
         if velocities is None:  # the joint rates come through the angles' filter: so does the base's
             w_b = self._filtered_rate(self._fit_wq, "gyro", w_b)
         self._R_prev = R_b
@@ -826,19 +948,13 @@ class ImuStateObserver:
             j = self._imu_joint
             _points_motion(self._imu_point, oMi[j].np, vel[j].vector, up, self._imu_pos, self._imu_vel)
         v_contact = self._sole_vel[k][i_low]
-        v_noslip = self._ground_v - v_contact
-        # 4. velocity (the previous sample's base acceleration for the integration)
-        if cfg.velocity == "no_slip" or self._v_w is None:
-            v_w = v_noslip
-        else:
-            v_w = self._v_w + self._a_w * self.dt
-            v_w = v_w + (self.dt / cfg.leak) * (v_noslip - v_w)
+        # 4. velocity: no slip, or integrated (the previous sample's base acceleration) and pulled to it;
         # 5. position: lowest sole point of the lower foot on the ground; horizontal odometry
-        if self._v_w is not None:
-            vh = 0.5 * (v_w + self._v_w)
-            self._p_h = self._p_h + self.dt * (vh - (vh @ up) * up)
+        first = self._v_w is None
+        v_w, p = _base_translation(self._ground_v, v_contact, z3 if first else self._v_w, self._a_w, first,
+                                   cfg.velocity == "imu", self.dt, cfg.leak, up,
+                                   self.model.ground_height - lows[k], self._p_h)
         self._v_w = v_w
-        p = self._p_h + (self.model.ground_height - lows[k]) * up
         q, v, a, c = root.set_base(R_b, p, v_w, w_b, z3, z3)
         # 6. centroidal momentum from the measured rates, relative to the reference point r:
         #    y = A_G v − m (J_r v − v̂_r) (linear rows), J_r v the point's velocity from the rates
@@ -846,13 +962,11 @@ class ImuStateObserver:
         if cfg.acceleration == "imu":
             if imu.accel is None:
                 raise InputError("acceleration='imu' needs the IMU's specific force (accel)")
-            v_r = self._imu_vel[0] + v_w
-            a_ref = R_imu @ np.asarray(imu.accel, float) + self.g
-            if self._started:  # trapezoidal: the integral of a straight line is exact
-                self._v_ref = self._v_ref + 0.5 * (a_ref + self._a_ref) * self.dt
-            self._a_ref = a_ref
+            v_point = self._imu_vel[0]
+            _imu_reference(R_imu, np.asarray(imu.accel, float), self.g, self.dt, self._started, self._a_ref, self._v_ref)
+            a_ref = self._a_ref
         else:
-            v_r = v_contact + v_w
+            v_point = v_contact
             a_ref = z3
             if self._ref is not None and self._ref != (k, i_low):  # a new contact point: y must not jump
                 kk, ii = self._ref
@@ -862,14 +976,14 @@ class ImuStateObserver:
             self._ref = (k, i_low)
         v_ref = self._v_ref
         if velocities is None and cfg.acceleration == "imu":
-            v_ref = self._filtered_rate(self._fit_rq, "reference", v_ref)
+            v_ref = self._filtered_rate(self._fit_rq, "reference", v_ref.copy())
         y = self._y
-        _momentum(Ag, v, self.mass, v_ref, v_r, y)
+        _momentum(Ag, v, self.mass, v_ref, v_point, v_w, y)
         # the bandwidths follow a band power averaged over adapt_time: updating them every ~10 ms is as
         # good as every sample, and spares the noise propagation in between
         self._samples += 1
         adapt_now = cfg.adapt and velocities is not None and self._samples % self._adapt_every == 0
-        sigma = self._momentum_noise(self._momentum_map(q, Ag, k, i_low)) if adapt_now else None
+        sigma = self._momentum_noise(q, Ag, k, i_low) if adapt_now else None
         fit = self._fit_hq if velocities is None else self._fit_h
         rate0 = np.concatenate([self.mass * a_ref, z3]) if fit.x is None else None  # first sample
         if velocities is None:  # every rate is the angles' filter's: one bandwidth throughout
@@ -885,16 +999,6 @@ class ImuStateObserver:
             self._a_w = self._point(self._base_joint, self._base_in_joint.translation[None, :], True)[2][0]
         return ObservedState(float(time), q, v, a, c, pin.SE3(R_b, p), anchor)
 
-    def _momentum_map(self, q, Ag, k, i_low) -> np.ndarray:
-        """``W = A_G − (m J_r, 0)`` (6, nv): ``y = W v + (m v̂_r, 0)`` as a map of the rates (for the noise)."""
-        if self.config.acceleration == "imu":
-            J_r = self._point_jacobian(q, self._imu_joint, self._imu_in_joint.translation)
-        else:
-            J_r = self._point_jacobian(q, self._feet[k].joint_id, self._sole_j[k][i_low])
-        W = Ag.copy()
-        W[:3] -= self.mass * J_r
-        return W
-
     def _filtered_rate(self, fit: KalmanDifferentiator, name: str, rate):
         """``rate`` through the transfer function that ``fit`` has from an angle to its rate: ``fit``'s rate
         output on the running (trapezoidal) integral of ``rate``, kept with the last rate in ``self._int[name]``."""
@@ -904,16 +1008,19 @@ class ImuStateObserver:
         self._int[name] = (total, rate)
         return fit.push(total, rate)[1]
 
-    def _momentum_noise(self, W) -> np.ndarray:
+    def _momentum_noise(self, q, Ag, k, i_low) -> np.ndarray:
         """Standard deviation (6,) that the encoder-velocity and gyro noise of ``config.noise`` put on
-        ``y = W v`` (white, per sample). The accelerometer's part, a random walk in ``y``, is left out
-        (its spectrum is below a sixth of the rates' above 10 Hz on gait2354), and so is the encoder
-        noise that enters the base rate when the IMU is not on the base body."""
+        ``y = W v + (m v̂_r, 0)``, ``W = A_G − (m J_r, 0)`` (white, per sample; ``J_r``: the reference
+        point's Jacobian, the IMU's or the contact point ``(k, i_low)``'s). The accelerometer's part, a
+        random walk in ``y``, is left out (its spectrum is below a sixth of the rates' above 10 Hz on
+        gait2354), and so is the encoder noise that enters the base rate when the IMU is not on the base body."""
+        if self.config.acceleration == "imu":
+            J_r = self._point_jacobian(q, self._imu_joint, self._imu_in_joint.translation)
+        else:
+            J_r = self._point_jacobian(q, self._feet[k].joint_id, self._sole_j[k][i_low])
         n = self.config.noise
-        U_enc = W @ self.root.encoder_rate_map()
-        U_gyro = W[:, self.root.root_v] @ self.root.angular_rate_map()
-        var = n.encoder_velocity ** 2 * np.sum(U_enc ** 2, 1) + n.gyro ** 2 * np.sum(U_gyro ** 2, 1)
-        return np.sqrt(var)
+        return _momentum_noise_std(Ag, J_r, self.mass, self.root.encoder_rate_map(), self._rv,
+                                   self.root.angular_rate_map(), float(n.encoder_velocity), float(n.gyro))
 
 
 # ---------------------------------------------------------------------------- synthesis

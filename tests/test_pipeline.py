@@ -126,6 +126,9 @@ def test_calibrate_cli_full_grid(tmp_path, capsys):
 
 
 def test_demo_prints_table_beside_paper(tmp_path, capsys):
+    for name in ("subject01_simbody_adjusted.osim", "subject01_walk1_RRA_full_Kinematics_q.sto",
+                 "subject01_walk1_grf.xml", "subject01_walk1_grf.mot"):
+        need(f"{GAIT}/{name}")  # skip, saying where data is looked for, when it is unavailable
     assert main(["demo", "-o", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "14.96 ± 28.17" in out and "vertical" in out and "left" in out
@@ -177,7 +180,7 @@ def test_cli_split_and_exo(tmp_path):
     loads = str(need(f"{GAIT}/subject01_walk1_grf.xml"))
     assert main(["--quiet", "split", model, str(need(RRA)), "--combined", loads, "-o", str(tmp_path / "s"),
                  "--cutoff", "0", "--no-plots"]) == 0
-    est = read_storage(tmp_path / "s" / f"{STEM}_cfm.mot")
+    est = read_storage(tmp_path / "s" / f"{STEM}_split_cfm.mot")
     mf, _ = measured_at_frames(__import__("cfmest.model", fromlist=["Model"]).Model.from_osim(model), loads, est.time)
     total = est.vec3("ground_force_r_v", ("x", "y", "z")) + est.vec3("ground_force_l_v", ("x", "y", "z"))
     np.testing.assert_allclose(total, mf["left"] + mf["right"], atol=1e-6)

@@ -103,12 +103,16 @@ CASES = [
     id_error("missing_some_coordinates.mot", "lacks 3 coordinate(s)", "--allow-missing-coordinates"),
     estimate_ok("extra_columns.mot", ("extra_columns.mot", "not coordinates of the model", "emg_1", "marker_x")),
     estimate_ok("uneven_sampling.mot", ("uneven_sampling.mot", "not uniform", "resampling")),
-    estimate_ok("too_short_for_filter.mot"),
-    estimate_ok("radians_says_degrees.mot", ("radians_says_degrees.mot", "indegrees=no")),
+    # 8 frames filtered at 6 Hz: the filter's edge effects dominate the accelerations, and the frames say so
+    estimate_ok("too_short_for_filter.mot", ("too_short_for_filter.mot", "flagged as implausible", "other_contact")),
+    # read as degrees, a rigid body gliding at 1 m/s: the filter's end effect on pelvis_tx puts the last
+    # frames' CoP 6-10 cm ahead of the toes, and they are flagged
+    estimate_ok("radians_says_degrees.mot", ("radians_says_degrees.mot", "indegrees=no"),
+                ("radians_says_degrees.mot", "3 of 40 frames flagged", "other_contact")),
     estimate_ok("outside_ranges.mot", ("outside_ranges.mot", "coordinate ranges", "knee_angle_r")),
-    Case("id-valid.mot", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads.xml"), outputs=("valid_id.sto",)),
+    Case("id-valid.mot", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads.xml"), outputs=("valid_inverse_dynamics.sto",)),
     Case("id-loads_short.xml", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads_short.xml"),
-         warns=(("loads_short.xml", "no load is applied outside"),), outputs=("valid_id.sto",)),
+         warns=(("loads_short.xml", "no load is applied outside"),), outputs=("valid_inverse_dynamics.sto",)),
     Case("convert-tiny_biped.osim", ("convert", MODEL, "-o", "{OUT}/tiny.urdf"), outputs=("tiny.urdf", "tiny.cfmest.json")),
     # ---- inverse dynamics on a bad motion (more of them in-process: test_id_on_bad_motions)
     id_error("nan_cell.mot", "non-finite value"),
@@ -127,7 +131,7 @@ CASES = [
     model_error("bad_number.osim", "mass of body 'femur_r' is not a number", "'eight'"),
     Case("convert-no_feet.osim", ("convert", "{C}/no_feet.osim", "-o", "{OUT}/model.urdf"),
          warns=(("no_feet.osim", "no feet", "inverse dynamics", "--feet"),), outputs=("model.urdf", "model.cfmest.json")),
-    Case("id-no_feet.osim", ("id", "{C}/no_feet.osim", "{C}/valid.mot", "-o", "{OUT}"), outputs=("valid_id.sto",)),
+    Case("id-no_feet.osim", ("id", "{C}/no_feet.osim", "{C}/valid.mot", "-o", "{OUT}"), outputs=("valid_inverse_dynamics.sto",)),
     model_error("not_xml.osim", "not a valid xml model file", command="convert"),
     model_error("bad_number.osim", "'eight'", command="convert"),
     model_error("not_xml.urdf", "not a valid xml model file", command="convert"),
@@ -146,6 +150,19 @@ CASES = [
                    culprit="loads_missing_columns.xml", name="estimate-loads_missing_columns.xml"),
     estimate_error("valid.mot", "outside the measured record", "refusing to extrapolate",
                    extra=("--measured", "{C}/loads_short.xml"), culprit="loads_short.xml", name="estimate-loads_short.xml"),
+    # ---- implausible inputs (issue 13; more in tests/test_plausibility.py)
+    estimate_error("cell_1e300.mot", "'hip_adduction_r' is 1e+300", "beyond any physical value"),
+    estimate_error("pelvis_mm.mot", "'pelvis_tx'", "exceeds 15 m/s", "millimetres"),
+    model_error("zero_mass.osim", "total mass 0 kg", "outside 1 to 1000 kg"),
+    estimate_error("valid.mot", "'weights' entry must be a mapping", extra=("--weights", "{C}/weights_string.json"),
+                   culprit="weights_string.json", name="estimate-weights_string.json"),
+    estimate_ok("box_offset.mot", ("box_offset.mot", "never come within 0.1 m", "using the ground at 0.309 m")),
+    Case("estimate-loads_two_plates.xml", ("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--no-plots", "--measured",
+                                           "{C}/loads_two_plates.xml"), outputs=tuple("valid" + s for s in EST_OUT)),
+    Case("estimate-grf.mot", ("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--no-plots", "--measured", "{C}/grf.mot"),
+         warns=(("grf.mot", "plates assigned", "-> right", "-> left"),), outputs=tuple("valid" + s for s in EST_OUT)),
+    Case("convert-exo_bad_body.toml", ("convert", MODEL, "-o", "{OUT}/t.urdf", "--exo", "{C}/exo_bad_body.toml"),
+         "exo_bad_body.toml", ("'torso'", "not a link")),
 ]
 
 
@@ -237,6 +254,14 @@ def test_corpus_case(case: Case, results):
         if name.endswith((".mot", ".sto")):
             t = read_storage(r.out / name)
             assert len(t) > 0 and np.isfinite(t.data).all()
+        if name.endswith(".json"):  # strict JSON: no NaN / Infinity tokens
+            import json
+
+            def refuse(token):
+                raise AssertionError(f"{name}: non-standard JSON token {token}")
+            d = json.loads((r.out / name).read_text(), parse_constant=refuse)
+            if name.endswith("_summary.json"):
+                assert "flags" in d and "ground" in d
         assert not name.startswith("."), f"temporary file left: {name}"
 
 
@@ -440,7 +465,9 @@ def test_internal_error_is_one_line_unless_debugging(tmp_path, monkeypatch, caps
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("option", [["--grid", "2"], ["--grid", "x"], ["--cutoff", "nan"], ["--flight-force", "inf"]])
+@pytest.mark.parametrize("option", [["--grid", "2"], ["--grid", "x"], ["--cutoff", "nan"], ["--flight-force", "inf"],
+                                    ["--cutoff", "-6"], ["--filter-order", "50"], ["--filter-order", "0"],
+                                    ["--flight-force", "-100"], ["--ground-height", "nan"]])
 def test_bad_options_are_usage_errors(option, tmp_path):
     """argparse's usual report (usage, then ``cfmest estimate: error: argument ...``), never a traceback."""
     r = run_cli(("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", *option), tmp_path / "out")

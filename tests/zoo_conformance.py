@@ -359,7 +359,7 @@ def cf_inverse_dynamics(path: Path, model_id: str) -> tuple[np.ndarray, tuple[st
                                "--cutoff", "0"], capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(f"cfmest id exited {proc.returncode}: {proc.stderr.strip()}")
-        return read_sto(out_dir / f"{mot.stem}_id.sto")
+        return read_sto(out_dir / f"{mot.stem}_inverse_dynamics.sto")
     from cfmest.inverse_dynamics import run_inverse_dynamics
     from cfmest.kinematics import FilterSpec
 
