@@ -97,6 +97,7 @@ def cmd_convert(args) -> int:
     out = Path(args.output) if args.output else Path(args.model).with_suffix(".urdf")
     if out.is_dir():
         raise InputError("the output URDF path is an existing folder", out)
+    mjcf = _build_mjcf(args) if getattr(args, "mjcf", None) else None  # issue 16: before writing anything
     try:
         conv = write_urdf(args.model, out, feet=args.feet)
         if args.exo:
@@ -110,10 +111,36 @@ def cmd_convert(args) -> int:
     if not args.quiet:
         print(f"wrote {out} ({len(conv.moving_joints)} joints for {len(conv.model.coordinates)} coordinates, "
               f"{conv.model.total_mass:.3f} kg) and {sidecar_path(out)}")
+    if mjcf is not None:
+        _write_mjcf(args, mjcf)
     if conv.feet_note:
         warnings.warn(f"{args.model}: no feet, so the model serves inverse dynamics but not estimation: "
                       f"{conv.feet_note}", stacklevel=1)
     return 0
+
+
+def _build_mjcf(args):
+    """The MJCF export of ``cfmest convert --mjcf`` (:mod:`cfmest.mjcf`), built in memory."""
+    from .errors import InputError
+    from .mjcf import build_mjcf
+
+    if Path(args.model).suffix.lower() != ".osim":
+        raise InputError("--mjcf converts an OpenSim .osim model", args.model)
+    if Path(args.mjcf).is_dir():
+        raise InputError("the output MJCF path is an existing folder", args.mjcf)
+    return build_mjcf(args.model, feet=args.feet)
+
+
+def _write_mjcf(args, export) -> None:
+    from .io import atomic_write_text
+
+    atomic_write_text(Path(args.mjcf), export.xml)
+    if not args.quiet:
+        worst = max((c.max_error for c in export.couplings), default=0.0)
+        soles = (f"sole spheres on {', '.join(export.foot_bodies.values())}" if export.foot_bodies
+                 else "no feet, so no sole geometry")
+        print(f"wrote {args.mjcf} (MuJoCo: {len(export.joints)} joints, {soles}, floor; "
+              f"{len(export.couplings)} joint equalities, largest quartic deviation {worst:.1e})")
 
 
 def cmd_id(args) -> int:
@@ -348,6 +375,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("model", help="OpenSim .osim model")
     c.add_argument("-o", "--output", help="output URDF (default: MODEL with .urdf)")
     c.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml, see docs/exoskeleton.md) merged into the URDF")
+    c.add_argument("--mjcf", metavar="OUT.xml", help="also write a MuJoCo model (same dynamics, sole contact spheres, "
+                                                    "floor; needs the mujoco extra)")
     _add_model_args(c, motion=False)
     c.set_defaults(func=cmd_convert)
 
