@@ -34,11 +34,11 @@ MuJoCo model that can be simulated (``cfmest convert MODEL.osim --mjcf OUT.xml``
 * **Sole contact geometry**: one sphere (radius :attr:`ContactParams.radius`) per
   point of each foot's sole polygon (``model.feet[side].geometry.sole``), in
   the foot body's frame. The sole points of the default geometry are skin
-  markers at different heights; each is moved along the foot's vertical (the
-  up axis in the foot frame at the model's default pose) onto the plane of the
-  foot's lowest point, and the sphere sits on that plane. So the feet of the
-  default pose are flat, and the spheres' ground projections in that pose are
-  those of the sole polygon.
+  markers at different heights (and a scaled model's two feet need not stand
+  at one height); each is moved along the vertical of the model's default pose
+  onto the horizontal plane through the lowest sole point of both feet, and the
+  sphere sits on that plane. So the default pose stands flat on both feet, and
+  the spheres' ground projections in that pose are those of the sole polygons.
 * **Floor**: a plane at ``ground_height`` with normal ``up``. Only foot–floor
   pairs collide (feet: ``contype 1, conaffinity 0``; floor: ``0, 1``).
 
@@ -86,7 +86,11 @@ class ContactParams:
         cone: ``"pyramidal"`` or ``"elliptic"`` friction cone.
         timestep: s.
         integrator: ``"Euler"``, ``"implicitfast"``, ``"implicit"`` or ``"RK4"``.
-        equality_solref: ``solref`` of the joint equalities (coupled and locked joints).
+        tolerance, iterations, ls_tolerance: constraint solver (Newton) tolerance, iteration cap and
+            line-search tolerance. With MuJoCo's defaults (1e-8, 100, 0.01) the solver may stop where
+            ``M qacc + c − Jᵀ f`` is ~1e-5 of the contact force; these bring it to rounding.
+        equality_solref, equality_solimp: ``solref`` and ``solimp`` of the joint equalities (coupled and
+            locked joints): stiff, as these stand for kinematic functions.
     """
 
     radius: float = 0.01
@@ -97,7 +101,11 @@ class ContactParams:
     cone: str = "pyramidal"
     timestep: float = 0.001
     integrator: str = "Euler"
-    equality_solref: tuple[float, float] = (0.005, 1.0)
+    tolerance: float = 1e-14
+    iterations: int = 1000
+    ls_tolerance: float = 1e-8
+    equality_solref: tuple[float, float] = (0.002, 1.0)
+    equality_solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.001, 0.5, 2.0)
 
     def __post_init__(self):
         if not self.radius > 0:
@@ -111,7 +119,10 @@ class ContactParams:
         """One line with every setting (for reports)."""
         return (f"sole spheres r = {self.radius * 1000:g} mm, friction {self.friction}, condim {self.condim}, "
                 f"{self.cone} cone, solref {self.solref}, solimp {self.solimp}, timestep {self.timestep * 1000:g} ms, "
-                f"integrator {self.integrator}, joint-equality solref {self.equality_solref}")
+                f"integrator {self.integrator}, solver tolerance {self.tolerance:g} (line search {self.ls_tolerance:g}, "
+                f"{self.iterations} iterations), "
+                f"joint equalities solref {self.equality_solref} "
+                f"solimp {self.equality_solimp}")
 
 
 @dataclass(frozen=True)
@@ -235,17 +246,25 @@ def _polyfit(fn, rng, slope: float = 1.0, offset: float = 0.0, deg: int = 4):
     return tuple(float(v) for v in coef), err
 
 
-def _contact_points(model, side: str, c0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sole points of one foot moved along the foot's vertical at coordinates ``c0`` onto the plane of its
-    lowest point, and that vertical (the world up axis in the foot frame)."""
+def _contact_points(model, c0: np.ndarray) -> dict:
+    """Side → ``(points, up)``: the sole points of each foot moved along the world vertical at coordinates
+    ``c0`` (the model's default pose) onto the horizontal plane through the lowest sole point of both feet,
+    in the foot frame, and that vertical in the foot frame."""
     import pinocchio as pin
 
-    foot = model.feet[side]
     pin.framesForwardKinematics(model.model, model.data, model.state(c0))
-    up = model.data.oMf[foot.frame_id].rotation.T @ model.up
-    P = np.asarray(foot.geometry.sole, float)
-    h = P @ up
-    return P - np.outer(h - h.min(), up), up
+    out, lowest = {}, np.inf
+    for side in SIDES:
+        X = model.data.oMf[model.feet[side].frame_id]
+        world = np.array([X.act(p) for p in np.asarray(model.feet[side].geometry.sole, float)])
+        lowest = min(lowest, float((world @ model.up).min()))
+    for side in SIDES:
+        X = model.data.oMf[model.feet[side].frame_id]
+        up = X.rotation.T @ model.up
+        P = np.asarray(model.feet[side].geometry.sole, float)
+        h = np.array([X.act(p) for p in P]) @ model.up
+        out[side] = (P - np.outer(h - lowest, up), up)
+    return out
 
 
 def build_mjcf(osim_path: str | Path, feet=None, contact: ContactParams = ContactParams(),
@@ -282,7 +301,8 @@ def mjcf_from_conversion(conv: Conversion, model, contact: ContactParams = Conta
     ET.SubElement(root, "compiler", angle="radian", inertiafromgeom="false", balanceinertia="false",
                   boundmass="0", boundinertia="0", fusestatic="false", autolimits="false")
     ET.SubElement(root, "option", timestep=_f(contact.timestep), gravity=_v(om.gravity),
-                  integrator=contact.integrator, cone=contact.cone)
+                  integrator=contact.integrator, cone=contact.cone, tolerance=_f(contact.tolerance),
+                  ls_tolerance=_f(contact.ls_tolerance), iterations=str(contact.iterations))
     world = ET.SubElement(root, "worldbody")
     up = np.asarray(model.up, float)
     ET.SubElement(world, "geom", name="floor", type="plane", size="10 10 0.1", pos=_v(ground_height * up),
@@ -324,11 +344,12 @@ def mjcf_from_conversion(conv: Conversion, model, contact: ContactParams = Conta
     # feet
     c0 = np.array([model_default(om, n) for n in model.coordinates])
     foot_geoms, foot_bodies = {}, {}
+    soles = _contact_points(model, c0) if model.feet else {}
     for side in (SIDES if model.feet else ()):  # a model without feet gets no sole geometry
         g = model.feet[side].geometry
         if g.body not in mj_body:
             raise ModelError(f"{side} foot body {g.body!r} is not a body of the MJCF model", om.path)
-        pts, up_foot = _contact_points(model, side, c0)
+        pts, up_foot = soles[side]
         names = []
         for k, p in enumerate(pts):
             name = f"sole_{side}_{k}"
@@ -359,7 +380,7 @@ def mjcf_from_conversion(conv: Conversion, model, contact: ContactParams = Conta
         eq = ET.SubElement(root, "equality")
         for cp in couplings:
             attrs = dict(name=f"{cp.joint}_coupling", joint1=cp.joint, polycoef=_v(cp.polycoef),
-                         solref=_v(contact.equality_solref))
+                         solref=_v(contact.equality_solref), solimp=_v(contact.equality_solimp))
             if cp.coordinate_joint is not None:
                 attrs["joint2"] = cp.coordinate_joint
             ET.SubElement(eq, "joint", **attrs)
