@@ -293,8 +293,19 @@ def main():
         "data.")
     say()
     say(f"_Generated in {time.perf_counter() - t_start:.0f} s._")
+    say(_kept_mujoco_section())  # issue 16: the MuJoCo study's section (docs/make_mujoco_study.py) stays
     (HERE / "comparison.md").write_text("\n".join(out) + "\n")
     print(f"wrote {HERE / 'comparison.md'}")
+
+
+def _kept_mujoco_section() -> str:
+    """The block docs/make_mujoco_study.py wrote into comparison.md, if any (regenerate it with that script)."""
+    path = HERE / "comparison.md"
+    text = path.read_text() if path.exists() else ""
+    begin, end = "<!-- mujoco-study:begin", "<!-- mujoco-study:end -->"
+    if begin not in text or end not in text:
+        return ""
+    return "\n" + text[text.index(begin):text.index(end) + len(end)]
 
 
 if __name__ == "__main__":
