@@ -218,6 +218,16 @@ def _resolve_weights(model, config):
 
 
 def cmd_estimate(args) -> int:
+    if Path(args.model).suffix.lower() == ".b3d":  # issue 16: AddBiomechanics subject file
+        return _estimate_b3d(args)
+    if args.motion is None:
+        from .errors import InputError
+
+        raise InputError("a motion file is needed (only a .b3d file holds its own motion)", args.model)
+    if getattr(args, "trial", None):
+        from .errors import InputError
+
+        raise InputError("--trial applies to .b3d files", args.model)
     motion = _read_motion(args.motion)
     _read_loads(args.measured)
     _check_output(args.output)
@@ -246,6 +256,30 @@ def cmd_estimate(args) -> int:
             print(f"  {p}")
         if args.measured:
             print(compare(run, args.measured, "raw").table())
+    return 0
+
+
+def _estimate_b3d(args) -> int:
+    """``cfmest estimate SUBJECT.b3d -o OUT [--trial NAME]`` (:mod:`cfmest.b3d`)."""
+    from .b3d import estimate_file
+    from .errors import InputError
+
+    if args.motion is not None:
+        raise InputError("a .b3d file holds its own motion: give no motion file (choose a trial with --trial)",
+                         args.motion)
+    for opt in ("measured", "exo"):
+        if getattr(args, opt, None):
+            raise InputError(f"--{opt} does not apply to a .b3d file (its own ground forces are compared)", args.model)
+    _check_output(args.output)
+    config = _estimator_config(args)
+    results = estimate_file(args.model, args.output, trial=args.trial, config=config, plots=not args.no_plots,
+                            feet=args.feet)
+    if not args.quiet:
+        for name, report, paths in results:
+            print(f"trial {name}: {report.n_frames} frames compared with the file's ground forces; wrote:")
+            for p in paths:
+                print(f"  {p}")
+            print(report.table())
     return 0
 
 
@@ -397,8 +431,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(OpenSim GRF columns), <stem>_cfm.xml (ExternalLoads for OpenSim's inverse dynamics), "
                                    "<stem>_id.sto (joint moments), <stem>_states.csv (support state, a, k, E, residual "
                                    "per frame), <stem>_summary.json, and the figures <stem>_cfm.png and <stem>_energy.png.")
-    e.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
-    e.add_argument("motion", help="coordinates .mot/.sto (OpenSim IK or RRA output)")
+    e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, or an AddBiomechanics .b3d")
+    e.add_argument("motion", nargs="?", help="coordinates .mot/.sto (OpenSim IK or RRA output); none for a .b3d")
+    e.add_argument("--trial", metavar="NAME", help="AddBiomechanics .b3d model: the trial to estimate (default: all; "
+                                                   "needs the b3d extra)")
     e.add_argument("-o", "--output", required=True, help="output folder")
     e.add_argument("--measured", metavar="LOADS.xml", help="measured loads (ExternalLoads XML) to compare with")
     e.add_argument("--weights", help="energy weights: 'q0,q1,q2' (hip adduction, knee, ankle; hip flexion 1), "

@@ -1,0 +1,318 @@
+"""AddBiomechanics subject files (``.b3d``): the model, coordinates and ground forces they hold.
+
+A ``.b3d`` file (read with ``nimblephysics.biomechanics.SubjectOnDisk``, the
+optional ``b3d`` extra) holds the subject's scaled OpenSim model as text, and per
+trial and frame the coordinates ``pos`` with their velocities ``vel`` and
+accelerations ``acc`` (named by the model's coordinates, SI units), the raw
+force-plate forces, centres of pressure and torques (world frame), and the
+residual norms the processing reported.
+
+:func:`read_trial` returns one trial as a :class:`B3dTrial`: the cfmest
+:class:`~cfmest.model.Model` of the file's own model, the
+:class:`~cfmest.motion.MotionState` from the file's own ``pos, vel, acc`` (no
+re-differentiation, no filter), and the measured loads per foot.
+
+Force plates are not feet: a plate may carry one foot, then the other. Each
+plate's load is given, frame by frame, to the foot whose sole segment (heel to
+toe, on the ground) is nearest to the plate's centre of pressure; a loaded plate
+whose CoP is farther than :data:`MAX_PLATE_DISTANCE` from both feet, or two
+plates assigned to the same foot while the other foot is near one of them, make
+the frame *unassigned* (:attr:`B3dTrial.assigned` False): such frames are left
+out of comparisons, never guessed.
+
+The file's ``acc`` are second central differences of ``pos``, so the first and
+last frames have none; they are dropped (:attr:`B3dTrial.dropped`).
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .extras import require
+from .feet import SIDES
+
+#: m; a plate's centre of pressure farther than this from both sole segments is not assigned to a foot.
+MAX_PLATE_DISTANCE = 0.10
+#: N; a plate below this vertical force is unloaded.
+PLATE_THRESHOLD = 20.0
+
+
+def _nimble():
+    return require("nimblephysics", "reading AddBiomechanics .b3d files", "b3d", package="nimblephysics")
+
+
+@dataclass(frozen=True)
+class B3dTrial:
+    """One trial of a ``.b3d`` file.
+
+    Attributes:
+        path, name: the file and the trial's name.
+        model: the cfmest model of the file's OpenSim model.
+        state: coordinates, their derivatives and Pinocchio ``q, v, a`` from the file.
+        force, cop, torque: side → (N, 3) measured load per foot (world; CoP NaN when unloaded; torque
+            about the world origin is ``cop × force + torque``).
+        assigned: (N,) frames where every loaded plate was given to a foot.
+        plate_force, plate_cop, plate_torque: (N, P, 3) the raw plates.
+        linear_residual, angular_residual: (N,) the residual norms the file states (N, N·m).
+        com_acc: (N, 3) the centre-of-mass acceleration the file states (m/s²).
+        mass: the subject's mass in the file (kg).
+        dropped: frame indices of the file left out (no central-difference acceleration).
+    """
+
+    path: str
+    name: str
+    model: object
+    state: object
+    force: dict
+    cop: dict
+    torque: dict
+    assigned: np.ndarray
+    plate_force: np.ndarray
+    plate_cop: np.ndarray
+    plate_torque: np.ndarray
+    linear_residual: np.ndarray
+    angular_residual: np.ndarray
+    com_acc: np.ndarray
+    mass: float
+    dropped: tuple[int, ...]
+
+
+def _open(path):
+    nimble = _nimble()
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("file not found", p)
+    try:
+        return nimble.biomechanics.SubjectOnDisk(str(p))
+    except Exception as exc:  # noqa: BLE001 - nimblephysics raises RuntimeError on a bad file
+        raise InputError(f"not a readable .b3d file ({' '.join(str(exc).split())})", p) from None
+
+
+def trial_names(path) -> tuple[str, ...]:
+    """Names of the trials of a ``.b3d`` file."""
+    s = _open(path)
+    return tuple(s.getTrialName(i) for i in range(s.getNumTrials()))
+
+
+def model_of(path, feet=None):
+    """The cfmest :class:`~cfmest.model.Model` of the OpenSim model stored in a ``.b3d`` file (its last
+    processing pass)."""
+    from .model import Model
+
+    s = _open(path)
+    text = s.getOpensimFileText(s.getNumProcessingPasses() - 1)
+    fd, tmp = tempfile.mkstemp(suffix=".osim", prefix=Path(path).stem + "_")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        model = Model.from_osim(tmp, feet=feet)
+    finally:
+        os.unlink(tmp)
+    model.source = f"{path} (model)"
+    return model
+
+
+def read_trial(path, trial: str | int | None = None, model=None, feet=None) -> B3dTrial:
+    """One trial of a ``.b3d`` file (module docstring).
+
+    Args:
+        path: the ``.b3d`` file.
+        trial: trial name or index (default: the first).
+        model: the file's model if already loaded (:func:`model_of`).
+        feet: foot bodies, as for :meth:`cfmest.model.Model.from_osim`.
+    """
+    from .motion import MotionState
+
+    s = _open(path)
+    names = [s.getTrialName(i) for i in range(s.getNumTrials())]
+    if trial is None:
+        k = 0
+    elif isinstance(trial, int):
+        if not 0 <= trial < len(names):
+            raise InputError(f"trial {trial} out of range (trials: {', '.join(names)})", path)
+        k = trial
+    elif trial in names:
+        k = names.index(trial)
+    else:
+        raise InputError(f"no trial {trial!r} (trials: {', '.join(names)})", path)
+    if model is None:
+        model = model_of(path, feet)
+    npass = s.getTrialNumProcessingPasses(k)
+    if npass < 1:
+        raise InputError(f"trial {names[k]!r} has no processing pass (no coordinates)", path)
+    n = s.getTrialLength(k)
+    frames = s.readFrames(k, 0, n, includeSensorData=True, includeProcessingPasses=True)
+    P = [f.processingPasses[npass - 1] for f in frames]
+    dofs = _dof_names(s, path)
+    missing = [c for c in model.coordinates if c not in dofs]
+    if missing:
+        raise InputError(f"coordinates of the model missing from the file's degrees of freedom: "
+                         f"{', '.join(missing)}", path)
+    cols = [dofs.index(c) for c in model.coordinates]
+    keep = np.arange(1, n - 1)
+    dt = float(s.getTrialTimestep(k))
+    time = np.array([f.t for f in frames], float)[keep] * dt if _frame_index_times(frames) else \
+        np.array([f.t for f in frames], float)[keep]
+    c = np.array([p.pos for p in P], float)[keep][:, cols]
+    cd = np.array([p.vel for p in P], float)[keep][:, cols]
+    cdd = np.array([p.acc for p in P], float)[keep][:, cols]
+    q, v, a = model.state(c, cd, cdd)
+    state = MotionState(time, c, cd, cdd, q, v, a)
+    pf = np.array([np.asarray(f.rawForcePlateForces, float) for f in frames])[keep]
+    pc = np.array([np.asarray(f.rawForcePlateCenterOfPressures, float) for f in frames])[keep]
+    pt = np.array([np.asarray(f.rawForcePlateTorques, float) for f in frames])[keep]
+    force, cop, torque, assigned = _assign_plates(model, q, pf, pc, pt)
+    return B3dTrial(str(path), names[k], model, state, force, cop, torque, assigned, pf, pc, pt,
+                    np.array([p.linearResidual for p in P], float)[keep],
+                    np.array([p.angularResidual for p in P], float)[keep],
+                    np.array([p.comAcc for p in P], float)[keep], float(s.getMassKg()), (0, n - 1))
+
+
+def _frame_index_times(frames) -> bool:
+    """nimblephysics' ``Frame.t`` is the frame index (an int), not seconds."""
+    return all(isinstance(f.t, int) for f in frames)
+
+
+class _QuietNative:
+    """Silence the native library's own prints to stdout (nimblephysics warns about weld joints there)."""
+
+    def __enter__(self):
+        import sys
+
+        sys.stdout.flush()
+        self.saved = os.dup(1)
+        self.null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(self.null, 1)
+        return self
+
+    def __exit__(self, *exc):
+        os.dup2(self.saved, 1)
+        os.close(self.saved)
+        os.close(self.null)
+        return False
+
+
+def _dof_names(s, path) -> list[str]:
+    try:
+        with _QuietNative():
+            osim = s.readOpenSimFile(s.getNumProcessingPasses() - 1, ignoreGeometry=True)
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"cannot read the file's model with nimblephysics ({exc})", path) from None
+    return [d.getName() for d in osim.skeleton.getDofs()]
+
+
+def _assign_plates(model, q, pf, pc, pt):
+    """Per-foot loads from the plates (module docstring)."""
+    import pinocchio as pin
+
+    from .central_axis import wrench_at_cop
+
+    n, nplates = pf.shape[:2]
+    up = np.asarray(model.up, float)
+    force = {s: np.zeros((n, 3)) for s in SIDES}
+    moment = {s: np.zeros((n, 3)) for s in SIDES}
+    assigned = np.ones(n, bool)
+    for i in range(n):
+        pin.framesForwardKinematics(model.model, model.data, q[i])
+        seg = {}
+        for s in SIDES:
+            ft = model.feet[s]
+            X = model.data.oMf[ft.frame_id]
+            h, t = X.act(ft.geometry.heel), X.act(ft.geometry.toe)
+            seg[s] = (h - (h @ up) * up, t - (t @ up) * up)
+        for k in range(nplates):
+            f = pf[i, k]
+            if f @ up < PLATE_THRESHOLD:
+                continue
+            p = pc[i, k] - (pc[i, k] @ up) * up
+            dist = {s: _segment_distance(p, *seg[s]) for s in SIDES}
+            side = min(dist, key=dist.get)
+            if dist[side] > MAX_PLATE_DISTANCE:
+                assigned[i] = False
+                continue
+            force[side][i] += f
+            moment[side][i] += np.cross(pc[i, k], f) + pt[i, k]
+    cop, torque = {}, {}
+    for s in SIDES:
+        cop[s], free = wrench_at_cop(force[s], moment[s], np.zeros(3), up, 0.0)
+        cop[s] = np.where((force[s] @ up)[:, None] > 0, cop[s], np.nan)
+        torque[s] = moment[s]
+    return force, cop, torque, assigned
+
+
+def _segment_distance(p, a, b) -> float:
+    ab = b - a
+    t = np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def estimate_file(path, outdir, trial: str | None = None, config=None, plots: bool = True, feet=None,
+                  progress: bool = False) -> list:
+    """``cfmest estimate SUBJECT.b3d``: estimate every trial (or ``trial``) from the file's own model and
+    coordinates, compare with the file's ground forces, and write the usual outputs per trial
+    (``<file stem>_<trial>_cfm.mot`` ...; the summary's ``validation_raw`` holds the comparison, over the
+    frames whose plates were assigned to feet). All trials are computed first, then written all or nothing.
+
+    Returns:
+        ``[(trial name, ValidationReport, paths)]``.
+    """
+    import json
+    import time as _time
+
+    from .estimator import Estimate, Estimator
+    from .io import atomic_write_text, write_external_loads, write_storage
+    from .kinematics import FilterSpec
+    from .metrics import validation_report
+    from .pipeline import (EstimationRun, cfm_table, external_loads, id_table, states_csv, summary,
+                           write_all)
+
+    names = trial_names(path) if trial is None else (trial,)
+    model = model_of(path, feet)
+    model.require_feet()
+    est = Estimator(model, config)
+    writers, figures, results = {}, {}, []
+    for name in names:
+        tr = read_trial(path, name, model=model)
+        t0 = _time.perf_counter()
+        frames = [est.step(tr.state.q[i], tr.state.v[i], tr.state.a[i], tr.state.c[i], tr.state.time[i])
+                  for i in range(len(tr.state))]
+        elapsed = _time.perf_counter() - t0
+        e = Estimate.stack(frames, model.output_coordinates)
+        stem_path = str(Path(path).with_name(f"{Path(path).stem}_{name}.b3d"))
+        run = EstimationRun(model, stem_path, tr.state, e, est.config, FilterSpec(None),
+                            {"estimation_s": elapsed, "frames_per_s": len(e) / max(elapsed, 1e-12)})
+        report = validation_report({s: e.foot(s)[0] for s in SIDES}, {s: e.foot(s)[1] for s in SIDES},
+                                   tr.force, tr.cop, model.total_mass, mask=tr.assigned)
+        stem = run.stem
+        cfm, loads = cfm_table(run), external_loads(run, f"{stem}_cfm.mot")
+        summ = summary(run, report)
+        summ["b3d"] = {"file": str(path), "trial": name, "frames_dropped": list(tr.dropped),
+                       "frames_unassigned": int((~tr.assigned).sum()),
+                       "note": "coordinates, velocities and accelerations as stored in the file (no filter)"}
+        text = json.dumps(summ, indent=1, default=_json) + "\n"
+        writers[f"{stem}_cfm.mot"] = lambda p, t=cfm: write_storage(p, t)
+        writers[f"{stem}_cfm.xml"] = lambda p, x=loads: write_external_loads(p, x)
+        if e.joint_moments is not None:
+            writers[f"{stem}_id.sto"] = lambda p, t=id_table(run): write_storage(p, t)
+        writers[f"{stem}_states.csv"] = lambda p, t=states_csv(run): atomic_write_text(p, t)
+        writers[f"{stem}_summary.json"] = lambda p, t=text: atomic_write_text(p, t)
+        if plots:
+            from .plots import cfm_figure
+
+            figures[f"{stem}_cfm.png"] = cfm_figure(run, tr.force)
+        results.append((name, report, stem))
+    paths = write_all(outdir, writers, figures)
+    return [(name, report, [p for p in paths if p.name.startswith(stem + "_")]) for name, report, stem in results]
+
+
+def _json(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
