@@ -7,7 +7,6 @@ kinematics (exact kinematics: the two must agree to rounding).
 """
 import subprocess
 import sys
-import warnings
 
 import numpy as np
 import pytest
