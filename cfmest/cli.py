@@ -114,6 +114,7 @@ def cmd_convert(args) -> int:
         spec = load_exo_spec(args.exo)
     existed = {p: p.exists() for p in (out, sidecar_path(out))}
     culprit = args.model
+    mjcf = _build_mjcf(args) if getattr(args, "mjcf", None) else None  # issue 16: before writing anything
     try:
         conv = write_urdf(args.model, out, feet=args.feet)
         mass = conv.model.total_mass
@@ -134,10 +135,36 @@ def cmd_convert(args) -> int:
         with_exo = f" with {spec.name}" if spec is not None else ""
         print(f"wrote {out} ({len(conv.moving_joints)} joints for {len(conv.model.coordinates)} coordinates, "
               f"{mass:.3f} kg{with_exo}) and {sidecar_path(out)}")
+    if mjcf is not None:
+        _write_mjcf(args, mjcf)
     if conv.feet_note:
         warnings.warn(f"{args.model}: no feet, so the model serves inverse dynamics but not estimation: "
                       f"{conv.feet_note}", stacklevel=1)
     return 0
+
+
+def _build_mjcf(args):
+    """The MJCF export of ``cfmest convert --mjcf`` (:mod:`cfmest.mjcf`), built in memory."""
+    from .errors import InputError
+    from .mjcf import build_mjcf
+
+    if Path(args.model).suffix.lower() != ".osim":
+        raise InputError("--mjcf converts an OpenSim .osim model", args.model)
+    if Path(args.mjcf).is_dir():
+        raise InputError("the output MJCF path is an existing folder", args.mjcf)
+    return build_mjcf(args.model, feet=args.feet)
+
+
+def _write_mjcf(args, export) -> None:
+    from .io import atomic_write_text
+
+    atomic_write_text(Path(args.mjcf), export.xml)
+    if not args.quiet:
+        worst = max((c.max_error for c in export.couplings), default=0.0)
+        soles = (f"sole spheres on {', '.join(export.foot_bodies.values())}" if export.foot_bodies
+                 else "no feet, so no sole geometry")
+        print(f"wrote {args.mjcf} (MuJoCo: {len(export.joints)} joints, {soles}, floor; "
+              f"{len(export.couplings)} joint equalities, largest quartic deviation {worst:.1e})")
 
 
 def cmd_id(args) -> int:
@@ -234,6 +261,16 @@ def _resolve_weights(model, config):
 
 
 def cmd_estimate(args) -> int:
+    if Path(args.model).suffix.lower() == ".b3d":  # issue 16: AddBiomechanics subject file
+        return _estimate_b3d(args)
+    if args.motion is None:
+        from .errors import InputError
+
+        raise InputError("a motion file is needed (only a .b3d file holds its own motion)", args.model)
+    if getattr(args, "trial", None):
+        from .errors import InputError
+
+        raise InputError("--trial applies to .b3d files", args.model)
     motion = _read_motion(args.motion)
     _read_loads(args.measured)
     _check_output(args.output)
@@ -264,6 +301,30 @@ def cmd_estimate(args) -> int:
             print(f"  {p}")
         if args.measured:
             print(compare(run, args.measured, "raw").table())
+    return 0
+
+
+def _estimate_b3d(args) -> int:
+    """``cfmest estimate SUBJECT.b3d -o OUT [--trial NAME]`` (:mod:`cfmest.b3d`)."""
+    from .b3d import estimate_file
+    from .errors import InputError
+
+    if args.motion is not None:
+        raise InputError("a .b3d file holds its own motion: give no motion file (choose a trial with --trial)",
+                         args.motion)
+    for opt in ("measured", "exo"):
+        if getattr(args, opt, None):
+            raise InputError(f"--{opt} does not apply to a .b3d file (its own ground forces are compared)", args.model)
+    _check_output(args.output)
+    config = _estimator_config(args)
+    results = estimate_file(args.model, args.output, trial=args.trial, config=config, plots=not args.no_plots,
+                            feet=args.feet)
+    if not args.quiet:
+        for name, report, paths in results:
+            print(f"trial {name}: {report.n_frames} frames compared with the file's ground forces; wrote:")
+            for p in paths:
+                print(f"  {p}")
+            print(report.table())
     return 0
 
 
@@ -447,6 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("model", help="OpenSim .osim model")
     c.add_argument("-o", "--output", help="output URDF (default: MODEL with .urdf)")
     c.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml, see docs/exoskeleton.md) merged into the URDF")
+    c.add_argument("--mjcf", metavar="OUT.xml", help="also write a MuJoCo model (same dynamics, sole contact spheres, "
+                                                    "floor; needs the mujoco extra)")
     _add_model_args(c, motion=False)
     c.set_defaults(func=cmd_convert)
 
@@ -468,8 +531,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(OpenSim GRF columns), <stem>_cfm.xml (ExternalLoads for OpenSim's inverse dynamics), "
                                    "<stem>_id.sto (joint moments), <stem>_states.csv (support state, a, k, E, residual "
                                    "per frame), <stem>_summary.json, and the figures <stem>_cfm.png and <stem>_energy.png.")
-    e.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
-    e.add_argument("motion", help="coordinates .mot/.sto (OpenSim IK or RRA output)")
+    e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, or an AddBiomechanics .b3d")
+    e.add_argument("motion", nargs="?", help="coordinates .mot/.sto (OpenSim IK or RRA output); none for a .b3d")
+    e.add_argument("--trial", metavar="NAME", help="AddBiomechanics .b3d model: the trial to estimate (default: all; "
+                                                   "needs the b3d extra)")
     e.add_argument("-o", "--output", required=True, help="output folder")
     e.add_argument("--measured", metavar="LOADS", help="measured loads to compare with: an ExternalLoads XML (several "
                    "forces on one foot are summed) or a plain GRF .mot (each plate's stances go to the foot under "
