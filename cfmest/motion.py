@@ -60,8 +60,8 @@ class MotionState:
 def root_coordinates(model: Model) -> frozenset[str]:
     """Coordinates of the joint between ground and the first body (pelvis): they place the whole model.
 
-    A joint belongs to that root chain when every joint after it in Pinocchio's
-    depth-first order is in its subtree. Such coordinates (pelvis rotation,
+    A joint belongs to that root chain when every joint before it in Pinocchio's
+    depth-first order is its ancestor and every joint after it is in its subtree. Such coordinates (pelvis rotation,
     translations) have no anatomical limit: a subject may turn any amount.
     """
     if model.cmap is None:
@@ -73,7 +73,9 @@ def root_coordinates(model: Model) -> frozenset[str]:
         if not pm.existJointName(jname):
             continue
         jid = pm.getJointId(jname)
-        if len(pm.subtrees[jid]) == pm.njoints - jid:
+        # on the chain from ground to the first branch: every joint before it is its ancestor and
+        # every joint after it is in its subtree (the last branch, e.g. the lumbar joints, is not)
+        if len(pm.subtrees[jid]) == pm.njoints - jid and list(pm.supports[jid]) == list(range(jid + 1)):
             out.add(names[int(model.cmap.source[j])])
     return frozenset(out)
 

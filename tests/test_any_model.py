@@ -220,3 +220,13 @@ def test_the_zoo_is_in_the_data_registry_with_its_checksums():
         assert entry.origin and " " not in entry.origin and (BASE_URL + entry.origin).startswith("https://")
         p = need(rel)
         assert hashlib.sha256(p.read_bytes()).hexdigest() == entry.sha256, rel
+
+
+def test_root_coordinates_are_the_pelvis_chain_only(gait_scaled, rajagopal):
+    """The coordinates that place the whole model (no anatomical range) are the ground-pelvis joint's; the lumbar
+    joint, the last branch in Pinocchio's depth-first order, is not among them."""
+    from cfmest.motion import root_coordinates
+
+    pelvis = {f"pelvis_{n}" for n in ("tilt", "list", "rotation", "tx", "ty", "tz")}
+    assert root_coordinates(gait_scaled) == pelvis
+    assert root_coordinates(rajagopal) == pelvis
