@@ -168,19 +168,40 @@ def _points_motion(P, M, V, up, pos, vel):
 
 
 @njit(**_JIT)
-def _base_rotation(R_imu, R_rel, w_imu, w_rel_b):
+def _rotating_point_velocity(R, w, r, out):
+    """``out ← R (ω × r)``: world velocity of the point ``r`` of a body whose origin is still, ``R`` its
+    rotation and ``ω`` its angular velocity (body frame)."""
+    c0 = w[1] * r[2] - w[2] * r[1]
+    c1 = w[2] * r[0] - w[0] * r[2]
+    c2 = w[0] * r[1] - w[1] * r[0]
+    for i in range(3):
+        out[i] = R[i, 0] * c0 + R[i, 1] * c1 + R[i, 2] * c2
+
+
+@njit(**_JIT)
+def _lowest_sole_point(P0, M0, V0, pos0, vel0, P1, M1, V1, pos1, vel1, up):
+    """:func:`_points_motion` of both feet's sole points (``P``, ``M``, ``V``: left, then right); returns the
+    lower foot ``k`` (0: left; the left one on a tie), its lowest point's index and height."""
+    i0, h0 = _points_motion(P0, M0, V0, up, pos0, vel0)
+    i1, h1 = _points_motion(P1, M1, V1, up, pos1, vel1)
+    if h0 <= h1:
+        return 0, i0, h0
+    return 1, i1, h1
+
+
+@njit(**_JIT)
+def _base_rotation(R_imu, R_rel, w_imu, w_rel_b, R_b, w_b):
     """The base's rotation ``R_b = R_imu R_relᵀ`` and body-frame angular velocity ``ω_b = R_rel ω_imu − ω_rel``
-    (``R_rel``: IMU axes in the base frame; ``ω_rel``: the joints' part of the IMU's rate, base frame)."""
-    R_b, w_b = np.empty((3, 3)), np.empty(3)
+    (``R_rel``: IMU axes in the base frame; ``ω_rel``: the joints' part of the IMU's rate, base frame), written
+    into ``R_b``, ``w_b`` (arrays made by the caller: returning new ones from compiled code costs more)."""
     for i in range(3):
         for j in range(3):
             R_b[i, j] = R_imu[i, 0] * R_rel[j, 0] + R_imu[i, 1] * R_rel[j, 1] + R_imu[i, 2] * R_rel[j, 2]
         w_b[i] = (R_rel[i, 0] * w_imu[0] + R_rel[i, 1] * w_imu[1] + R_rel[i, 2] * w_imu[2]) - w_rel_b[i]
-    return R_b, w_b
 
 
 @njit(**_JIT)
-def _base_translation(v_ground, v_contact, v_prev, a_prev, first, integrate, dt, leak, up, rise, p_h):
+def _base_translation(v_ground, v_contact, v_prev, a_prev, first, integrate, dt, leak, up, rise, p_h, v_w, p):
     """Steps 4-5 of the module docstring: the base's world velocity ``v_w`` and position ``p``.
 
     ``v_ns = v_ground − v_contact`` is the no-slip velocity (``v_contact``: the contact point's velocity
@@ -188,8 +209,7 @@ def _base_translation(v_ground, v_contact, v_prev, a_prev, first, integrate, dt,
     advanced by the previous acceleration and pulled to ``v_ns``: ``v⁻ = v_prev + a_prev dt``,
     ``v_w = v⁻ + (dt / leak)(v_ns − v⁻)``. Odometry (not ``first``), trapezoidal and horizontal, in place:
     ``p_h += dt (v̄ − (v̄·up) up)``, ``v̄ = (v_w + v_prev) / 2``. Then ``p = p_h + rise·up``.
-    Returns ``(v_w, p)``."""
-    v_w, p = np.empty(3), np.empty(3)
+    ``v_w``, ``p``: written into (arrays made by the caller)."""
     for i in range(3):
         v_ns = v_ground[i] - v_contact[i]
         if integrate and not first:
@@ -206,7 +226,6 @@ def _base_translation(v_ground, v_contact, v_prev, a_prev, first, integrate, dt,
             p_h[i] = p_h[i] + dt * (vh[i] - vu * up[i])
     for i in range(3):
         p[i] = p_h[i] + rise * up[i]
-    return v_w, p
 
 
 @njit(**_JIT)
@@ -549,6 +568,13 @@ def _interpolated_gains(cutoff, log_grid, gains):
     return K
 
 
+@njit(**_JIT)
+def _band_power_kalman(y, y0, sos, zi, power, weight, F, K, x):
+    """:func:`_band_power` then :func:`_kalman_update` (a sample whose bandwidths do not change), one call."""
+    _band_power(y, y0, sos, zi, power, weight)
+    _kalman_update(F, K, x, y)
+
+
 class AdaptiveDifferentiator(KalmanDifferentiator):
     """:class:`KalmanDifferentiator` whose bandwidth, per channel, is set by the channel's noise and spectrum.
 
@@ -615,14 +641,19 @@ class AdaptiveDifferentiator(KalmanDifferentiator):
             return self._start(y, rate)
         self._n += 1
         t = self._n * self.dt - self._settle  # time the band power has been averaged
-        _band_power(y, self._y0, self._sos, self._zi, self._power, self.dt / min(t, self.adapt_time) if t > 0 else 0.0)
-        if t > 0 and sigma is not None:
+        weight = self.dt / min(t, self.adapt_time) if t > 0 else 0.0
+        if t > 0 and sigma is not None:  # the bandwidths from the band power before this sample's
+            _band_power(y, self._y0, self._sos, self._zi, self._power, weight)
             self.cutoff = _kalman_bandwidths(self._power, np.asarray(sigma, float), self._c_noise, self._c_signal,
                                              self.dt, self.prior, self.f_min, self.f_max)
-        if self._K is None or self._K_cutoff is not self.cutoff:  # gains of the current bandwidths
             self._K = _interpolated_gains(self.cutoff, self._log_grid, self._gains)
             self._K_cutoff = self.cutoff
-        _kalman_update(self.F, self._K, self.x, y)
+            _kalman_update(self.F, self._K, self.x, y)
+        else:
+            if self._K is None or self._K_cutoff is not self.cutoff:  # gains of the current bandwidths
+                self._K = _interpolated_gains(self.cutoff, self._log_grid, self._gains)
+                self._K_cutoff = self.cutoff
+            _band_power_kalman(y, self._y0, self._sos, self._zi, self._power, weight, self.F, self._K, self.x)
         return self.x.copy()
 
 
@@ -828,10 +859,12 @@ class ImuStateObserver:
         self._rv = np.asarray(self.root.root_v, np.int64)
         if self._on_base:  # IMU axes in the base frame: fixed
             self._R_rel = np.ascontiguousarray(self._base_in_joint.rotation.T @ self._imu_in_joint.rotation)
+        self._foot_joints = tuple(f.joint_id for f in self._feet)
         self._sole_pos = [np.empty_like(pj) for pj in self._sole_j]
         self._sole_vel = [np.empty_like(pj) for pj in self._sole_j]
         self._imu_point = np.ascontiguousarray(self._imu_in_joint.translation[None, :])
         self._imu_pos, self._imu_vel = np.empty((1, 3)), np.empty((1, 3))
+        self._imu_in_base = np.ascontiguousarray((self._base_in_joint.inverse() * self._imu_in_joint).translation)
         self._y = np.empty(6)
         self._warm_up()
         self.reset(base_position)
@@ -928,32 +961,35 @@ class ImuStateObserver:
             R_rel = oMb.rotation.T @ oMi.rotation
             w_imu_rel = self._imu_in_joint.actInv(d.v[self._imu_joint]).angular  # IMU frame, base still
             w_rel_b = R_rel @ w_imu_rel
-        R_b, w_b = _base_rotation(R_imu, R_rel, w_imu, w_rel_b)
+        R_b, w_b = np.empty((3, 3)), np.empty(3)
+        _base_rotation(R_imu, R_rel, w_imu, w_rel_b, R_b, w_b)
         if velocities is None:  # the joint rates come through the angles' filter: so does the base's
             w_b = self._filtered_rate(self._fit_wq, "gyro", w_b)
         self._R_prev = R_b
-        # 3. pose with the base at the origin, not moving: the soles' heights and the contact point
-        #    (and the IMU's velocity: with the base's translation velocity v_w, every point's is + v_w)
-        q, v, _, _ = root.set_base(R_b, z3, z3, w_b, z3, z3)
-        self._fk(q, v)
+        # 3. the base at the origin, not translating (its origin's classical acceleration zero), in one
+        #    Pinocchio pass: the soles' heights, the contact point and the IMU's velocity (with the base's
+        #    translation velocity v_w every point's is + v_w), and the momentum rate ḣ₀ with the root
+        #    accelerations zero, the same as the placed and translating base's (Galilean invariance: a
+        #    constant-velocity translation changes neither m a_G nor the angular momentum about the CoM)
+        q, v, a, _ = root.set_base(R_b, z3, z3, w_b, z3, z3)
+        dh0 = pin.computeCentroidalMomentumTimeVariation(pm, d, q, v, a).vector.copy()
         oMi, vel = d.oMi, d.v
-        lows, i_lows = [0.0, 0.0], [0, 0]
-        for s, (f, pj) in enumerate(zip(self._feet, self._sole_j)):
-            i_lows[s], lows[s] = _points_motion(pj, oMi[f.joint_id].np, vel[f.joint_id].vector, up,
-                                                self._sole_pos[s], self._sole_vel[s])
-        k = 0 if lows[0] <= lows[1] else 1
+        (j0, j1), (P0, P1), (pos0, pos1), (vel0, vel1) = self._foot_joints, self._sole_j, self._sole_pos, self._sole_vel
+        k, i_low, low = _lowest_sole_point(P0, oMi[j0].np, vel[j0].vector, pos0, vel0,
+                                           P1, oMi[j1].np, vel[j1].vector, pos1, vel1, up)
         anchor = ("left", "right")[k]
-        i_low = i_lows[k]
-        if cfg.acceleration == "imu":
+        if cfg.acceleration == "imu" and self._on_base:  # the base rotates about its origin: R_b (ω_b × r)
+            _rotating_point_velocity(R_b, w_b, self._imu_in_base, self._imu_vel[0])
+        elif cfg.acceleration == "imu":
             j = self._imu_joint
             _points_motion(self._imu_point, oMi[j].np, vel[j].vector, up, self._imu_pos, self._imu_vel)
         v_contact = self._sole_vel[k][i_low]
         # 4. velocity: no slip, or integrated (the previous sample's base acceleration) and pulled to it;
         # 5. position: lowest sole point of the lower foot on the ground; horizontal odometry
         first = self._v_w is None
-        v_w, p = _base_translation(self._ground_v, v_contact, z3 if first else self._v_w, self._a_w, first,
-                                   cfg.velocity == "imu", self.dt, cfg.leak, up,
-                                   self.model.ground_height - lows[k], self._p_h)
+        v_w, p = np.empty(3), np.empty(3)
+        _base_translation(self._ground_v, v_contact, z3 if first else self._v_w, self._a_w, first,
+                          cfg.velocity == "imu", self.dt, cfg.leak, up, self.model.ground_height - low, self._p_h, v_w, p)
         self._v_w = v_w
         q, v, a, c = root.set_base(R_b, p, v_w, w_b, z3, z3)
         # 6. centroidal momentum from the measured rates, relative to the reference point r:
@@ -991,7 +1027,6 @@ class ImuStateObserver:
         else:
             hdot = fit.push(y, sigma, rate0)[1]
         # 7. the six root accelerations that give the model this momentum rate
-        dh0 = pin.computeCentroidalMomentumTimeVariation(pm, d, q, v, a).vector
         _root_accelerations(Ag, self._rv, hdot, dh0, a)
         self._started = True
         if cfg.velocity == "imu":

@@ -6,12 +6,16 @@ The "hardware" is synthetic: subject01 walk1 (OpenSim example data, mapped onto 
 subject's size) turned into encoder angles/velocities and IMU samples with sensor noise
 (cfmest.imu.synthesise); without the data, a standing sway on the generic human. Each tick reads one
 sample, runs ImuStateObserver.update and Estimator.step, and every 50 ms prints the support state and the
-vertical load on each foot. At the end it reports the achieved loop rate and the compute time per tick
-(a tick that overruns its period delays the next one: the loop never skips samples).
+vertical load on each foot. At the end it reports the achieved loop rate, the compute time per tick and
+its two parts, the observer and the estimator's step (a tick that overruns its period delays the next one:
+the loop never skips samples), with the machine's load average (the figures depend on it on a shared
+machine; docs/performance.md, "In a control loop").
 """
 from __future__ import annotations
 
 import argparse
+import gc
+import os
 import time
 import warnings
 
@@ -63,6 +67,9 @@ def main(argv=None):
     ap.add_argument("--rate", type=float, default=1000.0, help="loop rate (Hz, default 1000)")
     ap.add_argument("--seconds", type=float, default=1.0, help="how long to run (s, default 1)")
     ap.add_argument("--exo", help="exoskeleton spec (TOML) strapped to the generic human's bodies")
+    ap.add_argument("--wait", choices=("sleep", "spin"), default="sleep",
+                    help="between ticks: sleep (default; frees the core) or spin (busy-wait: keeps the core and its "
+                         "caches, as a controller with a core of its own)")
     ap.add_argument("--grid", type=int, default=EstimatorConfig.grid_points,
                     help=f"estimator grid points (default {EstimatorConfig.grid_points})")
     args = ap.parse_args(argv)
@@ -78,32 +85,44 @@ def main(argv=None):
     obs = ImuStateObserver(model, mount, dt, ObserverConfig(), hw.base_position[0])
     est = Estimator(model, EstimatorConfig(grid_points=args.grid))
     n = min(len(hw), int(round(args.seconds * args.rate)))
-    # start-up, before the loop: the first step loads the compiled kernel (compiles it on first use)
+    # start-up, before the loop: the first step loads the compiled kernel (compiles it on first use); the
+    # observer has loaded its own kernels when it was made
     est.step(pin.neutral(model.model), np.zeros(model.nv), np.zeros(model.nv))
+    gc.collect()
+    gc.freeze()  # start-up's objects out of the collector's way: a collection scans only what the loop made
     print(f"{label}: {model.name}, {model.total_mass:.1f} kg, {len(obs.encoder_names)} encoders, IMU on "
           f"{mount.body}; {n} ticks at {args.rate:g} Hz")
     print("   t (s)  state    left Fy (N)  right Fy (N)")
-    compute = np.empty(n)
+    t_obs, t_step = np.empty(n), np.empty(n)
     t_start = time.perf_counter()
     next_tick = t_start
     every = max(1, int(round(0.05 * args.rate)))
     for i in range(n):
         now = time.perf_counter()
-        if now < next_tick:
+        if args.wait == "sleep" and now < next_tick:
             time.sleep(next_tick - now)
+        while time.perf_counter() < next_tick:  # spin (sleep: returns late, if anything)
+            pass
         t0 = time.perf_counter()
         angles, vel, imu = hw.angles[i], hw.velocities[i], hw.imu(i)  # "read the hardware"
         s = obs.update(angles, imu, vel, hw.time[i])
+        t1 = time.perf_counter()
         fr = est.step(s.q, s.v, s.a, s.c, s.time)
-        compute[i] = time.perf_counter() - t0
+        t2 = time.perf_counter()
+        t_obs[i], t_step[i] = t1 - t0, t2 - t1
         if i % every == 0:
             print(f"  {hw.time[i]:6.3f}  {fr.state.label:7s} {fr.force[0][1]:11.1f}  {fr.force[1][1]:11.1f}")
         next_tick += dt
     elapsed = time.perf_counter() - t_start
-    ms = 1000 * compute
-    print(f"achieved loop rate {n / elapsed:.0f} Hz (target {args.rate:g} Hz); compute per tick mean {ms.mean():.2f} ms, "
-          f"99th percentile {np.percentile(ms, 99):.2f} ms, max {ms.max():.2f} ms; "
+    ms = 1000 * (t_obs + t_step)
+    print(f"achieved loop rate {n / elapsed:.0f} Hz (target {args.rate:g} Hz); compute per tick mean {ms.mean():.3f} ms, "
+          f"99th percentile {np.percentile(ms, 99):.3f} ms, max {ms.max():.2f} ms; "
           f"{int(np.sum(ms > 1000 * dt))} of {n} ticks over the {1000 * dt:.2f} ms period")
+    for name, part in (("observer", t_obs), ("step", t_step)):
+        part = 1000 * part
+        print(f"  {name:8s} mean {part.mean():.3f} ms, median {np.median(part):.3f} ms, "
+              f"99th percentile {np.percentile(part, 99):.3f} ms")
+    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 
 if __name__ == "__main__":
