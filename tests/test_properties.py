@@ -186,7 +186,9 @@ def test_model_reader_raises_only_model_error(capfd, edits):
     finally:
         os.unlink(path)
         assert capfd.readouterr().err == ""
-    assert model.total_mass >= 0 and set(model.feet) == {"left", "right"}
+    assert model.total_mass >= 0
+    # both feet, or none with the reason (a model without feet serves conversion and inverse dynamics)
+    assert set(model.feet) == {"left", "right"} or (model.feet == {} and model.feet_note)
 
 
 # =============================================================================== 2. the estimator
