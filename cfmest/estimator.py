@@ -45,6 +45,8 @@ import numpy as np
 import pinocchio as pin
 
 from .central_axis import _project, ground_basis, norm
+from .contact import ContactConfig, rest_heights
+from .phases import ContinuityConfig, causal_gain, phase_targets
 from .ddcs import DDCSFrame, boundary_points, nearest_in_convex
 from .energy import EnergyFrame, FootJacobians
 from .errors import ModelError
@@ -76,6 +78,12 @@ class EstimatorConfig:
             docstring) or "skip" (leave such frames unsolved, flagged, loads on the nearer foot).
         shrink: how far inside the quadrilateral the moved subpoint goes (m).
         joint_moments: also compute joint moments with the estimated loads.
+        mode: "paper" (the method of Li et al. 2023 as METHOD.md states it) or "contact" (each
+            foot's sole segment shortened to its part on the ground and the support state from the
+            feet's contact, :mod:`cfmest.contact`; docs/method.md §8).
+        contact: thresholds of mode "contact".
+        continuity: mode "contact": continuity of the shares through double support
+            (:mod:`cfmest.phases`; docs/method.md §9).
     """
 
     weights: Mapping[str, float] | None = None
@@ -87,8 +95,13 @@ class EstimatorConfig:
     infeasible: str = "project"
     shrink: float = 0.002
     joint_moments: bool = True
+    mode: str = "paper"
+    contact: ContactConfig = field(default_factory=ContactConfig)
+    continuity: ContinuityConfig = field(default_factory=ContinuityConfig)
 
     def __post_init__(self):
+        if self.mode not in ("paper", "contact"):
+            raise ValueError(f"mode must be 'paper' or 'contact', got {self.mode!r}")
         if self.grid_points < 3 or self.refine_points < 3:
             raise ValueError("grid_points and refine_points must be >= 3")
         if self.infeasible not in ("project", "skip"):
@@ -377,6 +390,9 @@ class Estimator:
         b.velocity[0] = v
         if m.cmap is not None:
             b.slopes[0] = m.cmap.own_derivatives(self._coordinates_from_q(q) if c is None else np.asarray(c, float))
+        if self._contact_options[4] != 0.0:  # mode "contact": streaming continuity (cfmest.phases)
+            b.continuity[0] = causal_gain(time - self._last_time, self.config.continuity.time_constant)
+            self._last_time = time
         o = _Outputs(1, self._nc, self.config.joint_moments)  # fresh arrays: the result owns them
         solve_frames(*b.inputs, *self._const, *o.args)
         return FrameEstimate(float(time), Support(int(o.state[0])), o.force[0], o.cop[0], o.free_moment[0],
@@ -393,6 +409,15 @@ class Estimator:
         worker thread (it releases the GIL) while the next block's Pinocchio calls run, in two
         alternating buffers.
         """
+        m = self.model
+        c_all = getattr(state, "c", None)
+        Q, V, A = (np.asarray(x, float) for x in (state.q, state.v, state.a))
+        if self.config.mode == "contact":  # cfmest.contact, cfmest.phases
+            return self._estimate_contact(state, Q)
+        return self._estimate(state)
+
+    def _estimate(self, state, continuity=None) -> Estimate:
+        """:meth:`estimate` in one pass; ``continuity``: the kernel's per-frame continuity input."""
         m = self.model
         c_all = getattr(state, "c", None)
         Q, V, A = (np.asarray(x, float) for x in (state.q, state.v, state.a))
@@ -423,6 +448,7 @@ class Estimator:
                 for j, i in enumerate(idx):
                     self._dynamics(Q[i], V[i], A[i], b, j)
                 b.velocity[:len(idx)] = V[idx]
+                b.continuity[:len(idx)] = np.nan if continuity is None else continuity[idx]
                 if C is not None:
                     b.slopes[:len(idx)] = m.cmap.own_derivatives(C[idx])
                 jobs.append((worker.submit(self._run, b, len(idx)), idx, b))
@@ -449,9 +475,62 @@ class Estimator:
                        np.array([cfg.refine_rounds if cfg.refine else 0, cfg.infeasible == "project",
                                  bool(cfg.joint_moments)], np.int64),
                        self._w, self._G_rows.astype(np.int64), self._G_cols.astype(np.int64),
-                       self._G_joints.astype(np.int64), source, self._unit_grid, self._unit_refine)
+                       self._G_joints.astype(np.int64), source, self._unit_grid, self._unit_refine,
+                       *self._setup_contact(K))
         self._nc = len(m.output_coordinates) if m.cmap is not None else m.nv  # free-flyer models: forces on v
         self._one = _Buffers(self, 1)
+
+    # ------------------------------------------------------------------ mode "contact" (cfmest.contact, cfmest.phases)
+    def _setup_contact(self, K: int):
+        """The kernel's contact arguments: rest heights (lowered frame by frame until :meth:`prime`),
+        ``(on, update, clearance, min_length, continuity kind)`` and the previous frame's share."""
+        cc, kind = self.config.contact, self.config.continuity.kind
+        self._rest = np.full((2, K), np.inf)
+        on = self.config.mode == "contact"
+        self._contact_options = np.array([on, 1.0, cc.clearance, cc.min_length,
+                                          {"none": 0.0, "causal": 1.0, "phase": 1.0}[kind] if on else 0.0], float)
+        self._contact_state = np.full(2, np.nan)
+        self._primed = False
+        self._last_time = math.nan
+        return self._rest, self._contact_options, self._contact_state
+
+    def _estimate_contact(self, state, Q) -> Estimate:
+        """Mode "contact" over a motion: rest heights from it (``contact.rest = "motion"``), then
+        continuity "none"/"causal": one pass, frame for frame what :meth:`step` returns;
+        "phase": the per-frame shares, then again with the whole-phase targets
+        (:func:`cfmest.phases.phase_targets`)."""
+        cont = self.config.continuity
+        if self.config.contact.rest == "motion" and not self._primed:
+            self.prime(Q)
+        time = np.asarray(state.time, float)
+        self._contact_state[:] = np.nan
+        if cont.kind == "none":
+            return self._estimate(state)
+        gains = np.array([causal_gain(dt, cont.time_constant) for dt in np.diff(time, prepend=np.nan)])
+        if cont.kind == "causal":
+            return self._estimate(state, gains)
+        saved = self._contact_options[4]
+        try:
+            self._contact_options[4] = 0.0
+            first = self._estimate(state)
+        finally:
+            self._contact_options[4] = saved
+        fu = first.total_force @ self.up
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = (first.force[:, 0] @ self.up) / fu
+        self._contact_options[4] = 2.0
+        try:
+            return self._estimate(state, phase_targets(time, first.state, share, cont.time_constant))
+        finally:
+            self._contact_options[4] = saved
+
+    def prime(self, q) -> None:
+        """Mode "contact": fix the feet's rest heights to their lowest over the frames ``q`` (N, nq)
+        (:func:`cfmest.contact.rest_heights`; offline). Until then :meth:`step` uses the lowest
+        height seen so far (causal)."""
+        self._rest[:] = rest_heights(self.model, q)
+        self._contact_options[1] = 0.0
+        self._primed = True
 
     def _dynamics(self, q, v, a, b: "_Buffers", j: int):
         """The Pinocchio calls of one frame into row ``j`` of ``b``: one RNEA (its root joints'
@@ -645,6 +724,8 @@ class _Buffers:
         self.wrench, self.tau0, self.velocity = np.empty((n, 6)), np.empty((n, nv)), np.empty((n, nv))
         self.placement, self.jacobian = np.empty((n, 2, 4, 4)), np.empty((n, 2, 6, nv))
         self.slopes = np.empty((n, m.cmap.nq if m.cmap is not None else 0))
+        self.continuity = np.full(n, np.nan)  #: mode "contact": target share or smoother gain per frame
         self.out = _Outputs(n, est._nc, est.config.joint_moments)
         #: in :func:`~cfmest.kernel.solve_frames`'s order
-        self.inputs = (self.wrench, self.placement, self.jacobian, self.velocity, self.tau0, self.slopes)
+        self.inputs = (self.wrench, self.placement, self.jacobian, self.velocity, self.tau0, self.slopes,
+                       self.continuity)

@@ -36,6 +36,9 @@ import math
 import numpy as np
 from numba import njit
 
+from .contact import contact_feet
+from .phases import continuous_share
+
 _jit = njit(cache=True, error_model="numpy", nogil=True)
 
 #: support states, as :class:`cfmest.support.Support`
@@ -474,9 +477,9 @@ def _nearer_foot(px, py, nsole, sx, sy):
 
 
 @_jit
-def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
+def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes, continuity,
                  local, n_local, geometry, thresholds, options, weights, G_rows, G_cols, G_joints,
-                 source, unit_grid, unit_refine,
+                 source, unit_grid, unit_refine, contact_rest, contact_options, contact_state,
                  state, force, cop, free, a_opt, k_opt, E_opt, projected, shift, residual, total_force, total_moment,
                  joint_moments):
     """Support state, foot loads, residual and joint moments of ``n`` frames (§2–6).
@@ -497,6 +500,12 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
             ``G[row, col] = slopes[joint]`` (1 where ``joint < 0``).
         source: (nq,) coordinate of each joint (joint moments ``τ_c = Φ'ᵀ τ``), empty: ``τ`` itself.
         unit_grid: (G,) grid on [0, 1]; unit_refine: (R,) refinement grid on [−1, 1].
+        continuity: (n,) mode "contact" with continuity (:mod:`cfmest.phases`): the frame's target
+            left share (kind 2, "phase") or smoother gain (kind 1, "causal"); NaN: none.
+        contact_rest, contact_options, contact_state: estimator mode "contact" (:mod:`cfmest.contact`):
+            (2, 2 + K) rest heights of the foot points, ``(on, update rest, clearance, min_length,
+            continuity kind)``, and (2,) the previous frame's left share and DDCS share (updated); with
+            ``on`` = 0 (mode "paper") none of them is read.
 
     Outputs (written in place, one row per frame): ``state``; ``force``, ``cop``, ``free``
     (n, 2, 3); ``a_opt``, ``k_opt``, ``E_opt`` (n,) the double-support optimum; ``projected``;
@@ -528,6 +537,11 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
         rel = _sub(vel0, vel1)
         rel = _sub(rel, _scale(_dot(rel, up), up))  # horizontal relative velocity of the lowest points
         planted = low0 and low1 and math.sqrt(_dot(rel, rel)) < max_speed
+        offset0 = 0.0
+        if contact_options[0] != 0.0:  # ---- mode "contact": soles shortened to their part on the ground
+            heel0, toe0, heel1, toe1, planted, low0, low1, offset0 = contact_feet(
+                placement[i], jacobian[i], velocity[i], local, n_local, contact_rest, contact_options[1:], up, h,
+                max_speed)
         p_axis, T, tau_ref, sx, sy = _axis(f, tau_O, o0, up, h, e1, e2)  # moments about the left foot joint
         st = _support_state(_dot(f, up), flight, planted, low0, low1, px, py, nsole, sx, sy)
         # ---- loads (§4–5)
@@ -548,11 +562,14 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
                 M = _add(A, _scale(a / math.sqrt(_dot(AB, AB)), AB))
                 N = _add(C, _scale(s, _sub(D, C)))
                 fL, fR = _add(cL, _scale(k, d)), _sub(_sub(f, cL), _scale(k, d))
+                if contact_options[0] != 0.0 and contact_options[4] != 0.0:  # continuity (cfmest.phases)
+                    fL, fR, moved = continuous_share(fL, f, M, N, moved, up, continuity[i], contact_options[4],
+                                                     contact_state)
                 for x in range(3):
                     force[i, 0, x], force[i, 1, x] = fL[x], fR[x]
                     cop[i, 0, x], cop[i, 1, x] = M[x], N[x]
                     shift[i, x] = moved[x]
-                a_opt[i], k_opt[i], E_opt[i] = a, k, E
+                a_opt[i], k_opt[i], E_opt[i] = a + offset0, k, E  # a from the heel (offset0: mode "contact")
             else:  # unsolved: flagged; the foot nearer the subpoint carries the wrench
                 if not project:
                     st = INVALID
@@ -601,3 +618,6 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
             total_force[i, x] = wrench[i, x] if finite else 0.0
             total_moment[i, x] = wrench[i, 3 + x] if finite else 0.0
         state[i] = st
+        if contact_options[0] != 0.0 and st != DOUBLE:  # continuity: the share this frame ends with
+            contact_state[0] = 1.0 if st == LEFT else 0.0 if st == RIGHT else math.nan
+            contact_state[1] = math.nan

@@ -90,14 +90,17 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
         if exc.path is not None:
             raise
         raise type(exc)(exc.message, model.source or None, exc.line) from None
-    bar = _Progress(len(state), progress)
-    frames = []
-    for i in range(len(state)):
-        frames.append(est.step(state.q[i], state.v[i], state.a[i], state.c[i], state.time[i]))
-        bar.update(i + 1)
-    bar.close()
+    if est.config.mode == "contact":  # the whole motion at once (rest heights, phases: cfmest.contact, .phases)
+        estimate = est.estimate(state)
+    else:
+        bar = _Progress(len(state), progress)
+        frames = []
+        for i in range(len(state)):
+            frames.append(est.step(state.q[i], state.v[i], state.a[i], state.c[i], state.time[i]))
+            bar.update(i + 1)
+        bar.close()
+        estimate = Estimate.stack(frames, model.output_coordinates)
     t2 = _time.perf_counter()
-    estimate = Estimate.stack(frames, model.output_coordinates)
     timings = {"kinematics_s": t1 - t0, "estimation_s": t2 - t1,
                "frames_per_s": len(state) / max(t2 - t1, 1e-12)}
     return EstimationRun(model, motion_path, state, estimate, est.config, spec, timings)

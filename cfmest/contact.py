@@ -1,0 +1,222 @@
+"""Each foot's contact region from its own kinematics (docs/method.md §8, estimator mode "contact").
+
+The paper's DDCS lets each centre of pressure slide along the whole sole
+segment, heel ``A`` to toe ``B``, whatever the foot is doing; in double
+support the energy minimum then sits on an end of that segment in most frames
+(301 of 339 on subject01 walk1), so the segment ends decide the split. But a
+point of the sole that is off the ground carries nothing. This module says,
+from the foot's kinematics alone, which part of the sole is on the ground, and
+shortens the segment to it.
+
+**Clearance.** For each point ``r`` of a foot (heel, toe, and the sole points
+of :class:`cfmest.feet.FootGeometry`, all fixed on the foot body) its height
+``z_r = u·P_r − h`` and its *rest height* ``z_r⁰``, the height it has when
+that part of the sole is on the ground: the lowest height the point reaches
+(:func:`rest_heights`, over the whole motion, or a running minimum in a
+streaming estimator). Points are markers on the skin, a few centimetres above
+the sole, so the rest height, not the ground plane, is the reference. The
+clearance is ``c_r = z_r − z_r⁰ ≥ 0``.
+
+**Contact region.** Each point has an abscissa along the sole segment,
+``α_r = (proj P_r − A)·(B − A)/|B − A|²`` (0 at the heel, 1 at the toe point;
+the toe tip lies beyond 1). Taking the clearance as piecewise linear in ``α``
+between the points (a rigid sole), the contact region is where it is at most
+``clearance`` (default 10 mm: the compression of the plantar soft tissue, heel
+pad 15–20 mm thick, under body weight, plus marker noise; a physical magnitude,
+not fitted):
+
+    [α_lo, α_hi] = hull { α : c(α) ≤ clearance }
+
+at least ``min_length`` long (2 cm: a heel's contact patch at heel strike),
+around the least-clearance point when no point is that low. The sole segment
+of the DDCS becomes ``A' = A + α_lo (B − A)``, ``B' = A + α_hi (B − A)``:
+heel strike puts the centre of pressure under the heel, heel off under the
+metatarsal heads and toe off under the toes (the segment extends past the toe
+point to the toe tip, where the trailing foot's load ends). Flat foot leaves
+the whole segment, heel to toe tip.
+
+**Support.** A foot is *in contact* when its least clearance is at most
+``clearance``. Double support: both in contact and their least-clearance
+points moving horizontally relative to each other at less than the support
+threshold (:class:`cfmest.support.SupportConfig`, as the paper mode's planted
+test); single support: one foot in contact; neither: the paper mode's rule.
+So a switch happens when a foot's sole reaches or leaves the ground, not when
+the central axis crosses a polygon edge.
+
+Everything here is compiled (Numba) and runs inside the estimator's kernel
+(:func:`cfmest.kernel.solve_frames`); :func:`contact_region` is the same rule
+on NumPy arrays for analysis and tests.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+_jit = njit(cache=True, error_model="numpy", nogil=True)
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    """Thresholds of the contact regions (module docstring).
+
+    Attributes:
+        clearance: m; a sole point within this of its rest height is on the ground.
+        min_length: m; shortest contact region along the sole segment.
+        rest: "motion" (rest heights from the whole motion, :func:`rest_heights`; offline) or
+            "running" (the lowest height seen so far, updated by every frame; causal, for a
+            controller: until a foot has been flat once, its whole sole counts as on the ground).
+    """
+
+    clearance: float = 0.010
+    min_length: float = 0.02
+    rest: str = "motion"
+
+    def __post_init__(self):
+        if not (self.clearance > 0 and self.min_length > 0):
+            raise ValueError(f"clearance and min_length must be > 0, got {self.clearance}, {self.min_length}")
+        if self.rest not in ("motion", "running"):
+            raise ValueError(f"rest must be 'motion' or 'running', got {self.rest!r}")
+
+
+def local_points(model) -> list[np.ndarray]:
+    """Heel, toe and sole points of each foot (left, right) in its joint's frame, (2 + K, 3) each
+    (the rows the kernel's ``local`` holds)."""
+    out = []
+    for side in ("left", "right"):
+        ft = model.feet[side]
+        g = ft.geometry
+        out.append(np.vstack([g.heel, g.toe, g.sole]) @ ft.placement.rotation.T + ft.placement.translation)
+    return out
+
+
+def rest_heights(model, q: np.ndarray) -> np.ndarray:
+    """Rest height of every point of both feet: its lowest height above the ground plane over the
+    frames ``q`` (N, nq) (non-finite frames skipped). Returns (2, 2 + K) in the kernel's row order,
+    unequal soles padded with their last point."""
+    pts = local_points(model)
+    K2 = max(len(p) for p in pts)
+    local = np.zeros((2, K2, 3))
+    for k, p in enumerate(pts):
+        local[k, :len(p)] = p
+        local[k, len(p):] = p[-1]
+    up, h = model.up, model.ground_height
+    m, d = model.model, model.model.createData()
+    ids = [model.feet[s].joint_id for s in ("left", "right")]
+    rest = np.full((2, K2), np.inf)
+    for qi in np.asarray(q, float):
+        if not np.isfinite(qi).all():
+            continue
+        pin.forwardKinematics(m, d, qi)
+        for k, jid in enumerate(ids):
+            H = d.oMi[jid]
+            z = (local[k] @ H.rotation.T + H.translation) @ up - h
+            np.minimum(rest[k], z, out=rest[k])
+    return rest
+
+
+def contact_region(alpha: np.ndarray, clearance: np.ndarray, threshold: float) -> tuple[float, float]:
+    """``(α_lo, α_hi)``: hull of the abscissae where the piecewise-linear clearance through the
+    points ``(alpha, clearance)`` is at most ``threshold`` (NumPy statement of :func:`_region`);
+    the least-clearance point's abscissa twice when none is."""
+    order = np.argsort(alpha, kind="stable")
+    a, c = np.asarray(alpha, float)[order], np.asarray(clearance, float)[order]
+    return _region(a, c, len(a), threshold)
+
+
+@_jit
+def _region(a, c, n, threshold):
+    """Contact interval of ``n`` points sorted by abscissa ``a`` with clearances ``c``."""
+    lo, hi = math.inf, -math.inf
+    for i in range(n):
+        if c[i] <= threshold:
+            lo, hi = min(lo, a[i]), max(hi, a[i])
+        if i + 1 < n and (c[i] <= threshold) != (c[i + 1] <= threshold) and a[i + 1] > a[i]:
+            x = a[i] + (threshold - c[i]) / (c[i + 1] - c[i]) * (a[i + 1] - a[i])  # where c(α) = threshold
+            lo, hi = min(lo, x), max(hi, x)
+    if lo > hi:  # no point low enough: the least-clearance one
+        best = 0
+        for i in range(n):
+            if c[i] < c[best]:
+                best = i
+        lo = hi = a[best]
+    return lo, hi
+
+
+@_jit
+def _foot_region(H, J, v, local, n_local, rest, update, up, h, threshold, min_length):
+    """One foot: ``(A', B', in contact, velocity of its least-clearance point, α_lo · |AB|)``.
+
+    ``rest`` (2 + K,) is lowered to the current heights first when ``update``."""
+    o0, o1, o2 = H[0, 3], H[1, 3], H[2, 3]
+    n = n_local
+    P = np.empty((n, 3))
+    for r in range(n):
+        x, y, z = local[r, 0], local[r, 1], local[r, 2]
+        P[r, 0] = H[0, 0] * x + H[0, 1] * y + H[0, 2] * z + o0
+        P[r, 1] = H[1, 0] * x + H[1, 1] * y + H[1, 2] * z + o1
+        P[r, 2] = H[2, 0] * x + H[2, 1] * y + H[2, 2] * z + o2
+    z = np.empty(n)
+    G = np.empty((n, 3))  # projections on the ground
+    for r in range(n):
+        z[r] = P[r, 0] * up[0] + P[r, 1] * up[1] + P[r, 2] * up[2] - h
+        for x in range(3):
+            G[r, x] = P[r, x] - z[r] * up[x]
+        if update and z[r] < rest[r]:
+            rest[r] = z[r]
+    A = (G[0, 0], G[0, 1], G[0, 2])
+    w = (G[1, 0] - A[0], G[1, 1] - A[1], G[1, 2] - A[2])
+    ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    L = math.sqrt(ww)
+    alpha, clear = np.empty(n), np.empty(n)
+    best, cmin = 0, math.inf
+    for r in range(n):
+        alpha[r] = ((G[r, 0] - A[0]) * w[0] + (G[r, 1] - A[1]) * w[1] + (G[r, 2] - A[2]) * w[2]) / ww
+        clear[r] = z[r] - rest[r]
+        if clear[r] < cmin:
+            best, cmin = r, clear[r]
+    order = np.argsort(alpha, kind="mergesort")  # stable
+    lo, hi = _region(alpha[order], clear[order], n, threshold)
+    half = 0.5 * min_length / L
+    if hi - lo < 2.0 * half:
+        mid = 0.5 * (lo + hi)
+        lo, hi = mid - half, mid + half
+    Ap = (A[0] + lo * w[0], A[1] + lo * w[1], A[2] + lo * w[2])
+    Bp = (A[0] + hi * w[0], A[1] + hi * w[1], A[2] + hi * w[2])
+    # velocity of the least-clearance point: v_o + ω × (p − o), (v_o, ω) = J v
+    t = np.zeros(6)
+    for col in range(v.shape[0]):
+        for x in range(6):
+            t[x] += J[x, col] * v[col]
+    rx, ry, rz = P[best, 0] - o0, P[best, 1] - o1, P[best, 2] - o2
+    vel = (t[0] + t[4] * rz - t[5] * ry, t[1] + t[5] * rx - t[3] * rz, t[2] + t[3] * ry - t[4] * rx)
+    return Ap, Bp, cmin <= threshold, vel, lo * L
+
+
+@_jit
+def contact_feet(placement, jacobian, velocity, local, n_local, rest, options, up, h, max_speed):
+    """Both feet of one frame (module docstring), for :func:`cfmest.kernel.solve_frames`.
+
+    Args:
+        placement: (2, 4, 4), jacobian: (2, 6, nv), velocity: (nv,) — the frame's rows.
+        rest: (2, 2 + K) rest heights (lowered in place when ``options[0]`` is ``"running"``).
+        options: ``(update rest, clearance, min_length)``.
+
+    Returns:
+        ``(A, B, C, D, planted, in contact left, in contact right, offset left)``: the shortened
+        sole segments, both feet in contact and slow relative to each other, and how far ``A'``
+        is from the heel along the left segment (m).
+    """
+    update, threshold, min_length = options[0] != 0.0, options[1], options[2]
+    A, B, c0, v0, off0 = _foot_region(placement[0], jacobian[0], velocity, local[0], n_local[0], rest[0],
+                                      update, up, h, threshold, min_length)
+    C, D, c1, v1, _ = _foot_region(placement[1], jacobian[1], velocity, local[1], n_local[1], rest[1],
+                                   update, up, h, threshold, min_length)
+    rel = (v0[0] - v1[0], v0[1] - v1[1], v0[2] - v1[2])
+    ru = rel[0] * up[0] + rel[1] * up[1] + rel[2] * up[2]
+    rel = (rel[0] - ru * up[0], rel[1] - ru * up[1], rel[2] - ru * up[2])
+    planted = c0 and c1 and math.sqrt(rel[0] ** 2 + rel[1] ** 2 + rel[2] ** 2) < max_speed
+    return A, B, C, D, planted, c0, c1, off0
