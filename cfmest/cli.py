@@ -25,16 +25,25 @@ def _one_line_warnings():
     warnings.showwarning = show
 
 
-def _filter_spec(args):
+def _filter_spec(args, motion=None):
     from .kinematics import FilterSpec
 
+    if args.cutoff is None:  # not given: 6 Hz unless the motion is already smooth (cfmest.smoothness)
+        from .smoothness import assess
+
+        verdict = assess(motion, args.motion) if motion is not None else None
+        if verdict is not None and verdict.smooth:
+            warnings.warn(f"{args.motion}: {verdict.reason}; not low-passed again (--cutoff HZ to filter)")
+            return FilterSpec(None, order=args.filter_order, method=args.filter)
+        return FilterSpec(6.0, order=args.filter_order, method=args.filter)
     cutoff = None if args.cutoff is not None and args.cutoff <= 0 else args.cutoff
     return FilterSpec(cutoff, order=args.filter_order, method=args.filter)
 
 
 def _add_filter_args(p):
-    p.add_argument("--cutoff", type=_finite, default=6.0, metavar="HZ",
-                   help="low-pass cut-off for the coordinates before differentiation (Hz; 0 = none; default 6)")
+    p.add_argument("--cutoff", type=_finite, default=None, metavar="HZ",
+                   help="low-pass cut-off for the coordinates before differentiation (Hz; 0 = none; default 6, "
+                        "or none for a motion that is already smooth, e.g. RRA/CMC output, with a warning)")
     p.add_argument("--filter", choices=("opensim", "butter"), default="opensim",
                    help="'opensim': OpenSim's scheme (reflective padding, Butterworth IIR forward-backward; default); "
                         "'butter': scipy sosfiltfilt")
@@ -126,7 +135,7 @@ def cmd_id(args) -> int:
     from .io import prepare_output_folder, write_storage
     from .model import Model
 
-    spec = _filter_spec(args)
+    spec = _filter_spec(args, motion)
     model = _load_model(args)
     table = run_inverse_dynamics(model, _complete_motion(model, motion, args), args.loads, spec)
     outdir, _ = prepare_output_folder(args.output)
@@ -145,7 +154,8 @@ def _estimator_config(args):
     if getattr(args, "weights", None):
         weights = _parse_weights(args.weights)
     return EstimatorConfig(weights=weights, grid_points=args.grid,
-                           support=SupportConfig(flight_force=args.flight_force))
+                           support=SupportConfig(flight_force=args.flight_force),
+                           mode=getattr(args, "mode", "paper"))
 
 
 def _parse_weights(text: str) -> dict:
@@ -198,7 +208,7 @@ def cmd_estimate(args) -> int:
     from .model import Model
     from .pipeline import compare, measured_at_frames, run_estimation, write_outputs
 
-    spec = _filter_spec(args)
+    spec = _filter_spec(args, motion)
     config = _estimator_config(args)
     model = _load_model(args)
     model.require_feet()
@@ -259,7 +269,7 @@ def cmd_calibrate(args) -> int:
     from .motion import motion_kinematics
     from .pipeline import measured_at_frames, write_all
 
-    spec = _filter_spec(args)
+    spec = _filter_spec(args, motion)
     model = _load_model(args)
     model.require_feet()
     state = motion_kinematics(model, _complete_motion(model, motion, args), spec)
@@ -376,6 +386,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "'coordinate=w,...', or a .json from cfmest calibrate (default: the paper's 1,2.1,0.1)")
     e.add_argument("--grid", type=_grid_points, default=200, help="grid points on the left sole for a (default 200)")
     e.add_argument("--flight-force", type=_finite, default=20.0, help="flight below this vertical force (N, default 20)")
+    e.add_argument("--mode", choices=("contact", "paper"), default="contact",
+                   help="'contact' (default): each foot's contact region from its kinematics and continuous load "
+                        "transfer through double support (docs/method.md §8-9); 'paper': Li et al. 2023 as published")
     e.add_argument("--no-plots", action="store_true", help="do not write the figures")
     e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the dynamics)")
     _add_filter_args(e)

@@ -39,9 +39,13 @@ the whole segment, heel to toe tip.
 ``clearance``. Double support: both in contact and their least-clearance
 points moving horizontally relative to each other at less than the support
 threshold (:class:`cfmest.support.SupportConfig`, as the paper mode's planted
-test); single support: one foot in contact; neither: the paper mode's rule.
-So a switch happens when a foot's sole reaches or leaves the ground, not when
-the central axis crosses a polygon edge.
+test); otherwise the paper mode's rule (the foot within the contact height, or
+whose sole polygon holds the subpoint). So double support starts when the
+landing foot's sole reaches the ground and ends when the lifting foot's last
+sole point leaves it, not when the central axis crosses a polygon edge. (Using
+"one foot in contact" for single support as well moved the load to a landing
+foot 10–20 ms early on the Hamner run, IK kinematics: a foot within 10 mm of
+the ground is not yet loaded at touchdown speeds of ~1 m/s.)
 
 Everything here is compiled (Numba) and runs inside the estimator's kernel
 (:func:`cfmest.kernel.solve_frames`); :func:`contact_region` is the same rule

@@ -539,7 +539,7 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes, continuity
         planted = low0 and low1 and math.sqrt(_dot(rel, rel)) < max_speed
         offset0 = 0.0
         if contact_options[0] != 0.0:  # ---- mode "contact": soles shortened to their part on the ground
-            heel0, toe0, heel1, toe1, planted, low0, low1, offset0 = contact_feet(
+            heel0, toe0, heel1, toe1, planted, _, _, offset0 = contact_feet(
                 placement[i], jacobian[i], velocity[i], local, n_local, contact_rest, contact_options[1:], up, h,
                 max_speed)
         p_axis, T, tau_ref, sx, sy = _axis(f, tau_O, o0, up, h, e1, e2)  # moments about the left foot joint

@@ -72,7 +72,7 @@ class ContinuityConfig:
     """
 
     kind: str = "phase"
-    time_constant: float = 0.02
+    time_constant: float = 0.05
 
     def __post_init__(self):
         if self.kind not in ("phase", "causal", "none"):
