@@ -21,10 +21,13 @@ from cfmest.io import read_storage
 from cfmest.kinematics import FilterSpec
 from cfmest.metrics import PAPER_LI2023, validation_report
 from cfmest.model import Model
+from cfmest.motion import motion_kinematics
+from cfmest.phases import ContinuityConfig
 from cfmest.pipeline import DEFAULT_FILTER, EstimationRun, compare, id_table, measured_at_frames, run_estimation
 from cfmest.plots import cfm_figure, save_figure
 from cfmest.support import Support
 from cfmest.weights import factors_to_weights
+from cfmest.smoothness import assess
 
 GAIT = "opensim-gait2354-subject01"
 HAMNER = "opensim-hamner-subject02-run"
@@ -32,6 +35,18 @@ HERE = Path(__file__).parent
 FIG = HERE / "figures"
 JOINTS = ("hip_flexion", "hip_adduction", "knee_angle", "ankle_angle")
 out: list[str] = []
+TENDOF = "opensim-gait10dof18musc-subject01"
+SIDES = ("left", "right")
+CONTACT_MODES = {"paper": EstimatorConfig(joint_moments=False),
+                 "contact, per frame": EstimatorConfig(mode="contact", continuity=ContinuityConfig("none"), joint_moments=False),
+                 "contact, causal (streaming)": EstimatorConfig(mode="contact", continuity=ContinuityConfig("causal"), joint_moments=False),
+                 "contact, whole phase (offline)": EstimatorConfig(mode="contact", continuity=ContinuityConfig("phase"), joint_moments=False)}
+TRIALS = [("gait2354 walk1, RRA full cycle", GAIT, "subject01_simbody_adjusted.osim", "subject01_walk1_RRA_full_Kinematics_q.sto", "subject01_walk1_grf.xml", FilterSpec(None)),
+          ("gait2354 walk1, RRA 0.75–1.25 s", GAIT, "subject01_simbody_adjusted.osim", "subject01_walk1_RRA_Kinematics_q.sto", "subject01_walk1_grf.xml", FilterSpec(None)),
+          ("gait2354 walk1, IK 60 Hz, 6 Hz filter", GAIT, "subject01_simbody.osim", "subject01_walk1_ik.mot", "subject01_walk1_grf.xml", DEFAULT_FILTER),
+          ("gait10dof18musc walk, IK, 6 Hz (fit set of τ)", TENDOF, "subject01.osim", "subject01_walk_IK.mot", "subject01_walk_grf.xml", DEFAULT_FILTER),
+          ("Hamner run, RRA", HAMNER, "subject02_RRA_Adjusted.osim", "rra_run_1_Kinematics_q.sto", "External_Loads.xml", FilterSpec(None)),
+          ("Hamner run, IK, 6 Hz", HAMNER, "subject02_scaled.osim", "subject02_running_ik.mot", "External_Loads.xml", DEFAULT_FILTER)]
 
 
 def say(text=""):
@@ -105,6 +120,120 @@ def double_support_analysis(run: EstimationRun, loads):
         "(a centre of pressure at a heel or toe end): the energy would move it beyond the sole segment, so the "
         "segment ends decide the split. The centres of pressure in double support are "
         f"{cop[0]:.0f} / {cop[1]:.0f} mm (AP, left / right) from the measured ones.")
+    say()
+
+
+def ds_metrics(e, mf, mc):
+    """Double-support frames: mean CoP distance (mm, feet above 50 N in both) and mean |share error|."""
+    ds = e.state == Support.DOUBLE
+    tot = mf["left"] + mf["right"]
+    share = np.abs(e.force[ds, 0, 1] / e.total_force[ds, 1] - mf["left"][ds, 1] / tot[ds, 1]).mean()
+    cop = []
+    for k, s in enumerate(SIDES):
+        ok = ds & (mf[s][:, 1] > 50) & (e.force[:, k, 1] > 50)
+        cop.append(1000 * np.linalg.norm((e.cop[ok, k] - mc[s][ok])[:, [0, 2]], axis=1).mean())
+    return cop, share, int(ds.sum())
+
+
+def report_of(model, e, mf, mc):
+    return validation_report({s: e.force[:, i] for i, s in enumerate(SIDES)}, {s: e.cop[:, i] for i, s in enumerate(SIDES)},
+                             mf, mc, model.total_mass)
+
+
+def contact_section():
+    """(e) Mode "contact" (docs/method.md §8–9) beside the paper's method, on every trial."""
+    say("## (e) Mode \"contact\": contact regions from the feet's kinematics, continuity through double support")
+    say()
+    say("docs/method.md §8–9. Same data and conventions as (a); the paper's joint factors; no constant tuned to a trial: "
+        "the clearance (10 mm) and minimum contact length (2 cm) are physical magnitudes, and the one fitted constant, "
+        "the continuity time τ = 50 ms, was chosen on the gait10dof18musc IK trial (sweep 10/20/30/50/80/120 ms: "
+        "vertical MAE 43.9/38.9/34.7/30.4/31.9/36.5 N, left) and is reported unchanged on the others. (That trial is "
+        "the same walk of the same subject as gait2354 walk1, on another model and another kinematics pipeline: the "
+        "public data hold no second walking subject, so \"out of sample\" is across pipelines, not across people.)")
+    say()
+    adj = Model.from_osim(p("subject01_simbody_adjusted.osim"))
+    st = motion_kinematics(adj, p("subject01_walk1_RRA_full_Kinematics_q.sto"), FilterSpec(None))
+    mf, mc = measured_at_frames(adj, p("subject01_walk1_grf.xml"), st.time)
+    say("### Paper regime (subject01 walk1, RRA, adjusted model): mean absolute error per foot, N (left / right), and ratio to the paper")
+    say()
+    say("| method | AP | ML | vertical | ratio to paper AP | ML | vertical | CoP all frames (mm) |")
+    say("|---|---|---|---|---|---|---|---|")
+    paper = PAPER_LI2023
+    say(f"| Li et al. 2023 | {paper['left']['AP'][0]:.2f} / {paper['right']['AP'][0]:.2f} | {paper['left']['ML'][0]:.2f} / "
+        f"{paper['right']['ML'][0]:.2f} | {paper['left']['vertical'][0]:.2f} / {paper['right']['vertical'][0]:.2f} | 1 | 1 | 1 | — |")
+    ests, ds_rows = {}, []
+    for name, cfg in CONTACT_MODES.items():
+        e = Estimator(adj, cfg).estimate(st)
+        ests[name] = e
+        rep = report_of(adj, e, mf, mc)
+        cells, ratios = [], []
+        for comp in ("AP", "ML", "vertical"):
+            lr = [rep.feet[s].components[comp].mae for s in SIDES]
+            cells.append(f"{lr[0]:.2f} / {lr[1]:.2f}")
+            ratios.append(" / ".join(f"{v / paper[s][comp][0]:.2f}" for v, s in zip(lr, SIDES)))
+        cop = " / ".join(f"{rep.feet[s].cop.mean_mm:.0f}" for s in SIDES)
+        say(f"| {name} | " + " | ".join(cells) + " | " + " | ".join(ratios) + f" | {cop} |")
+        ds_rows.append((name, *ds_metrics(e, mf, mc)))
+    say()
+    say("Double support (the 339–341 frames where the methods differ): centre-of-pressure distance to the measured one "
+        "(mm, feet above 50 N in both signals; the anchor, OpenGRF, reports 21–23 mm) and mean absolute error of the left "
+        "foot's share of the vertical force:")
+    say()
+    say("| method | DS frames | CoP left (mm) | CoP right (mm) | share error |")
+    say("|---|---|---|---|---|")
+    for name, cop, share, n in ds_rows:
+        say(f"| {name} | {n} | {cop[0]:.0f} | {cop[1]:.0f} | {share:.3f} |")
+    say()
+    e = ests["contact, whole phase (offline)"]
+    sub = np.nan_to_num(e.cop)
+    S = (e.force[:, 0, 1:2] * sub[:, 0] + e.force[:, 1, 1:2] * sub[:, 1]) / e.total_force[:, 1:2]
+    single = (e.state == Support.LEFT) | (e.state == Support.RIGHT)
+    tot = mf["left"] + mf["right"]
+    Sm = (mf["left"][:, 1:2] * mc["left"] + mf["right"][:, 1:2] * mc["right"]) / tot[:, 1:2]
+    gap = 1000 * np.linalg.norm((S - Sm)[single & (tot[:, 1] > 100)][:, [0, 2]], axis=1).mean()
+    say(f"What limits the split: the centre of pressure of the total wrench from kinematics is itself {gap:.0f} mm from "
+        "the measured one in single support, where the split is exact (the moment's share of the kinematics floor). In "
+        "double support it sets the vertical shares through the DDCS, so with the measured centres of pressure and the "
+        "kinematic subpoint the share error would still be 0.06: the contact regions fix the centres of pressure (AP, ML "
+        "and CoP above) but not the vertical split; continuity through the phase is what brings the vertical below the "
+        "paper's, chiefly at the switches (the landing foot no longer takes ~90 N in its first frame).")
+    say()
+    say("### Every trial: per-foot rRMSE (%) beside the trial's floor (rRMSE of the total force the kinematics imply)")
+    say()
+    say("Unchanged method and constants. rRMSE = RMSE / mean of the two signals' ranges (METHOD.md). Left / right.")
+    say()
+    say("| trial | method | AP | ML | vertical | floor AP | floor ML | floor vertical | DS frames |")
+    say("|---|---|---|---|---|---|---|---|---|")
+    for label, trial, model_name, motion, grf, spec in TRIALS:
+        m = Model.from_osim(p(model_name, trial))
+        stt = motion_kinematics(m, p(motion, trial), spec)
+        mft, mct = measured_at_frames(m, p(grf, trial), stt.time)
+        for k, (name, cfg) in enumerate(CONTACT_MODES.items()):
+            if name == "contact, per frame":
+                continue
+            e = Estimator(m, cfg).estimate(stt)
+            rep = report_of(m, e, mft, mct)
+            cells = [" / ".join(f"{rep.feet[s].components[c].rrmse:.1f}" for s in SIDES) for c in ("AP", "ML", "vertical")]
+            floor = [f"{rep.total[c].rrmse:.1f}" for c in ("AP", "ML", "vertical")]
+            say(f"| {label if k == 0 else ''} | {name} | " + " | ".join(cells) + " | " + " | ".join(floor)
+                + f" | {int((e.state == Support.DOUBLE).sum())} |")
+    say()
+    say("Mean absolute errors on the same trials (N, left / right, vertical): see the table above for the paper regime; "
+        "the short RRA file (0.75–1.25 s) is the one trial where mode \"contact\" is worse (left foot: AP rRMSE 8.7 → 14 %, vertical 19 → 23–31 %): the left foot "
+        "is in swing for almost all of it, so its rest heights (the lowest each point reaches in the motion) are not "
+        "those of a foot on the ground, and its contact regions are wrong at the landing. A motion should hold one flat "
+        "stance of each foot; with rest = \"running\" the streaming estimator uses the whole sole until it has seen one.")
+    say()
+    say("### Input smoothness (the default filter)")
+    say()
+    say("Without `--cutoff`, `cfmest estimate`/`id`/`calibrate` check the motion first (cfmest.smoothness) and skip the "
+        "6 Hz filter, with a one-line warning, for a motion that is already smooth:")
+    say()
+    say("| motion | verdict | acceleration power above 12 Hz |")
+    say("|---|---|---|")
+    for label, trial, model_name, motion, grf, spec in TRIALS:
+        v = assess(read_storage(p(motion, trial)), motion)
+        say(f"| {motion} | {'smooth: not filtered' if v.smooth else '6 Hz'} | {100 * v.high_fraction:.2f} % |")
     say()
 
 
@@ -228,6 +357,7 @@ def main():
         save_figure(cfm_figure(run, measured_at_frames(m, hl, run.state.time)[0]), FIG / f"run_{stem}_cfm.png")
         say(f"![running](figures/run_{stem}_cfm.png)")
         say()
+    contact_section()
     say(f"_Generated in {time.perf_counter() - t_start:.0f} s._")
     (HERE / "validation.md").write_text("\n".join(out) + "\n")
     print(f"wrote {HERE / 'validation.md'}")
