@@ -14,10 +14,12 @@ inspected first (:func:`assess`):
 2. **What it is.** The fraction of the coordinates' acceleration power (second
    differences) above 12 Hz, median over the coordinates. Walking and running
    kinematics have next to no content there; differentiated measurement noise
-   does. Measured: RRA walking 0.0000–0.0001; IK walking at 60 Hz 0.36–0.49;
-   IK running 0.82; RRA running 0.22 (found by rule 1). Below ``1 %`` the
+   does. Measured: RRA walking 0.0000 (full cycle); IK walking at 60 Hz 0.36–0.49;
+   IK running 0.82; the RRA files of the run (0.9 s) and of the short walk
+   (0.5 s) are too short to measure and are found by rule 1. Below ``1 %`` the
    motion counts as smooth — two orders of magnitude from either group, not a
-   fitted value.
+   fitted value. Records shorter than 1 s (about one gait cycle) get no
+   measured verdict: their spectrum is too coarse.
 
 ``cfmest estimate`` / ``id`` / ``calibrate`` without ``--cutoff`` then skip the
 filter for a smooth motion and say so on one line; ``--cutoff HZ`` (or 0) is
@@ -35,6 +37,8 @@ import numpy as np
 #: fraction of acceleration power above :data:`HIGH_HZ` below which a motion counts as smooth
 SMOOTH_FRACTION = 0.01
 HIGH_HZ = 12.0
+#: s; shorter records get no measured verdict (a spectrum needs about one gait cycle)
+MIN_DURATION = 1.0
 _SIMULATION_OUTPUT = re.compile(r"_Kinematics_q\.sto$", re.I)
 
 
@@ -55,12 +59,12 @@ class Smoothness:
 
 def high_frequency_fraction(time, values) -> float:
     """Median over columns of the fraction of second-difference power above :data:`HIGH_HZ`
-    (NaN when the record is too short or sampled below ``2 · HIGH_HZ``)."""
+    (NaN when the record is shorter than :data:`MIN_DURATION` or sampled below ``2 · HIGH_HZ``)."""
     t = np.asarray(time, float)
     Y = np.asarray(values, float)
     keep = np.concatenate([[True], np.diff(t) > 1e-9])
     t, Y = t[keep], Y[keep]
-    if len(t) < 16:
+    if len(t) < 16 or t[-1] - t[0] < MIN_DURATION:
         return math.nan
     dt = float(np.median(np.diff(t)))
     if not dt > 0 or 0.5 / dt <= HIGH_HZ:

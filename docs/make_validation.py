@@ -229,11 +229,12 @@ def contact_section():
     say("Without `--cutoff`, `cfmest estimate`/`id`/`calibrate` check the motion first (cfmest.smoothness) and skip the "
         "6 Hz filter, with a one-line warning, for a motion that is already smooth:")
     say()
-    say("| motion | verdict | acceleration power above 12 Hz |")
+    say("| motion | verdict | acceleration power above 12 Hz (records ≥ 1 s) |")
     say("|---|---|---|")
     for label, trial, model_name, motion, grf, spec in TRIALS:
         v = assess(read_storage(p(motion, trial)), motion)
-        say(f"| {motion} | {'smooth: not filtered' if v.smooth else '6 Hz'} | {100 * v.high_fraction:.2f} % |")
+        frac = f"{100 * v.high_fraction:.2f} %" if np.isfinite(v.high_fraction) else "— (shorter than 1 s)"
+        say(f"| {motion} | {'smooth: not filtered' if v.smooth else '6 Hz'} | {frac} |")
     say()
 
 
