@@ -149,6 +149,8 @@ def _read(path) -> Table:
 
 
 def _estimate(est: Estimator, state, progress: bool) -> Estimate:
+    if est.config.mode == "contact":  # the whole motion at once (rest heights, phases: cfmest.contact, .phases)
+        return est.estimate(state)
     bar = _Progress(len(state), progress)
     frames = []
     for i in range(len(state)):
