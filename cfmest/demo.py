@@ -41,6 +41,17 @@ def run_demo(args) -> int:
         print(f"cfmest demo: OpenSim gait2354 subject01 walk1, RRA kinematics, adjusted model ({model.total_mass:.1f} kg), "
               f"{len(run.estimate)} frames, paper's joint factors")
         print(report.table(paper=PAPER_LI2023))
-        print(f"\n{len(paths)} files in {outdir} ({time.perf_counter() - t0:.1f} s in all, "
+        contact = compare(run_estimation(model, motion, EstimatorConfig(mode="contact"), FilterSpec(None)), loads, "raw")
+        print("\nMean absolute error per foot (N), left / right:\n")
+        print("| | AP | ML | vertical |\n|---|---|---|---|")
+        for label, rep in (("Li et al. 2023", None), ("cfmest, the paper's method (--mode paper)", report),
+                           ("cfmest, contact mode (the CLI's default, --mode contact)", contact)):
+            cells = []
+            for comp in ("AP", "ML", "vertical"):
+                pair = [PAPER_LI2023[s][comp][0] if rep is None else rep.feet[s].components[comp].mae
+                        for s in ("left", "right")]
+                cells.append(f"{pair[0]:.2f} / {pair[1]:.2f}")
+            print(f"| {label} | " + " | ".join(cells) + " |")
+        print(f"\n{len(paths)} files (the paper's method) in {outdir} ({time.perf_counter() - t0:.1f} s in all, "
               f"{run.timings['frames_per_s']:.0f} frames/s)")
     return 0
