@@ -462,15 +462,22 @@ class ObserverConfig:
 @dataclass(frozen=True)
 class ObservedState:
     """The observer's output for one sample: Pinocchio ``q, v, a``, coordinates ``c`` (None for free-flyer
-    models), the base body's world pose, and which foot anchored it."""
+    models), the base body's world pose (``base_rotation``, ``base_position``; :attr:`base` as an SE3), and
+    which foot anchored it."""
 
     time: float
     q: np.ndarray
     v: np.ndarray
     a: np.ndarray
     c: np.ndarray | None
-    base: pin.SE3
+    base_rotation: np.ndarray
+    base_position: np.ndarray
     anchor: str
+
+    @property
+    def base(self) -> pin.SE3:
+        """The base body's world pose (made on access: a control tick need not pay for it)."""
+        return pin.SE3(self.base_rotation, self.base_position)
 
 
 # ---------------------------------------------------------------------------- causal filters
@@ -642,7 +649,7 @@ class AdaptiveDifferentiator(KalmanDifferentiator):
         self._n += 1
         t = self._n * self.dt - self._settle  # time the band power has been averaged
         weight = self.dt / min(t, self.adapt_time) if t > 0 else 0.0
-        if t > 0 and sigma is not None:  # the bandwidths from the band power before this sample's
+        if t > 0 and sigma is not None:  # this sample's band power, then the bandwidths and their gains
             _band_power(y, self._y0, self._sos, self._zi, self._power, weight)
             self.cutoff = _kalman_bandwidths(self._power, np.asarray(sigma, float), self._c_noise, self._c_signal,
                                              self.dt, self.prior, self.f_min, self.f_max)
@@ -870,9 +877,10 @@ class ImuStateObserver:
         self.reset(base_position)
 
     def _warm_up(self):
-        """Two samples at the default pose, then :meth:`reset` (by the caller): the compiled kernels are
-        loaded (compiled, on their first use in an installation) at construction, not on a control loop's
-        first ticks (~0.3 s). A failure here is left for the real samples to report."""
+        """A few samples at the default pose (through one bandwidth update), then :meth:`reset` (by the
+        caller): the compiled kernels are loaded (compiled, on their first use in an installation) at
+        construction, not on a control loop's first ticks (~0.3 s). A failure here is left for the real
+        samples to report."""
         self.reset()
         imu = ImuSample(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), -self.g)
         th = np.zeros(self._nj)
@@ -1032,7 +1040,7 @@ class ImuStateObserver:
         if cfg.velocity == "imu":
             self._fk(q, v, a)
             self._a_w = self._point(self._base_joint, self._base_in_joint.translation[None, :], True)[2][0]
-        return ObservedState(float(time), q, v, a, c, pin.SE3(R_b, p), anchor)
+        return ObservedState(float(time), q, v, a, c, R_b, p, anchor)
 
     def _filtered_rate(self, fit: KalmanDifferentiator, name: str, rate):
         """``rate`` through the transfer function that ``fit`` has from an angle to its rate: ``fit``'s rate
