@@ -576,6 +576,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_compare_parser(sub)
     add_split_parser(sub)
+    from .batch import add_batch_parser  # issue 15: many trials
+
+    add_batch_parser(sub)
 
     d = sub.add_parser("demo", help="run the whole pipeline on subject01 walk1 and print the validation table")
     d.add_argument("-o", "--output", default=None, help="output folder (default: a temporary folder)")
