@@ -591,7 +591,7 @@ def run_trial(trial: Trial, key: str, out: str, ref: ModelRef) -> tuple[dict, di
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     timing = {"name": trial.name, "result": row["result"], "seconds": _time.perf_counter() - t0, **phases,
-              "worker": f"{_host()}:{os.getpid()}", "rss_mb": _rss_mb()}
+              "worker": f"{_host()}:{os.getpid()}", "rss_mb": _rss_mb(), "finished_unix": _time.time()}
     return row, timing
 
 
@@ -922,7 +922,7 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
     atomic_write_text(out / "trials.csv", table_csv(columns, ordered))
     if timings:
         tcols = _columns_of(timings)
-        atomic_write_text(out / "timings.csv", table_csv(tcols, sorted(timings, key=lambda r: r["name"])))
+        atomic_write_text(out / "timings.csv", table_csv(tcols, timings))  # in the order the trials finished
     if parquet:
         _write_parquet(out / "trials.parquet", columns, ordered)
     if figure is None:
