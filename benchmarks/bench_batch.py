@@ -44,11 +44,21 @@ SHARED = [  # (label, model, motion, measured)
 ]
 
 
-def write_manifest(folder: Path, n: int) -> Path:
+def write_manifest(folder: Path, n: int, models: int = 0) -> Path:
+    """N rows cycling through the shared trials; with ``models``, N walking trials over that many distinct
+    models (byte-different copies of the gait2354 model in ``folder``: a comment appended), for the memory check."""
     from cfmest.data import data_path
 
     lines = ["model,motion,measured,name"]
-    for i in range(n):
+    if models:
+        _, model, motion, measured = SHARED[0]
+        text = data_path(model).read_text()
+        for k in range(models):
+            (folder / f"model{k:03d}.osim").write_text(text + f"<!-- copy {k} -->\n")
+        for i in range(n):
+            k = i * models // n
+            lines.append(f"{folder / f'model{k:03d}.osim'},{data_path(motion)},{data_path(measured)},m{k:03d}_{i:05d}")
+    for i in range(0 if models else n):
         label, model, motion, measured = SHARED[i % len(SHARED)]
         lines.append(f"{data_path(model)},{data_path(motion)},{data_path(measured)},{label}_{i:05d}")
     path = folder / "manifest.csv"
@@ -93,7 +103,9 @@ def analyse(out: Path, wall: float, label: str) -> dict:
         rss = [_f(r["rss_mb"]) for r in rows]
         q = max(1, len(rss) // 10)
         mem[w] = {"trials": len(rss), "first_mb": rss[0], "after_10pct_mb": statistics.median(rss[:q]),
-                  "last_10pct_mb": statistics.median(rss[-q:]), "max_mb": max(rss), "min_mb": min(rss)}
+                  "last_10pct_mb": statistics.median(rss[-q:]), "max_mb": max(rss), "min_mb": min(rss),
+                  "series_mb": [[i + 1, rss[i]] for i in sorted({min(len(rss) - 1, k * len(rss) // 10)
+                                                                  for k in range(11)})]}
     n = len(t)
     return {
         "label": label, "trials": n, "wall_s": wall, "trials_per_hour": 3600 * n / wall,
@@ -123,7 +135,13 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--dask", action="store_true", help="also on a Dask LocalCluster of --jobs workers")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results_batch.json")))
+    ap.add_argument("--memory", type=int, default=0, metavar="N",
+                    help="only the memory check: N trials with --jobs workers, each worker's RSS after each trial")
+    ap.add_argument("--models", type=int, default=0, metavar="M",
+                    help="with --memory: the N trials spread over M distinct models (walking trials)")
     args = ap.parse_args(argv)
+    if args.memory:
+        return memory_only(args)
     import warnings
 
     warnings.simplefilter("ignore")
@@ -160,6 +178,22 @@ def main(argv=None) -> int:
     res["machine"]["loadavg_after"] = os.getloadavg()
     Path(args.out).write_text(json.dumps(res, indent=1) + "\n")
     print(json.dumps(res, indent=1))
+    return 0
+
+
+def memory_only(args) -> int:
+    import warnings
+
+    warnings.simplefilter("ignore")
+    res = {"machine": {"cpus": os.cpu_count(), "loadavg_before": os.getloadavg()}}
+    with tempfile.TemporaryDirectory(prefix="cfmest-bench-batch-") as tmp:
+        tmp = Path(tmp)
+        manifest = write_manifest(tmp, args.memory, args.models)
+        res["models"] = args.models
+        res["memory_run"] = analyse(tmp / "out", run(manifest, tmp / "out", jobs=args.jobs), f"-j {args.jobs}")
+    res["machine"]["loadavg_after"] = os.getloadavg()
+    Path(args.out).write_text(json.dumps(res, indent=1) + "\n")
+    print(json.dumps(res["memory_run"]["memory"], indent=1))
     return 0
 
 
