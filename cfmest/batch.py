@@ -314,7 +314,8 @@ def _check_trials(trials: list[Trial], where) -> None:
         for i in range(1, t.name.count("/") + 1):  # "a" and "a/b" cannot both be trial folders
             parent = t.name.rsplit("/", i)[0]
             if parent in names:
-                raise InputError(f"output name {t.name!r} lies inside trial {parent!r}", where, t.where[1] if t.where else None)
+                raise InputError(f"output name {t.name!r} lies inside trial {parent!r}", where,
+                                 t.where[1] if t.where else None)
         if t.name in ("trials.csv", "trials.parquet", "trials.png", "timings.csv"):
             raise InputError(f"output name {t.name!r} is reserved for the batch's own files", where)
     for args in {t.options: t for t in trials}.values():  # check each set of options once
@@ -822,9 +823,10 @@ class _Engine:
 
     def close(self, cancel: bool = False):
         try:
-            if not self.serial:
-                self.executor.shutdown(wait=True, cancel_futures=cancel) if self.client is None else \
-                    self.executor.shutdown(wait=not cancel)
+            if self.client is not None:
+                self.executor.shutdown(wait=not cancel)  # Dask: cancels what is left
+            elif not self.serial:
+                self.executor.shutdown(wait=True, cancel_futures=cancel)  # running trials finish
         finally:
             if self.client is not None:
                 self.client.close()
