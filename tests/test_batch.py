@@ -231,3 +231,23 @@ def test_discover_a_folder_of_subjects(tmp_path):
     (tmp_path / "s1" / "other.osim").symlink_to(need(ROWS[0][1]))
     with pytest.raises(InputError, match="one model per subject"):
         discover(tmp_path, motions="IK/*_ik.mot")
+
+
+def test_parquet_table_matches_csv(serial, manifest, tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    out, res = serial
+    again = run_batch(manifest, out, options={"no_plots": True}, parquet=True)  # all skipped: cheap
+    assert again.counts()["skipped"] == 4
+    table = pq.read_table(out / "trials.parquet").to_pylist()
+    assert [r["name"] for r in table] == [r["name"] for r in again.rows]
+    assert [r["right_vertical_rmse_N"] for r in table] == [r.get("right_vertical_rmse_N") for r in again.rows]
+
+
+def test_dask_scheduler_address(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    m = tmp_path / "m.csv"
+    m.write_text(f"model,motion\n{need(ROWS[0][1])},{need(ROWS[0][2])}\n")
+    ref = run_batch(m, tmp_path / "serial", options={"no_plots": True})
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, dashboard_address=None) as cluster:
+        res = run_batch(m, tmp_path / "remote", scheduler=cluster.scheduler_address, options={"no_plots": True})
+    assert res.rows == ref.rows and _files(tmp_path / "remote") == _files(tmp_path / "serial")
