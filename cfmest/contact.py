@@ -122,6 +122,32 @@ def rest_heights(model, q: np.ndarray) -> np.ndarray:
     return rest
 
 
+def flat_stance(model, q: np.ndarray, rest: np.ndarray, clearance: float) -> np.ndarray:
+    """Whether each foot (left, right) is ever flat on the ground over the frames ``q``: heel and
+    toe point both within ``clearance`` of their rest heights (:func:`rest_heights`) in one frame.
+
+    The rest heights are only the sole's heights on the ground when the foot is flat once: a
+    motion that cuts a foot's stance off (a window from its toe-off to its next heel strike)
+    gives that foot's heel and toe their lowest heights at different times, neither of them on
+    the ground together. Returns (2,) bools."""
+    pts = local_points(model)
+    m, d = model.model, model.model.createData()
+    ids = [model.feet[s].joint_id for s in ("left", "right")]
+    up, h = model.up, model.ground_height
+    flat = np.zeros(2, bool)
+    for qi in np.asarray(q, float):
+        if flat.all():
+            break
+        if not np.isfinite(qi).all():
+            continue
+        pin.forwardKinematics(m, d, qi)
+        for k, jid in enumerate(ids):
+            H = d.oMi[jid]
+            z = (pts[k][:2] @ H.rotation.T + H.translation) @ up - h
+            flat[k] |= bool(np.all(z - rest[k, :2] <= clearance))
+    return flat
+
+
 def contact_region(alpha: np.ndarray, clearance: np.ndarray, threshold: float) -> tuple[float, float]:
     """``(α_lo, α_hi)``: hull of the abscissae where the piecewise-linear clearance through the
     points ``(alpha, clearance)`` is at most ``threshold`` (NumPy statement of :func:`_region`);

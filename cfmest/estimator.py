@@ -37,15 +37,16 @@ holds the kernel to it.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
 
 from .central_axis import _project, ground_basis, norm
-from .contact import ContactConfig, rest_heights
+from .contact import ContactConfig, flat_stance, rest_heights
 from .phases import ContinuityConfig, causal_gain, phase_targets
 from .ddcs import DDCSFrame, boundary_points, nearest_in_convex
 from .energy import EnergyFrame, FootJacobians
@@ -591,6 +592,9 @@ class Estimator:
         cont = self.config.continuity
         if self.config.contact.rest == "motion" and not self._primed:
             self.prime(Q)
+            flat = flat_stance(self.model, Q, self._rest, self.config.contact.clearance)
+            if not flat.all():
+                return self._estimate_without_flat_stance(state, flat)
         time = np.asarray(state.time, float)
         self._contact_state[:] = np.nan
         if cont.kind == "none":
@@ -612,6 +616,20 @@ class Estimator:
             return self._estimate(state, phase_targets(time, first.state, share, cont.time_constant))
         finally:
             self._contact_options[4] = saved
+
+    def _estimate_without_flat_stance(self, state, flat) -> Estimate:
+        """Mode "contact" on a motion where a foot is never flat (:func:`cfmest.contact.flat_stance`):
+        its rest heights are not the ground's, so where the modes differ (double support) the paper's
+        method is used, with a warning; without double support the two modes are the same."""
+        self._primed = False
+        paper = Estimator(self.model, replace(self.config, mode="paper")).estimate(state)
+        if (paper.state == int(Support.DOUBLE)).any():
+            feet = " and ".join(s for s, ok in zip(("left", "right"), flat) if not ok)
+            warnings.warn(f"mode 'contact': the {feet} foot is never flat on the ground in this motion (heel and toe "
+                          f"within {1000 * self.config.contact.clearance:g} mm of their lowest together), so its "
+                          "contact region cannot be told; the paper's method is used (the motion needs one flat "
+                          "stance of each foot)", stacklevel=3)
+        return paper
 
     def prime(self, q) -> None:
         """Mode "contact": fix the feet's rest heights to their lowest over the frames ``q`` (N, nq)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import sys
 import time as _time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -95,7 +96,6 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
     Warns:
         One line when frames are flagged (:meth:`cfmest.flags.FrameFlags.summary_line`).
     """
-    import warnings
 
     from .plausibility import check_model_mass, check_motion_state, check_motion_table
 
@@ -121,7 +121,7 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
         if exc.path is not None:
             raise
         raise type(exc)(exc.message, model.source or None, exc.line) from None
-    estimate = _estimate(est, state, progress)
+    estimate = _estimate(est, state, progress, motion_path)
     ground = {"height_m": model.ground_height, "chosen": "given" if ground_height is not None else "model"}
     flags = frame_flags(model, estimate, est.config.support)
     if ground_height is None:
@@ -130,7 +130,7 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
             warnings.warn(f"{motion_path}: {why}", stacklevel=2)
             model = _with_ground(model, h)
             est = Estimator(model, config)
-            estimate = _estimate(est, state, progress)
+            estimate = _estimate(est, state, progress, motion_path)
             flags = frame_flags(model, estimate, est.config.support)
             ground = {"height_m": h, "chosen": "automatic", "reason": why}
     t2 = _time.perf_counter()
@@ -148,9 +148,14 @@ def _read(path) -> Table:
     return read_storage(path)
 
 
-def _estimate(est: Estimator, state, progress: bool) -> Estimate:
+def _estimate(est: Estimator, state, progress: bool, motion_path: str = "") -> Estimate:
     if est.config.mode == "contact":  # the whole motion at once (rest heights, phases: cfmest.contact, .phases)
-        return est.estimate(state)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            estimate = est.estimate(state)
+        for w in caught:  # name the motion in the estimator's warnings
+            warnings.warn(f"{motion_path}: {w.message}" if motion_path else str(w.message), w.category, stacklevel=3)
+        return estimate
     bar = _Progress(len(state), progress)
     frames = []
     for i in range(len(state)):
@@ -209,7 +214,6 @@ def measured_at_frames(model: Model, loads_xml, times: np.ndarray, spec: FilterS
     Returns:
         ``(force, cop)``: dicts ``side → (N, 3)``.
     """
-    import warnings
 
     from .grf import assign_plates, combine, is_grf_storage, read_grf_plates
     from .metrics import interpolate_measured

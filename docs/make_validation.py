@@ -200,7 +200,9 @@ def contact_section():
     say()
     say("### Every trial: per-foot rRMSE (%) beside the trial's floor (rRMSE of the total force the kinematics imply)")
     say()
-    say("Unchanged method and constants. rRMSE = RMSE / mean of the two signals' ranges (METHOD.md). Left / right.")
+    say("Unchanged method and constants. rRMSE = RMSE / mean of the two signals' ranges (METHOD.md). Left / right. "
+        "On walk1 RRA 0.75–1.25 s the left foot is never flat on the ground (the window cuts its stance off), so "
+        "contact mode gives the paper's method there, with a warning (docs/method.md §8).")
     say()
     say("| trial | method | AP | ML | vertical | floor AP | floor ML | floor vertical | DS frames |")
     say("|---|---|---|---|---|---|---|---|---|")
