@@ -11,7 +11,7 @@ and on the example-robot-data human (a synthetic standing/stepping motion):
   candidate ``a`` of the grid and of the refinement rounds, two RNEA with the
   candidate foot loads applied as external forces, k = 0 and k = 1, then the
   closed-form minimum over ``k``) and the speed-up over it;
-* calibration on the full 50 × 50 factor grid (``cfmest.calibrate.calibrate``);
+* calibration on the full 50 × 50 factor grid (``cfmest.method.calibrate.calibrate``);
 * streaming memory: RSS before and after ``--rss-steps`` step calls;
 * a consistency check: ``estimate`` equals ``step`` frame by frame.
 
@@ -41,12 +41,12 @@ import pinocchio as pin
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import cfmest  # noqa: E402
-from cfmest.ddcs import boundary_candidates, ddcs  # noqa: E402
-from cfmest.estimator import Estimator, EstimatorConfig  # noqa: E402
-from cfmest.kinematics import FilterSpec  # noqa: E402
-from cfmest.model import Model  # noqa: E402
-from cfmest.motion import MotionState, motion_kinematics  # noqa: E402
-from cfmest.support import Support  # noqa: E402
+from cfmest.method.ddcs import boundary_candidates, ddcs  # noqa: E402
+from cfmest.method.estimator import Estimator, EstimatorConfig  # noqa: E402
+from cfmest.motion.kinematics import FilterSpec  # noqa: E402
+from cfmest.model.model import Model  # noqa: E402
+from cfmest.motion.motion import MotionState, motion_kinematics  # noqa: E402
+from cfmest.method.support import Support  # noqa: E402
 
 DATA = Path("/work/shared/data/opensim-gait2354-subject01")
 OSIM = "subject01_simbody_adjusted.osim"
@@ -320,8 +320,8 @@ def bench_model(name, model, state, args):
 
 
 def bench_calibration(model, state):
-    from cfmest.calibrate import calibrate
-    from cfmest.pipeline import measured_at_frames
+    from cfmest.method.calibrate import calibrate
+    from cfmest.app.pipeline import measured_at_frames
 
     mf, _ = measured_at_frames(model, _data(GRF), state.time)
     est = Estimator(model, EstimatorConfig(refine=False, joint_moments=False))

@@ -3,7 +3,7 @@
 Every number in docs/comparison.md comes from this script (data through
 cfmest.data). Three trials — subject01 walk1 with RRA kinematics and with IK
 kinematics, and the Hamner run — each with every load-distribution method of
-:mod:`cfmest.distributors` in both modes of :mod:`cfmest.compare`. About half a
+:mod:`cfmest.baselines.distributors` in both modes of :mod:`cfmest.app.compare`. About half a
 minute on a 2-core machine.
 """
 from __future__ import annotations
@@ -15,15 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from cfmest import distributors as D
-from cfmest.compare import MODES, overlay_figure, pooled_rmse, run_comparison
+from cfmest.baselines import distributors as D
+from cfmest.app.compare import MODES, overlay_figure, pooled_rmse, run_comparison
 from cfmest.data import data_path
-from cfmest.io import load_measured_wrenches
-from cfmest.kinematics import FilterSpec
-from cfmest.model import Model
-from cfmest.pipeline import DEFAULT_FILTER
-from cfmest.plots import save_figure
-from cfmest.support import Support
+from cfmest.osim.storage import load_measured_wrenches
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.model.model import Model
+from cfmest.app.pipeline import DEFAULT_FILTER
+from cfmest.app.plots import save_figure
+from cfmest.method.support import Support
 
 GAIT = "opensim-gait2354-subject01"
 HAMNER = "opensim-hamner-subject02-run"
@@ -93,7 +93,7 @@ def main():
     say()
     say("## Methods and modes")
     say()
-    say("Every method is a *distributor* (`cfmest.distributors`): the total ground wrench and the model state in, one "
+    say("Every method is a *distributor* (`cfmest.baselines.distributors`): the total ground wrench and the model state in, one "
         "wrench per foot out. All of them share the support state (docs/method.md §3: kinematic planted-feet gating, "
         "then the subpoint of the total wrench) and the rule outside double support (single support: the whole "
         "wrench on the stance foot at its centre of pressure; flight: nothing), so they differ only in double "

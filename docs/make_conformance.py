@@ -142,7 +142,7 @@ def main() -> int:
         "  `body_placements(state(c))`. Position error |Δp|; rotation error = angle of R_osᵀ R_cf.",
         "* **Motion types**: `Coordinate::getMotionType()` of every coordinate against both the model's coordinate",
         "  map (`cmap.motion_types`, and `cmap.dependents` for the coupled coordinates) and the reader",
-        "  (`cfmest.osim.read_osim(p).coordinates`); n/n counts the coordinates on which everything agrees.",
+        "  (`cfmest.osim.model_file.read_osim(p).coordinates`); n/n counts the coordinates on which everything agrees.",
         f"* **Inverse dynamics**: a synthetic motion, {Z.DURATION:g} s at {Z.RATE:g} Hz: each free coordinate is",
         "  its default (moved inside the range) plus two sines, 0.3–1 Hz and 1–2 Hz, of total amplitude",
         "  min(0.2 × range, 0.5 rad or 0.2 m), seeded per model; locked coordinates constant; dependent",

@@ -13,18 +13,18 @@ from pathlib import Path
 
 import numpy as np
 
-from cfmest.calibrate import calibrate
+from cfmest.method.calibrate import calibrate
 from cfmest.data import data_path
-from cfmest.estimator import Estimator, EstimatorConfig
-from cfmest.inverse_dynamics import run_inverse_dynamics
-from cfmest.io import read_storage
-from cfmest.kinematics import FilterSpec
-from cfmest.metrics import PAPER_LI2023, validation_report
-from cfmest.model import Model
-from cfmest.pipeline import DEFAULT_FILTER, EstimationRun, compare, id_table, measured_at_frames, run_estimation
-from cfmest.plots import cfm_figure, save_figure
-from cfmest.support import Support
-from cfmest.weights import factors_to_weights
+from cfmest.method.estimator import Estimator, EstimatorConfig
+from cfmest.app.inverse_dynamics import run_inverse_dynamics
+from cfmest.osim.storage import read_storage
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.app.metrics import PAPER_LI2023, validation_report
+from cfmest.model.model import Model
+from cfmest.app.pipeline import DEFAULT_FILTER, EstimationRun, compare, id_table, measured_at_frames, run_estimation
+from cfmest.app.plots import cfm_figure, save_figure
+from cfmest.method.support import Support
+from cfmest.method.weights import factors_to_weights
 
 GAIT = "opensim-gait2354-subject01"
 HAMNER = "opensim-hamner-subject02-run"

@@ -4,7 +4,7 @@
 
 The "hardware" is synthetic: subject01 walk1 (OpenSim example data, mapped onto the generic human of the
 subject's size) turned into encoder angles/velocities and IMU samples with sensor noise
-(cfmest.imu.synthesise); without the data, a standing sway on the generic human. Each tick reads one
+(cfmest.motion.sensors.synthesise); without the data, a standing sway on the generic human. Each tick reads one
 sample, runs ImuStateObserver.update and Estimator.step, and every 50 ms prints the support state and the
 vertical load on each foot. At the end it reports the achieved loop rate and the compute time per tick
 (a tick that overruns its period delays the next one: the loop never skips samples).
@@ -19,9 +19,9 @@ import numpy as np
 import pinocchio as pin
 
 from cfmest.errors import DataNotFoundError
-from cfmest.estimator import Estimator, EstimatorConfig
-from cfmest.imu import ImuMount, ImuStateObserver, ObserverConfig, SensorNoise, synthesise
-from cfmest.models import HumanMotion, generic_human, opensim_to_human, subject_height
+from cfmest.method.estimator import Estimator, EstimatorConfig
+from cfmest.motion.sensors import ImuMount, ImuStateObserver, ObserverConfig, SensorNoise, synthesise
+from cfmest.model.human import HumanMotion, generic_human, opensim_to_human, subject_height
 
 GAIT = "opensim-gait2354-subject01"
 
@@ -31,9 +31,9 @@ def synthetic_hardware(seconds: float, rate: float):
     from cfmest.data import data_path
 
     try:
-        from cfmest.kinematics import FilterSpec
-        from cfmest.model import Model
-        from cfmest.motion import motion_kinematics
+        from cfmest.motion.kinematics import FilterSpec
+        from cfmest.model.model import Model
+        from cfmest.motion.motion import motion_kinematics
 
         osim_path = data_path(f"{GAIT}/subject01_simbody_adjusted.osim")
         osim = Model.from_osim(osim_path)
@@ -52,7 +52,7 @@ def synthetic_hardware(seconds: float, rate: float):
             q[:, j.idx_q], v[:, j.idx_v], a[:, j.idx_v] = amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t)
         q[:, 1] = 1.0
         hm = HumanMotion(t, q, v, a)
-        from cfmest.models import lowest_sole_heights
+        from cfmest.model.human import lowest_sole_heights
 
         q[:, 1] -= lowest_sole_heights(model, q[:1]).min()
         return model, hm, "standing sway on the generic human (subject01 data not found)"
@@ -69,7 +69,7 @@ def main(argv=None):
     warnings.simplefilter("ignore")
     model, motion, label = synthetic_hardware(args.seconds, args.rate)
     if args.exo:
-        from cfmest.exo import apply_exo
+        from cfmest.model.exo import apply_exo
 
         model = apply_exo(model, args.exo)
     mount = ImuMount("middle_pelvis", pin.rpy.rpyToMatrix(0.0, 0.0, 0.0), [-0.12, 0.0, 0.0])

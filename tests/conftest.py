@@ -26,20 +26,20 @@ def need(relpath: str) -> Path:
 
 @pytest.fixture(scope="session")
 def gait_adjusted():
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     return Model.from_osim(need(f"{GAIT}/subject01_simbody_adjusted.osim"))
 
 
 @pytest.fixture(scope="session")
 def gait_scaled():
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     return Model.from_osim(need(f"{GAIT}/subject01_simbody.osim"))
 
 
 @pytest.fixture(scope="session")
 def human():
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     return Model.human()

@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 import zoo_conformance as Z
-from cfmest.cli import main
+from cfmest.app.cli import main
 from cfmest.errors import InputError, ModelError
-from cfmest.io import Table, read_storage
-from cfmest.kinematics import FilterSpec
-from cfmest.model import Model
-from cfmest.motion import coordinates_from_table, motion_kinematics, with_defaults
+from cfmest.osim.storage import Table, read_storage
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.model.model import Model
+from cfmest.motion.motion import coordinates_from_table, motion_kinematics, with_defaults
 from conftest import GAIT, need
 from opensim_ref import requires_opensim
 
@@ -81,7 +81,7 @@ def test_mirrored_axes_are_rotational_so_their_degrees_are_converted(rajagopal):
 def test_standing_on_the_mirrored_model_carries_body_weight(rajagopal):
     """A still standing pose: the feet carry m g in total, nothing sideways (a left leg placed metres away,
     or its angles left in degrees, would not give this)."""
-    from cfmest.pipeline import run_estimation
+    from cfmest.app.pipeline import run_estimation
 
     run = run_estimation(rajagopal, _standing(rajagopal), spec=FilterSpec(None))
     e = run.estimate
@@ -139,7 +139,7 @@ def test_swapped_feet_are_taken_as_named():
 
 
 def test_a_model_without_feet_loads_and_refuses_only_estimation():
-    from cfmest.estimator import Estimator
+    from cfmest.method.estimator import Estimator
 
     m = Model.from_osim(need("opensim-models-zoo/arm26.osim"))
     assert m.feet == {} and "--feet" in m.feet_note
@@ -197,7 +197,7 @@ def test_every_command_works_or_says_why_in_one_line(name, tmp_path, capsys):
 def test_plug_in_gait_foot_markers_give_the_feet(rajagopal):
     """Rajagopal's feet carry CAL, MT5 and TOE markers (Plug-in-Gait, as OpenCap's calc/5meta/toe): heel = CAL,
     toe point = midway between MT5 (lateral) and TOE (second metatarsal head, medial)."""
-    from cfmest.osim import read_osim
+    from cfmest.osim.model_file import read_osim
 
     markers = {m.name: m.location for m in read_osim(need(RAJAGOPAL)).markers}
     for side, s in (("right", "R"), ("left", "L")):

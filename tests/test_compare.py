@@ -1,4 +1,4 @@
-"""The comparison study (cfmest.compare): tables on a short excerpt, split mode, the subcommands."""
+"""The comparison study (cfmest.app.compare): tables on a short excerpt, split mode, the subcommands."""
 from __future__ import annotations
 
 import argparse
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from conftest import GAIT, need
-from cfmest import compare as C
-from cfmest import distributors as D
+from cfmest.app import compare as C
+from cfmest.baselines import distributors as D
 from cfmest.errors import InputError
-from cfmest.kinematics import FilterSpec
-from cfmest.support import Support
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.method.support import Support
 
 
 @pytest.fixture(scope="module")

@@ -3,11 +3,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cfmest.convert import convert, sidecar_path, write_urdf
+from cfmest.model.convert import convert, sidecar_path, write_urdf
 from cfmest.errors import ModelError
-from cfmest.io import read_storage
-from cfmest.model import Model
-from cfmest.motion import coordinates_from_table
+from cfmest.osim.storage import read_storage
+from cfmest.model.model import Model
+from cfmest.motion.motion import coordinates_from_table
 from conftest import GAIT, HAMNER, TENDOF, need
 from opensim_ref import body_transforms, coordinate_info, requires_opensim, total_mass
 
@@ -86,7 +86,7 @@ def test_committed_urdf_is_current():
     """urdf/subject01_adjusted.urdf is what the converter makes today."""
     from pathlib import Path
 
-    from cfmest.convert import to_urdf_string
+    from cfmest.model.convert import to_urdf_string
 
     committed = Path(__file__).parents[1] / "urdf" / "subject01_simbody_adjusted.urdf"
     if not committed.is_file():

@@ -1,4 +1,4 @@
-"""Load distributors (cfmest.distributors): known answers on synthetic stances, balance and the QP's
+"""Load distributors (cfmest.baselines.distributors): known answers on synthetic stances, balance and the QP's
 constraints, and the methods on subject01 walk1 in both modes."""
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from conftest import GAIT, need
-from cfmest import distributors as D
-from cfmest.central_axis import ground_basis
+from cfmest.baselines import distributors as D
+from cfmest.method.central_axis import ground_basis
 from cfmest.errors import InputError
-from cfmest.support import Support, convex_hull_2d
+from cfmest.method.support import Support, convex_hull_2d
 
 UP = np.array([0.0, 1.0, 0.0])
 BASIS = np.stack(ground_basis(UP))
@@ -250,9 +250,9 @@ def test_parse_methods():
 # ---------------------------------------------------------------------- subject01 walk1
 @pytest.fixture(scope="module")
 def walk(gait_adjusted):
-    from cfmest.estimator import Estimator
-    from cfmest.kinematics import FilterSpec
-    from cfmest.motion import motion_kinematics
+    from cfmest.method.estimator import Estimator
+    from cfmest.motion.kinematics import FilterSpec
+    from cfmest.motion.motion import motion_kinematics
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -278,7 +278,7 @@ def test_ddcs_distributor_is_the_estimator(walk):
 
 
 def test_combined_wrench_is_the_sum_of_the_plates(walk):
-    from cfmest.pipeline import measured_at_frames
+    from cfmest.app.pipeline import measured_at_frames
 
     mf, mc = measured_at_frames(walk["model"], walk["loads"], walk["state"].time)
     np.testing.assert_allclose(walk["f"], mf["left"] + mf["right"], atol=1e-9)

@@ -3,10 +3,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cfmest.dynamics import inverse_dynamics, rnea_root_wrench, total_wrench
-from cfmest.inverse_dynamics import run_inverse_dynamics
-from cfmest.io import read_storage
-from cfmest.kinematics import FilterSpec
+from cfmest.method.dynamics import inverse_dynamics, rnea_root_wrench, total_wrench
+from cfmest.app.inverse_dynamics import run_inverse_dynamics
+from cfmest.osim.storage import read_storage
+from cfmest.motion.kinematics import FilterSpec
 from conftest import GAIT, need
 
 
@@ -52,7 +52,7 @@ def test_total_wrench_balances_fixed_base_root(gait_adjusted):
 
 def test_id_matches_opensim46():
     """Must show 2 of the foundation issue: cfmest id vs OpenSim 4.6 InverseDynamicsTool."""
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     m = Model.from_osim(need(f"{GAIT}/subject01_simbody.osim"))
     ref = read_storage(need(f"{GAIT}/inverse_dynamics_opensim46.sto"))
@@ -70,7 +70,7 @@ def test_id_matches_opensim46():
 
 def test_estimator_total_wrench_is_the_centroidal_one(gait_adjusted, human):
     """The estimator takes eq. 1 from RNEA's root-joint forces; it must equal the centroidal momentum rate."""
-    from cfmest.estimator import Estimator
+    from cfmest.method.estimator import Estimator
 
     for m in (gait_adjusted, human):
         q, v, a = _random_state(m, 6, seed=7)

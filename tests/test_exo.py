@@ -7,12 +7,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cfmest.convert import convert, to_urdf_string
-from cfmest.dynamics import total_wrench
+from cfmest.model.convert import convert, to_urdf_string
+from cfmest.method.dynamics import total_wrench
 from cfmest.errors import InputError, ModelError
-from cfmest.estimator import Estimator
-from cfmest.exo import Exoskeleton, apply_exo, apply_exo_to_urdf, load_exo_spec, write_urdf_with_exo
-from cfmest.model import Model
+from cfmest.method.estimator import Estimator
+from cfmest.model.exo import Exoskeleton, apply_exo, apply_exo_to_urdf, load_exo_spec, write_urdf_with_exo
+from cfmest.model.model import Model
 from conftest import GAIT, need
 
 EXAMPLE = Path(__file__).parents[1] / "examples" / "exo_example.toml"
@@ -82,7 +82,7 @@ def test_urdf_and_model_composition_agree_and_never_count_twice(gait_adjusted, s
 def _sidecar(model: Model, path: Path):
     import json
 
-    from cfmest.convert import convert as conv
+    from cfmest.model.convert import convert as conv
 
     side = conv(need(f"{GAIT}/subject01_simbody_adjusted.osim")).sidecar()
     path.write_text(json.dumps(side))

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cfmest.functions import (Composite, Constant, Linear, Multiplier, NaturalCubicSpline, PiecewiseLinear,
+from cfmest.osim.functions import (Composite, Constant, Linear, Multiplier, NaturalCubicSpline, PiecewiseLinear,
                               Polynomial, SimmSpline, function_from_dict, function_from_xml)
 from opensim_ref import HAVE_OPENSIM, function_values, requires_opensim
 
@@ -87,7 +87,7 @@ def test_one_frame_coordinate_map_is_bit_identical_to_the_array_path():
     """``CoordinateMap.map``/``derivatives`` of one frame (Python floats through ``scalar_kernel``: the
     streaming observer's and estimator's path) equal the vectorised evaluation exactly, inside and outside
     the knots, for every function kind (multiplied and composed splines included)."""
-    from cfmest.coordinates import CoordinateMap
+    from cfmest.model.coordinates import CoordinateMap
 
     spline = SimmSpline(KNEE_X, KNEE_Y)
     fns = (Linear(1.0, 0.0), Multiplier(spline, 0.95), Composite(spline, Linear(0.5, 0.1)), Constant(0.2),

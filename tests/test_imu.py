@@ -8,13 +8,13 @@ import pinocchio as pin
 import pytest
 
 from cfmest.errors import InputError
-from cfmest.estimator import Estimator
-from cfmest.imu import (AdaptiveDifferentiator, ImuMount, ImuSample, ImuStateObserver, KalmanDifferentiator,
+from cfmest.method.estimator import Estimator
+from cfmest.motion.sensors import (AdaptiveDifferentiator, ImuMount, ImuSample, ImuStateObserver, KalmanDifferentiator,
                         ObserverConfig, SensorNoise, run, synthesise)
-from cfmest.kinematics import FilterSpec
-from cfmest.metrics import validation_report
-from cfmest.motion import motion_kinematics
-from cfmest.pipeline import measured_at_frames
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.app.metrics import validation_report
+from cfmest.motion.motion import motion_kinematics
+from cfmest.app.pipeline import measured_at_frames
 from conftest import GAIT, HAMNER, need
 
 SIDES = ("left", "right")
@@ -65,7 +65,7 @@ def walk(gait_adjusted):
 
 
 def _sub(st, n):
-    from cfmest.motion import MotionState
+    from cfmest.motion.motion import MotionState
 
     return MotionState(st.time[:n], st.c[:n], st.cd[:n], st.cdd[:n], st.q[:n], st.v[:n], st.a[:n])
 
@@ -165,7 +165,7 @@ def test_adaptive_bandwidth_follows_the_task_on_running():
     """The calibration trial (Hamner running, another subject and task): with the bandwidths it measures, the
     observer's total force is closer to the exact kinematics' than with the fixed prior bandwidth (vertical much
     closer: the impacts of running need more than 20 Hz)."""
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     m = Model.from_osim(need(f"{HAMNER}/subject02_RRA_Adjusted.osim"))
     with warnings.catch_warnings():
@@ -205,8 +205,8 @@ def test_other_sensor_options_cost_what_the_docs_say(gait_adjusted, walk, mocap)
 
 def test_free_flyer_observer_on_the_generic_human(gait_adjusted, walk, human):
     """The same observer on a free-flyer model: orientation and joints exact, loads close to the true state's."""
-    from cfmest.estimator import Estimate
-    from cfmest.models import opensim_to_human
+    from cfmest.method.estimator import Estimate
+    from cfmest.model.human import opensim_to_human
 
     hm = opensim_to_human(gait_adjusted, _sub(walk[0], 300), human)
     mount = ImuMount("middle_pelvis", pin.rpy.rpyToMatrix(0.0, 0.2, 0.4), [-0.12, 0.0, 0.0])

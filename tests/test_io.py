@@ -1,4 +1,4 @@
-"""Tests of cfmest.io: OpenSim storage files and ExternalLoads documents."""
+"""Tests of cfmest.osim.storage: OpenSim storage files and ExternalLoads documents."""
 from __future__ import annotations
 
 import dataclasses
@@ -13,10 +13,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cfmest import io
+from cfmest.osim import storage as io
 from cfmest.data import data_path, registry
 from cfmest.errors import DataNotFoundError, InputError
-from cfmest.io import (
+from cfmest.osim.storage import (
     ExternalForce,
     ExternalLoads,
     HeaderMismatchWarning,
@@ -65,7 +65,7 @@ def _opensim():
 
 
 def _raw_counts(path: Path) -> dict:
-    """What the file says and holds, counted independently of cfmest.io."""
+    """What the file says and holds, counted independently of cfmest.osim.storage."""
     lines = path.read_text().splitlines()
     end = next(i for i, line in enumerate(lines) if line.strip().lower() == "endheader")
     header = "\n".join(lines[:end])

@@ -2,7 +2,7 @@
 checked against OpenSim's own forward kinematics on small synthetic models.
 
 The trial models use only CustomJoint, PinJoint and WeldJoint, so the rest of
-what :mod:`cfmest.osim` and :mod:`cfmest.convert` accept is exercised here.
+what :mod:`cfmest.osim.model_file` and :mod:`cfmest.model.convert` accept is exercised here.
 Each model is built with the ``opensim`` API and written with ``printToXML``;
 most are
 
@@ -33,9 +33,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cfmest.convert import convert, write_urdf
+from cfmest.model.convert import convert, write_urdf
 from cfmest.errors import ModelError
-from cfmest.model import Model
+from cfmest.model.model import Model
 from opensim_ref import HAVE_OPENSIM, body_transforms, coordinate_info, requires_opensim, total_mass
 
 if HAVE_OPENSIM:

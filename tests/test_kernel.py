@@ -1,19 +1,19 @@
-"""The compiled kernel (cfmest.kernel) against the NumPy reference modules that state the same
+"""The compiled kernel (cfmest.method.kernel) against the NumPy reference modules that state the same
 equations (ddcs, energy, central_axis, support), piece by piece and on whole motions."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cfmest import kernel as K
-from cfmest.central_axis import wrench_at_cop
-from cfmest.ddcs import boundary_points, ddcs, nearest_in_convex
-from cfmest.energy import EnergyFrame, FootJacobians
-from cfmest.estimator import Estimator
-from cfmest.kinematics import FilterSpec
-from cfmest.model import Model
-from cfmest.motion import motion_kinematics
-from cfmest.support import Support, classify, convex_hull_2d, distance_to_convex
+from cfmest.method import kernel as K
+from cfmest.method.central_axis import wrench_at_cop
+from cfmest.method.ddcs import boundary_points, ddcs, nearest_in_convex
+from cfmest.method.energy import EnergyFrame, FootJacobians
+from cfmest.method.estimator import Estimator
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.model.model import Model
+from cfmest.motion.motion import motion_kinematics
+from cfmest.method.support import Support, classify, convex_hull_2d, distance_to_convex
 from conftest import GAIT, HAMNER, need
 
 def t3(x):
@@ -136,7 +136,7 @@ def test_wrench_at_cop_equals_reference(seed):
 
 @pytest.mark.parametrize("trial", ["walk1", "walk1_ik", "run"])
 def test_support_states_equal_the_reference_rule(trial, gait_adjusted):
-    """The kernel's support state of every frame is :func:`cfmest.support.classify` applied to the
+    """The kernel's support state of every frame is :func:`cfmest.method.support.classify` applied to the
     frame's feet and subpoint as the estimator's NumPy preparation computes them (walking, walking
     from noisier IK kinematics, running with flight)."""
     if trial == "run":
@@ -183,7 +183,7 @@ def test_estimate_equals_step_bit_for_bit(gait_adjusted):
 def test_central_axis_and_subpoint_equal_reference(seed):
     """The kernel's central axis from the moment about any reference point (the estimator uses the
     left foot joint's origin) is the reference's (eqs. 2–3, about the world origin)."""
-    from cfmest.central_axis import central_axis, ground_basis, subpoint
+    from cfmest.method.central_axis import central_axis, ground_basis, subpoint
 
     rng = np.random.default_rng(500 + seed)
     up = rng.normal(size=3)

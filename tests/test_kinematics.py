@@ -1,4 +1,4 @@
-"""Tests of cfmest.kinematics: filtering, spline derivatives, guards."""
+"""Tests of cfmest.motion.kinematics: filtering, spline derivatives, guards."""
 from __future__ import annotations
 
 import math
@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from cfmest.errors import DataNotFoundError, InputError
-from cfmest.kinematics import FilterSpec, Kinematics, differentiate, lowpass, resample
+from cfmest.motion.kinematics import FilterSpec, Kinematics, differentiate, lowpass, resample
 
 NO_FILTER = FilterSpec(cutoff_hz=None)
 BUTTER = FilterSpec(cutoff_hz=6.0, order=4, method="butter")
@@ -57,8 +57,8 @@ def test_filterspec_validation():
         FilterSpec(method="gcv")
     with pytest.raises(InputError, match="finite"):
         FilterSpec(cutoff_hz=float("nan"))
-    from cfmest.kinematics import DEFAULT_FILTER
-    from cfmest.pipeline import DEFAULT_FILTER as PIPELINE_DEFAULT
+    from cfmest.motion.kinematics import DEFAULT_FILTER
+    from cfmest.app.pipeline import DEFAULT_FILTER as PIPELINE_DEFAULT
     assert FilterSpec() == DEFAULT_FILTER == PIPELINE_DEFAULT  # the API's default is the CLI's
     with pytest.raises(Exception):  # frozen
         FilterSpec().order = 3  # type: ignore[misc]

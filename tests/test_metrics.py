@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from cfmest.errors import InputError
-from cfmest.metrics import (DEFAULT_AXES, G0, PAPER_LI2023, ComponentErrors, component_errors, cop_errors,
+from cfmest.app.metrics import (DEFAULT_AXES, G0, PAPER_LI2023, ComponentErrors, component_errors, cop_errors,
                             interpolate_measured, validation_report)
 
 # forces on a 0.01 N grid: no subnormal ranges that adding a constant would wipe out by rounding

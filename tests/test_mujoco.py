@@ -13,8 +13,8 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from cfmest.dynamics import inverse_dynamics, total_wrench  # noqa: E402
-from cfmest.mujoco_backend import HAVE_MUJOCO, MujocoModel  # noqa: E402
+from cfmest.method.dynamics import inverse_dynamics, total_wrench  # noqa: E402
+from cfmest.backends.mujoco import HAVE_MUJOCO, MujocoModel  # noqa: E402
 from conftest import GAIT, need  # noqa: E402
 
 if not HAVE_MUJOCO:
@@ -62,7 +62,7 @@ def pair(request):
 
 
 def test_cfmest_imports_without_mujoco():
-    code = "import sys, cfmest, cfmest.model, cfmest.dynamics, cfmest.estimator; assert 'mujoco' not in sys.modules"
+    code = "import sys, cfmest, cfmest.model.model, cfmest.method.dynamics, cfmest.method.estimator; assert 'mujoco' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
@@ -176,7 +176,7 @@ def test_total_wrench_free_flyer_two_ways(human, mj_human):
 
 @pytest.mark.filterwarnings("ignore:sample spacing is not uniform")
 def test_inverse_dynamics_real_motion(gait_adjusted, mj_gait):
-    from cfmest.motion import motion_kinematics
+    from cfmest.motion.motion import motion_kinematics
 
     st = motion_kinematics(gait_adjusted, need(f"{GAIT}/subject01_walk1_RRA_full_Kinematics_q.sto"))
     q, v, a = st.q[:200], st.v[:200], st.a[:200]

@@ -15,9 +15,9 @@ import pinocchio as pin
 import pytest
 
 from cfmest.errors import ModelError
-from cfmest.model import Model
-from cfmest.osim import read_osim
-from cfmest.osim_upgrade import upgrade_to_v4
+from cfmest.model.model import Model
+from cfmest.osim.model_file import read_osim
+from cfmest.osim.upgrade import upgrade_to_v4
 from conftest import need
 from opensim_ref import body_transforms, coordinate_info, requires_opensim, total_mass
 

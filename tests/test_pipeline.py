@@ -4,15 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cfmest.calibrate import calibrate
-from cfmest.cli import main
-from cfmest.estimator import Estimator, EstimatorConfig
-from cfmest.io import read_external_loads, read_storage
-from cfmest.kinematics import FilterSpec
-from cfmest.motion import motion_kinematics
-from cfmest.pipeline import measured_at_frames
-from cfmest.support import Support
-from cfmest.weights import factors_to_weights
+from cfmest.method.calibrate import calibrate
+from cfmest.app.cli import main
+from cfmest.method.estimator import Estimator, EstimatorConfig
+from cfmest.osim.storage import read_external_loads, read_storage
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.motion.motion import motion_kinematics
+from cfmest.app.pipeline import measured_at_frames
+from cfmest.method.support import Support
+from cfmest.method.weights import factors_to_weights
 from conftest import GAIT, need
 from opensim_ref import HAVE_OPENSIM, inverse_dynamics, requires_opensim
 
@@ -181,7 +181,7 @@ def test_cli_split_and_exo(tmp_path):
     assert main(["--quiet", "split", model, str(need(RRA)), "--combined", loads, "-o", str(tmp_path / "s"),
                  "--cutoff", "0", "--no-plots"]) == 0
     est = read_storage(tmp_path / "s" / f"{STEM}_split_cfm.mot")
-    mf, _ = measured_at_frames(__import__("cfmest.model", fromlist=["Model"]).Model.from_osim(model), loads, est.time)
+    mf, _ = measured_at_frames(__import__("cfmest.model.model", fromlist=["Model"]).Model.from_osim(model), loads, est.time)
     total = est.vec3("ground_force_r_v", ("x", "y", "z")) + est.vec3("ground_force_l_v", ("x", "y", "z"))
     np.testing.assert_allclose(total, mf["left"] + mf["right"], atol=1e-6)
     spec = Path(__file__).parents[1] / "examples" / "exo_example.toml"
@@ -189,7 +189,7 @@ def test_cli_split_and_exo(tmp_path):
     assert main(["--quiet", "estimate", model, str(need(f"{GAIT}/subject01_walk1_ik.mot")), "-o", str(out),
                  "--no-plots", "--exo", str(spec)]) == 0
     summary = json.loads((out / "subject01_walk1_ik_summary.json").read_text())
-    from cfmest.exo import load_exo_spec
+    from cfmest.model.exo import load_exo_spec
 
     m_exo = sum(link.mass for link in load_exo_spec(spec).links)
     assert summary["model"]["mass_kg"] == pytest.approx(72.6 + m_exo, rel=1e-12)

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cfmest.cli import main
+from cfmest.app.cli import main
 from cfmest.errors import DataNotFoundError, InputError, ModelError
-from cfmest.io import Table, read_storage
+from cfmest.osim.storage import Table, read_storage
 from conftest import GAIT, HAMNER, TENDOF, need
 
 CORPUS = Path(__file__).parent / "corpus"
@@ -28,7 +28,7 @@ RATE = 100.0
 
 @pytest.fixture(scope="module")
 def biped():
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     return Model.from_osim(BIPED)
 
@@ -41,7 +41,7 @@ def strict_json(text: str):
 
 
 def _lowest(model, c):
-    from cfmest.flags import foot_placements, sole_points
+    from cfmest.app.flags import foot_placements, sole_points
 
     q = model.state(c)
     return float(np.min(sole_points(model, foot_placements(model, q)) @ model.up))
@@ -89,7 +89,7 @@ def jump(model):
 
 
 def _run(model, table, **kw):
-    from cfmest.pipeline import run_estimation
+    from cfmest.app.pipeline import run_estimation
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -136,7 +136,7 @@ def test_feet_above_the_ground_plane(biped):
 
 
 def test_flags_in_outputs_and_strict_json(biped, tmp_path):
-    from cfmest.pipeline import write_outputs
+    from cfmest.app.pipeline import write_outputs
 
     run, _ = _run(biped, sit_to_stand(biped))
     write_outputs(run, tmp_path, plots=False)
@@ -149,7 +149,7 @@ def test_flags_in_outputs_and_strict_json(biped, tmp_path):
 
 
 def test_hull_distance_against_a_square():
-    from cfmest.flags import hull_distance
+    from cfmest.app.flags import hull_distance
 
     sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]], float)
     pts = np.array([[0.5, 0.5], [2.0, 0.5], [2.0, 2.0], [-0.5, 0.2], [1.0, 0.3]])
@@ -175,10 +175,10 @@ TRIALS = [  # (model, motion, cut-off: None = the default filter, 0 = none as fo
                          ids=[f"{Path(b).stem}-{Path(a).stem}-{c}" for a, b, c in TRIALS])
 def test_no_false_alarm_on_shared_trials(model_path, motion_path, cutoff):
     """Normal walking and running: no flag, and the ground stays where the model has it."""
-    from cfmest.estimator import EstimatorConfig
-    from cfmest.kinematics import DEFAULT_FILTER, FilterSpec
-    from cfmest.model import Model
-    from cfmest.weights import default_weights
+    from cfmest.method.estimator import EstimatorConfig
+    from cfmest.motion.kinematics import DEFAULT_FILTER, FilterSpec
+    from cfmest.model.model import Model
+    from cfmest.method.weights import default_weights
 
     model = Model.from_osim(need(model_path))
     config = None
@@ -220,7 +220,7 @@ def test_bad_weights_are_one_line_errors(weights, says, tmp_path, capsys):
 
 
 def test_weights_in_the_python_api(biped):
-    from cfmest.estimator import Estimator, EstimatorConfig
+    from cfmest.method.estimator import Estimator, EstimatorConfig
 
     for w in ({"knee_angle_r": float("nan")}, {"knee_angle_r": 0.0}, {"knee_angle_r": -1.0}, {"knee_angle_r": "x"}):
         with pytest.raises(InputError, match="weight of 'knee_angle_r'"):
@@ -230,7 +230,7 @@ def test_weights_in_the_python_api(biped):
 def test_two_forces_on_one_foot_are_summed(biped):
     """A three-plate document (the right foot on two plates) gives the right foot's load of the
     two-plate one: force summed, CoP the vertical-force weighted mean."""
-    from cfmest.pipeline import measured_at_frames
+    from cfmest.app.pipeline import measured_at_frames
 
     times = read_storage(CORPUS / "valid.mot").time
     f1, p1 = measured_at_frames(biped, CORPUS / "loads.xml", times)
@@ -279,7 +279,7 @@ def test_convert_with_a_bad_exo_leaves_nothing(tmp_path, capsys):
     _one_error(rc, out, err, "exo_bad_body.toml", "'torso'")
     assert list(tmp_path.iterdir()) == []
     rc, out, err = _cli(["convert", BIPED, "-o", tmp_path / "t.urdf", "--exo", CORPUS / "exo_good.toml"], capsys)
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     human = Model.from_osim(BIPED).total_mass
     assert rc == 0 and f"{human + 4.6:.3f} kg" in out, out
@@ -301,8 +301,8 @@ def test_calibrate_without_out_of_sample_frames(tmp_path, capsys):
 
 
 def test_api_shapes_in_our_words(biped):
-    from cfmest.estimator import Estimator
-    from cfmest.motion import MotionState
+    from cfmest.method.estimator import Estimator
+    from cfmest.motion.motion import MotionState
 
     est = Estimator(biped)
     nq, nv = biped.nq, biped.nv
@@ -332,8 +332,8 @@ def test_api_shapes_in_our_words(biped):
 
 
 def test_zero_mass_model_in_the_api():
-    from cfmest.estimator import Estimator
-    from cfmest.model import Model
+    from cfmest.method.estimator import Estimator
+    from cfmest.model.model import Model
 
     with pytest.raises(ModelError, match="total mass 0 kg"):
         Estimator(Model.from_osim(CORPUS / "zero_mass.osim"))
@@ -342,24 +342,25 @@ def test_zero_mass_model_in_the_api():
 def test_one_default_filter():
     import inspect
 
-    from cfmest.inverse_dynamics import run_inverse_dynamics
-    from cfmest.kinematics import DEFAULT_FILTER, FilterSpec
-    from cfmest.motion import motion_kinematics
-    from cfmest.pipeline import run_estimation
+    from cfmest.app.inverse_dynamics import run_inverse_dynamics
+    from cfmest.motion.kinematics import DEFAULT_FILTER, FilterSpec
+    from cfmest.motion.motion import motion_kinematics
+    from cfmest.app.pipeline import run_estimation
 
     assert FilterSpec() == DEFAULT_FILTER == FilterSpec(6.0, 3, "opensim")
     for fn in (motion_kinematics, run_estimation, run_inverse_dynamics):
         assert inspect.signature(fn).parameters["spec"].default == DEFAULT_FILTER, fn.__name__
-    from cfmest.cli import build_parser
+    from cfmest.app.cli import build_parser
 
     args = build_parser().parse_args(["estimate", "m.osim", "x.mot", "-o", "o"])
-    from cfmest.cli import _filter_spec
+    from cfmest.app.cli import _filter_spec
 
     assert _filter_spec(args) == DEFAULT_FILTER
 
 
 def test_offline_data_error_says_where_and_how(monkeypatch, tmp_path, capsys):
-    from cfmest import data, demo
+    from cfmest import data
+    from cfmest.app import demo
 
     monkeypatch.setenv(data.ENV_VAR, str(tmp_path / "nothing_here"))
     monkeypatch.setattr(data, "_local_roots", lambda: [tmp_path / "nothing_here"])  # no ../shared/data either

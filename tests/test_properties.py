@@ -31,8 +31,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from cfmest.errors import InputError, ModelError
-from cfmest.io import Table, load_measured_wrenches, read_external_loads, read_storage, write_storage
-from cfmest.support import Support
+from cfmest.osim.storage import Table, load_measured_wrenches, read_external_loads, read_storage, write_storage
+from cfmest.method.support import Support
 
 CORPUS = Path(__file__).parent / "corpus"
 #: examples per property; raise it (e.g. CFMEST_PROPERTY_EXAMPLES=2000) for a longer hunt
@@ -169,7 +169,7 @@ _NAME_SPANS = [m.span(1) for m in re.finditer(r'name="([^"]+)"', _BIPED)]
 def test_model_reader_raises_only_model_error(capfd, edits):
     """The biped with numbers or names replaced by junk: a ModelError, or a model that loads; the URDF
     parser's own messages never reach stderr."""
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     text = _BIPED
     for kind, k, new in sorted(edits, key=lambda e: -e[1]):
@@ -195,14 +195,14 @@ G = 9.80665
 
 @pytest.fixture(scope="module")
 def human():
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     return Model.human()
 
 
 @pytest.fixture(scope="module")
 def estimator(human):
-    from cfmest.estimator import Estimator
+    from cfmest.method.estimator import Estimator
 
     return Estimator(human)
 
@@ -210,8 +210,8 @@ def estimator(human):
 @pytest.fixture(scope="module")
 def same_feet_estimator(human):
     """The human with its left foot defined as its right one: both feet always at the same place."""
-    from cfmest.estimator import Estimator
-    from cfmest.model import Model
+    from cfmest.method.estimator import Estimator
+    from cfmest.model.model import Model
 
     right = human.feet["right"].geometry
     return Estimator(Model.human(feet={"left": right, "right": right}))
@@ -397,7 +397,7 @@ _NO_MOMENTS = {}
 
 
 def _no_moments_estimator(human):
-    from cfmest.estimator import Estimator, EstimatorConfig
+    from cfmest.method.estimator import Estimator, EstimatorConfig
 
     if "e" not in _NO_MOMENTS:
         _NO_MOMENTS["e"] = Estimator(human, EstimatorConfig(joint_moments=False))
@@ -489,7 +489,7 @@ def test_standing_still_is_double_support(estimator, human):
 # =============================================================================== 3. no silent extrapolation
 @pytest.fixture(scope="module")
 def biped():
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     return Model.from_osim(CORPUS / "tiny_biped.osim")
 
@@ -504,8 +504,8 @@ def biped_motion():
                       min_size=0, max_size=5))
 def test_range_warning_names_exactly_the_coordinates_outside(biped, biped_motion, picks):
     """Push some coordinates beyond (or just inside) the model's range + 5 %: one warning naming exactly those beyond."""
-    from cfmest.kinematics import FilterSpec
-    from cfmest.motion import ExtrapolationWarning, motion_kinematics
+    from cfmest.motion.kinematics import FilterSpec
+    from cfmest.motion.motion import ExtrapolationWarning, motion_kinematics
 
     cmap = biped.cmap
     deg = biped_motion
@@ -542,8 +542,8 @@ def test_range_warning_names_exactly_the_coordinates_outside(biped, biped_motion
 @pytest.mark.parametrize("motion", ["valid.mot", "uneven_sampling.mot", "outside_ranges.mot", "radians_says_degrees.mot"])
 def test_batch_equals_step_on_corpus_motions(biped, motion):
     """On the biped (a coordinate-map model), the batch estimate of a corpus motion is its frame-by-frame estimate."""
-    from cfmest.estimator import Estimator
-    from cfmest.motion import motion_kinematics
+    from cfmest.method.estimator import Estimator
+    from cfmest.motion.motion import motion_kinematics
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -559,7 +559,7 @@ def test_batch_equals_step_on_corpus_motions(biped, motion):
 
 
 def test_range_warning_once_per_file_through_the_cli(tmp_path, capsys):
-    from cfmest.cli import main
+    from cfmest.app.cli import main
 
     rc = main(["--quiet", "estimate", str(CORPUS / "tiny_biped.osim"), str(CORPUS / "outside_ranges.mot"), "-o",
                str(tmp_path), "--no-plots"])
@@ -572,8 +572,8 @@ def test_range_warning_once_per_file_through_the_cli(tmp_path, capsys):
 @settings(max_examples=max(10, EXAMPLES // 2), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(offset=st.floats(1e-6, 100.0), after=st.booleans(), inside=st.lists(st.floats(0.0, 1.0), max_size=3))
 def test_times_outside_the_data_are_refused(biped, biped_motion, offset, after, inside):
-    from cfmest.kinematics import FilterSpec
-    from cfmest.motion import motion_kinematics
+    from cfmest.motion.kinematics import FilterSpec
+    from cfmest.motion.motion import motion_kinematics
 
     t0, t1 = float(biped_motion.time[0]), float(biped_motion.time[-1])
     ok = [t0 + u * (t1 - t0) for u in inside]

@@ -1,4 +1,4 @@
-"""Bad input on the command line: every corpus case (tests/corpus/README.md) through ``python -m cfmest.cli``.
+"""Bad input on the command line: every corpus case (tests/corpus/README.md) through ``python -m cfmest.app.cli``.
 
 Each case runs in its own process, as a user would run it; the processes run in
 parallel once per session and each test checks one of them. For an error: exit
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cfmest.io import read_storage, write_storage
+from cfmest.osim.storage import read_storage, write_storage
 from conftest import GAIT, need
 
 CORPUS = Path(__file__).parent / "corpus"
@@ -180,7 +180,7 @@ def run_cli(argv, out: Path, timeout: float = 120) -> Result:
     args = [a.replace("{C}", str(CORPUS)).replace("{OUT}", str(out)) for a in argv]
     env = {k: v for k, v in os.environ.items() if k != "CFMEST_DEBUG"}
     env["MPLBACKEND"] = "Agg"
-    p = subprocess.run([sys.executable, "-m", "cfmest.cli", *args], capture_output=True, text=True, env=env,
+    p = subprocess.run([sys.executable, "-m", "cfmest.app.cli", *args], capture_output=True, text=True, env=env,
                        timeout=timeout, cwd=out.parent)
     files = sorted(os.listdir(out)) if out.is_dir() else []
     return Result(p.returncode, p.stdout, p.stderr, out, files)
@@ -232,7 +232,7 @@ def test_corpus_is_documented():
 
 
 def test_python_dash_m_runs_the_cli():
-    p = subprocess.run([sys.executable, "-m", "cfmest.cli", "--help"], capture_output=True, text=True, timeout=60)
+    p = subprocess.run([sys.executable, "-m", "cfmest.app.cli", "--help"], capture_output=True, text=True, timeout=60)
     assert p.returncode == 0 and "estimate" in p.stdout and p.stderr == ""
 
 
@@ -275,8 +275,8 @@ ID_BAD_MOTIONS = [id_error("truncated_row.mot", "row has 10 values"), id_error("
 
 @pytest.mark.parametrize("case", ID_BAD_MOTIONS, ids=[c.id for c in ID_BAD_MOTIONS])
 def test_id_on_bad_motions(case, tmp_path, capsys):
-    """The same checks as the subprocess cases, through ``cfmest.cli.main`` in this process (cheaper)."""
-    from cfmest.cli import main
+    """The same checks as the subprocess cases, through ``cfmest.app.cli.main`` in this process (cheaper)."""
+    from cfmest.app.cli import main
 
     out = tmp_path / "out"
     argv = [a.replace("{C}", str(CORPUS)).replace("{OUT}", str(out)) for a in case.argv]
@@ -358,8 +358,8 @@ def test_output_folder_not_writable(tmp_path):
 @pytest.mark.parametrize("fail_at, fresh", [(1, True), (4, True), (5, False)])
 def test_failure_while_writing_leaves_nothing(tmp_path, monkeypatch, capsys, fail_at, fresh):
     """A write that fails part-way (disk full...) leaves neither the files already written nor temporaries."""
-    from cfmest import io
-    from cfmest.cli import main
+    from cfmest.osim import storage as io
+    from cfmest.app.cli import main
 
     real = io._atomic_write_bytes
     calls = []
@@ -385,8 +385,8 @@ def test_failure_while_writing_leaves_nothing(tmp_path, monkeypatch, capsys, fai
 
 
 def test_failure_saving_a_figure_leaves_nothing(tmp_path, monkeypatch, capsys):
-    from cfmest import plots
-    from cfmest.cli import main
+    from cfmest.app import plots
+    from cfmest.app.cli import main
 
     def broken(fig, path):
         plots._plt().close(fig)
@@ -403,8 +403,8 @@ def test_failure_saving_a_figure_leaves_nothing(tmp_path, monkeypatch, capsys):
 # ---------------------------------------------------------------------------------------------- real data
 def test_units_detection_on_a_real_walk(tmp_path):
     """The units rules on subject01's walk: degrees ok, radians ok when said, each mislabelling caught."""
-    from cfmest.model import Model
-    from cfmest.motion import coordinates_from_table
+    from cfmest.model.model import Model
+    from cfmest.motion.motion import coordinates_from_table
     from cfmest.errors import InputError
 
     model = Model.from_osim(need(f"{GAIT}/subject01_simbody_adjusted.osim"))
@@ -435,7 +435,7 @@ def test_units_detection_on_a_real_walk(tmp_path):
 
 # ---------------------------------------------------------------------------------------------- other commands
 def test_calibrate_refuses_loads_on_unknown_bodies(tmp_path, capsys):
-    from cfmest.cli import main
+    from cfmest.app.cli import main
 
     out = tmp_path / "out"
     rc = main(["calibrate", str(CORPUS / "tiny_biped.osim"), str(CORPUS / "valid.mot"), "--measured",
@@ -447,8 +447,8 @@ def test_calibrate_refuses_loads_on_unknown_bodies(tmp_path, capsys):
 
 def test_internal_error_is_one_line_unless_debugging(tmp_path, monkeypatch, capsys):
     """A bug (an exception that is not a CfmestError) is one line and status 3; CFMEST_DEBUG=1 shows the traceback."""
-    from cfmest import pipeline
-    from cfmest.cli import main
+    from cfmest.app import pipeline
+    from cfmest.app.cli import main
 
     def broken(*args, **kwargs):
         raise ZeroDivisionError("division by zero\nsecond line")

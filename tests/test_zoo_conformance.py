@@ -128,7 +128,7 @@ def test_opensim_all_excludes_every_force():
 def test_cfmest_spline_matches_analytic_derivatives():
     """Differentiation alone is not what the ID bound measures: on a model cfmest loads, cfmest's
     quintic spline of the synthetic motion reproduces its analytic derivatives to far below 0.1 %."""
-    from cfmest.kinematics import FilterSpec, differentiate
+    from cfmest.motion.kinematics import FilterSpec, differentiate
 
     model_id = next((m for m in ("gait10dof18musc", "gait2354_simbody") if m in _PATHS), None)
     if model_id is None:

@@ -16,7 +16,7 @@ model, each against OpenSim itself (:mod:`opensim_ref`):
    error ``|p_cf - p_os|`` (m) and rotation error ``|log(R_osᵀ R_cf)|`` (rad).
 3. **Motion types** -- every coordinate's ``Coordinate::getMotionType()``
    against what cfmest says: the coordinate map (``m.cmap.motion_types``)
-   for the coordinates it holds and :func:`cfmest.osim.read_osim` for every
+   for the coordinates it holds and :func:`cfmest.osim.model_file.read_osim` for every
    coordinate; both must agree with OpenSim.
 4. **Inverse dynamics** -- a smooth synthetic motion (:func:`synthetic_motion`,
    written as OpenSim writes motions: ``inDegrees=yes``, rotational
@@ -300,7 +300,7 @@ def os_inverse_dynamics(path: Path, model_id: str) -> tuple[np.ndarray, tuple[st
 # ---------------------------------------------------------------------------- cfmest side
 @_capture
 def cf_model(path: Path):
-    from cfmest.model import Model
+    from cfmest.model.model import Model
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -312,9 +312,9 @@ def cf_motion_types(path: Path) -> dict[str, list[tuple[str, str]]]:
 
     Sources: ``"cmap"`` (the coordinate map of the loaded model) and
     ``"cmap.dependents"`` (its dependent coupler coordinates) and ``"read_osim"`` (the
-    reader's :class:`cfmest.osim.Coordinate`). Raises what cfmest raises.
+    reader's :class:`cfmest.osim.model_file.Coordinate`). Raises what cfmest raises.
     """
-    from cfmest.osim import read_osim
+    from cfmest.osim.model_file import read_osim
 
     out: dict[str, list[tuple[str, str]]] = {}
     for c in read_osim(path).coordinates:
@@ -355,13 +355,13 @@ def cf_inverse_dynamics(path: Path, model_id: str) -> tuple[np.ndarray, tuple[st
     mot = synthetic_motion(path, model_id).file
     if Path(path).stem in CLI_MODELS:
         out_dir = mot.parent / "cfmest"
-        proc = subprocess.run([sys.executable, "-m", "cfmest.cli", "id", str(path), str(mot), "-o", str(out_dir),
+        proc = subprocess.run([sys.executable, "-m", "cfmest.app.cli", "id", str(path), str(mot), "-o", str(out_dir),
                                "--cutoff", "0"], capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(f"cfmest id exited {proc.returncode}: {proc.stderr.strip()}")
         return read_sto(out_dir / f"{mot.stem}_inverse_dynamics.sto")
-    from cfmest.inverse_dynamics import run_inverse_dynamics
-    from cfmest.kinematics import FilterSpec
+    from cfmest.app.inverse_dynamics import run_inverse_dynamics
+    from cfmest.motion.kinematics import FilterSpec
 
     m = cf_model(path)
     with warnings.catch_warnings():
@@ -504,8 +504,8 @@ def power_residuals(path: Path, model_id: str) -> dict[str, float]:
     dynamics (``Model.state`` → RNEA → ``cmap.mobility_forces``) at the same. This is an
     identity of mechanics, independent of both programs.
     """
-    from cfmest.dynamics import inverse_dynamics
-    from cfmest.inverse_dynamics import generalized_force_labels
+    from cfmest.method.dynamics import inverse_dynamics
+    from cfmest.app.inverse_dynamics import generalized_force_labels
 
     mo = synthetic_motion(path, model_id)
     names = [c.name for c in os_coordinates(path)]

@@ -1,0 +1,560 @@
+"""The ``cfmest`` command line.
+
+Every command reports bad input as one line, ``cfmest: error: <file>:<line>: <problem>``,
+exits with status 2, prints no traceback and leaves no partial output (every
+output is computed first, written to temporary files and renamed into place).
+Warnings are one line each, ``cfmest: warning: <file>: <what>``. An unexpected
+failure (a bug) is one line ``cfmest: internal error: ...`` and exit status 3
+(``CFMEST_DEBUG=1`` shows its traceback).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+from ..errors import CfmestError
+
+
+def _one_line_warnings():
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"cfmest: warning: {_one_line(message)}", file=sys.stderr)
+
+    warnings.showwarning = show
+
+
+def _filter_spec(args):
+    from ..motion.kinematics import FilterSpec
+
+    cutoff = None if args.cutoff == 0 else args.cutoff
+    return FilterSpec(cutoff, order=args.filter_order, method=args.filter)
+
+
+def _add_filter_args(p):
+    p.add_argument("--cutoff", type=_number(0.0), default=6.0, metavar="HZ",
+                   help="low-pass cut-off for the coordinates before differentiation (Hz; 0 = none; default 6)")
+    p.add_argument("--filter", choices=("opensim", "butter"), default="opensim",
+                   help="'opensim': OpenSim's scheme (reflective padding, Butterworth IIR forward-backward; default); "
+                        "'butter': scipy sosfiltfilt")
+    p.add_argument("--filter-order", type=_whole(1, MAX_FILTER_ORDER), default=3,
+                   help=f"Butterworth order of one pass, 1 to {MAX_FILTER_ORDER} (default 3, OpenSim's)")
+
+
+def _add_model_args(p, motion: bool = True):
+    p.add_argument("--feet", metavar="LEFT,RIGHT",
+                   help="the model's left and right foot bodies (e.g. calcn_l,calcn_r; default: found by name)")
+    if motion:
+        p.add_argument("--allow-missing-coordinates", action="store_true",
+                       help="hold coordinates of the model that the motion lacks at their defaults (default: an error)")
+
+
+def _load_model(args):
+    """The model of ``args.model``, with the feet of ``--feet`` when given."""
+    from ..errors import InputError
+    from ..model.model import Model
+
+    feet = getattr(args, "feet", None)
+    if feet and Path(args.model).suffix.lower() != ".osim":
+        raise InputError("--feet applies to .osim models; for a URDF, convert the .osim again with --feet", args.model)
+    return Model.load(args.model, feet=feet) if feet else Model.load(args.model)
+
+
+def _complete_motion(model, motion, args):
+    """The motion table, with missing coordinates held at their defaults when ``--allow-missing-coordinates``."""
+    if getattr(args, "allow_missing_coordinates", False):
+        from ..motion.motion import with_defaults
+
+        return with_defaults(model, motion)
+    return motion
+
+
+def _read_motion(path):
+    """The motion table, read before the (slower) model so that a bad file fails fast."""
+    from ..osim.storage import read_storage
+
+    return read_storage(path)
+
+
+def _read_loads(path, grf_ok: bool = True) -> None:
+    """Read an ExternalLoads document and its data (or a plain GRF file, when ``grf_ok``) once,
+    early, so that a bad file fails fast."""
+    if path:
+        from ..errors import InputError
+        from ..osim.grf import is_grf_storage, read_grf_plates
+        from ..osim.storage import load_measured_wrenches
+
+        if is_grf_storage(path):
+            if not grf_ok:
+                raise InputError("a plain GRF file does not say which body each plate acts on; cfmest id needs an "
+                                 "ExternalLoads XML (estimate and calibrate --measured accept a GRF file)", path)
+            read_grf_plates(path)
+        else:
+            load_measured_wrenches(path)
+
+
+def _check_output(folder) -> None:
+    from ..osim.storage import check_output_folder
+
+    check_output_folder(folder)
+
+
+def cmd_convert(args) -> int:
+    from ..model.convert import sidecar_path, write_urdf
+    from ..errors import InputError
+
+    out = Path(args.output) if args.output else Path(args.model).with_suffix(".urdf")
+    if out.is_dir():
+        raise InputError("the output URDF path is an existing folder", out)
+    spec = None
+    if args.exo:  # read the spec before writing anything
+        from ..model.exo import load_exo_spec
+
+        spec = load_exo_spec(args.exo)
+    existed = {p: p.exists() for p in (out, sidecar_path(out))}
+    culprit = args.model
+    try:
+        conv = write_urdf(args.model, out, feet=args.feet)
+        mass = conv.model.total_mass
+        culprit = args.exo
+        if spec is not None:
+            from ..model.exo import write_urdf_with_exo
+
+            write_urdf_with_exo(out, spec)
+            mass += sum(link.mass for link in spec.links)
+    except BaseException as exc:
+        for p, was in existed.items():  # no partial output: a human-only URDF is not what was asked for
+            if not was:
+                p.unlink(missing_ok=True)
+        if isinstance(exc, InputError) and exc.path is None:
+            raise type(exc)(exc.message, culprit, exc.line) from None
+        raise
+    if not args.quiet:
+        with_exo = f" with {spec.name}" if spec is not None else ""
+        print(f"wrote {out} ({len(conv.moving_joints)} joints for {len(conv.model.coordinates)} coordinates, "
+              f"{mass:.3f} kg{with_exo}) and {sidecar_path(out)}")
+    if conv.feet_note:
+        warnings.warn(f"{args.model}: no feet, so the model serves inverse dynamics but not estimation: "
+                      f"{conv.feet_note}", stacklevel=1)
+    return 0
+
+
+def cmd_id(args) -> int:
+    t0 = time.perf_counter()
+    motion = _read_motion(args.motion)
+    _read_loads(args.loads, grf_ok=False)
+    _check_output(args.output)
+
+    from ..app.inverse_dynamics import run_inverse_dynamics
+    from ..osim.storage import prepare_output_folder, write_storage
+    from ..model.model import Model
+
+    spec = _filter_spec(args)
+    model = _load_model(args)
+    table = run_inverse_dynamics(model, _complete_motion(model, motion, args), args.loads, spec)
+    outdir, _ = prepare_output_folder(args.output)
+    # its own stem: never overwrite the _id.sto (estimated loads) of cfmest estimate in the same folder
+    out = outdir / f"{Path(args.motion).stem}_inverse_dynamics.sto"
+    write_storage(out, table)
+    if not args.quiet:
+        print(f"wrote {out} ({len(table.time)} frames, {time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def _estimator_config(args):
+    from ..method.estimator import EstimatorConfig
+    from ..method.support import SupportConfig
+
+    weights = None
+    if getattr(args, "weights", None):
+        weights = _parse_weights(args.weights)
+    return EstimatorConfig(weights=weights, grid_points=args.grid,
+                           support=SupportConfig(flight_force=args.flight_force))
+
+
+def _parse_weights(text: str) -> dict:
+    """``name=w,name=w``, ``q0,q1,q2`` (the paper's factors), a JSON object ``{"name": w, ...}``, or a
+    JSON file from ``cfmest calibrate``; every weight finite and > 0."""
+    import json
+    import math
+
+    from ..errors import InputError
+    from ..method.weights import check_weights
+
+    p = Path(text)
+    if p.suffix == ".json":
+        if not p.is_file():
+            raise InputError("--weights: no such file", p)
+        try:
+            d = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"not valid JSON ({exc})", p) from None
+        if not isinstance(d, dict) or "weights" not in d:
+            raise InputError("no 'weights' entry (expected a file written by cfmest calibrate)", p)
+        try:
+            return check_weights(d["weights"], "'weights' entry")
+        except InputError as exc:
+            raise InputError(exc.message, p) from None
+    if text.lstrip().startswith("{"):
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"--weights: {text!r} is not a valid JSON object ({exc})") from None
+        return check_weights(d, "--weights")
+    if "=" in text:
+        out = {}
+        for item in text.split(","):
+            name, _, val = item.partition("=")
+            try:
+                out[name.strip()] = float(val)
+            except ValueError:
+                raise InputError(f"--weights: {item!r} is not name=number") from None
+        return check_weights(out, "--weights")
+    try:
+        q0, q1, q2 = (float(x) for x in text.split(","))
+    except ValueError:
+        raise InputError(f"--weights: {text!r} is neither 'q0,q1,q2', 'name=w,...', a JSON object "
+                         "nor a calibration .json") from None
+    for name, x in (("q0", q0), ("q1", q1), ("q2", q2)):
+        if not math.isfinite(x) or x <= 0:
+            raise InputError(f"--weights: factor {name} = {x:g}; factors must be finite and > 0")
+    return {"__factors__": (q0, q1, q2)}
+
+
+def _resolve_weights(model, config):
+    from dataclasses import replace
+
+    from ..method.weights import factors_to_weights
+
+    if config.weights and "__factors__" in config.weights:
+        q0, q1, q2 = config.weights["__factors__"]
+        return replace(config, weights=factors_to_weights(model.coordinates, q0, q1, q2))
+    return config
+
+
+def cmd_estimate(args) -> int:
+    motion = _read_motion(args.motion)
+    _read_loads(args.measured)
+    _check_output(args.output)
+
+    from ..model.model import Model
+    from ..app.pipeline import compare, measured_at_frames, run_estimation, write_outputs
+
+    spec = _filter_spec(args)
+    config = _estimator_config(args)
+    model = _load_model(args)
+    model.require_feet()
+    motion = _complete_motion(model, motion, args)
+    if args.exo:
+        from ..model.exo import apply_exo
+
+        model = apply_exo(model, args.exo)
+    config = _resolve_weights(model, config)
+    from ..osim.grf import is_grf_storage
+
+    if args.measured and not is_grf_storage(args.measured):  # check bodies, columns, time range before the long part
+        measured_at_frames(model, args.measured, motion.time)
+    run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
+    paths = write_outputs(run, args.output, measured=args.measured, plots=not args.no_plots)
+    if not args.quiet:
+        e = run.estimate
+        print(f"{len(e)} frames in {run.timings['estimation_s']:.2f} s ({run.timings['frames_per_s']:.0f} frames/s); wrote:")
+        for p in paths:
+            print(f"  {p}")
+        if args.measured:
+            print(compare(run, args.measured, "raw").table())
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from ..app.demo import run_demo
+
+    return run_demo(args)
+
+
+def _grid(text: str, name: str):
+    import numpy as np
+
+    from ..errors import InputError
+
+    try:
+        lo, hi, step = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise InputError(f"{name}: {text!r} is not START:STOP:STEP") from None
+    if not all(np.isfinite((lo, hi, step))):
+        raise InputError(f"{name}: {text!r} has a non-finite number")
+    if step <= 0 or hi < lo:
+        raise InputError(f"{name}: empty grid {text!r}")
+    if lo <= 0:
+        raise InputError(f"{name}: {text!r} starts at {lo:g}; energy factors must be > 0")
+    if (hi - lo) / step > 10000:
+        raise InputError(f"{name}: {text!r} has more than 10000 points")
+    return np.round(np.arange(lo, hi + step / 2, step), 10)
+
+
+def cmd_calibrate(args) -> int:
+    import json
+
+    import numpy as np
+
+    motion = _read_motion(args.motion)
+    _read_loads(args.measured)
+    _check_output(args.output)
+
+    from ..method.calibrate import calibrate
+    from ..errors import InputError
+    from ..method.estimator import Estimator
+    from ..osim.storage import atomic_write_text
+    from ..model.model import Model
+    from ..motion.motion import motion_kinematics
+    from ..app.pipeline import measured_at_frames, write_all
+
+    spec = _filter_spec(args)
+    model = _load_model(args)
+    model.require_feet()
+    state = motion_kinematics(model, _complete_motion(model, motion, args), spec)
+    meas, _ = measured_at_frames(model, args.measured, state.time, q=state.q)
+    mask = None
+    if args.train:
+        try:
+            t0, t1 = (float(x) for x in args.train.split(":"))
+        except ValueError:
+            raise InputError(f"--train: {args.train!r} is not T0:T1") from None
+        mask = (state.time >= t0) & (state.time <= t1)
+        if not mask.any():
+            raise InputError(f"--train {args.train}: no frame of the motion in that window")
+    import warnings
+
+    est = Estimator(model, _estimator_config(args))
+    cal = calibrate(est, state, meas, mask, q0=args.q0, q1=_grid(args.q1, "--q1"), q2=_grid(args.q2, "--q2"))
+    if cal.frames == 0:
+        raise InputError(f"no double-support frame{' in --train ' + args.train if args.train else ''}: nothing to "
+                         "calibrate the energy's factors on", args.motion)
+    edges = [f"{n}={v:g} is the {'lower' if v == g[0] else 'upper'} end of --{n}"
+             for n, v, g in (("q1", cal.best[1], cal.q1), ("q2", cal.best[2], cal.q2))
+             if len(g) > 1 and v in (g[0], g[-1])]
+    if edges:
+        warnings.warn(f"{args.motion}: the best factors lie on the edge of the grid ({'; '.join(edges)}): the "
+                      "minimum may lie outside it; widen the grid", stacklevel=1)
+    outdir = Path(args.output)
+    stem = Path(args.motion).stem
+    result = {"factors": {"q0": cal.best[0], "q1": cal.best[1], "q2": cal.best[2]}, "weights": cal.weights,
+              "rmse_N": float(cal.rmse.min()), "frames": cal.frames, "seconds": cal.seconds,
+              "train": args.train, "motion": str(args.motion), "model": str(args.model),
+              "grid": {"q1": cal.q1.tolist(), "q2": cal.q2.tolist()}}
+    if mask is not None:
+        test = None
+        if (~mask).any():
+            test = calibrate(est, state, meas, ~mask, q0=args.q0, q1=np.array([cal.best[1], 2.1]),
+                             q2=np.array([cal.best[2], 0.1]))
+        if test is not None and test.frames > 0:
+            result["out_of_sample"] = {"frames": test.frames, "rmse_N_calibrated": float(test.rmse[0, 0]),
+                                       "rmse_N_paper_factors": float(test.rmse[1, 1])}
+        else:  # no score rather than a perfect-looking 0.00 N
+            result["out_of_sample"] = {"frames": 0, "rmse_N_calibrated": None, "rmse_N_paper_factors": None}
+            warnings.warn(f"{args.motion}: no double-support frame outside --train {args.train}: no out-of-sample "
+                          "error (the fit is judged on its own training frames only)", stacklevel=1)
+    from ..app.pipeline import summary_json
+
+    text = summary_json(result)
+    write_all(outdir, {f"{stem}_calibration.json": lambda p: atomic_write_text(p, text)},
+              {f"{stem}_calibration.png": _surface_figure(cal)})
+    if not args.quiet:
+        print(f"best factors q0={cal.best[0]:g} q1={cal.best[1]:g} q2={cal.best[2]:g}: RMS force error "
+              f"{cal.rmse.min():.2f} N over {cal.frames} double-support frames; "
+              f"{cal.rmse.size} weight sets in {cal.seconds:.2f} s")
+        if result.get("out_of_sample", {}).get("frames"):
+            o = result["out_of_sample"]
+            print(f"out of sample ({o['frames']} frames outside --train): {o['rmse_N_calibrated']:.2f} N calibrated, "
+                  f"{o['rmse_N_paper_factors']:.2f} N with the paper's factors")
+        print(f"wrote {outdir / (stem + '_calibration.json')} and {outdir / (stem + '_calibration.png')}")
+    return 0
+
+
+def _surface_figure(cal):
+    from ..app.plots import _plt
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 5))
+    im = ax.pcolormesh(cal.q2, cal.q1, cal.rmse, shading="nearest", cmap="viridis")
+    ax.plot([cal.best[2]], [cal.best[1]], "r*", ms=12)
+    ax.set_xlabel("q2 (ankle factor)")
+    ax.set_ylabel("q1 (knee factor)")
+    ax.set_title(f"RMS force error (N), q0 = {cal.q0:g}")
+    fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    return fig
+
+
+def _grid_points(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 3:
+        raise argparse.ArgumentTypeError(f"{n} is too few (at least 3)")
+    return n
+
+
+#: highest --filter-order (cfmest.motion.kinematics.MAX_ORDER, not imported here to keep --help fast)
+MAX_FILTER_ORDER = 8
+
+
+def _whole(lo: int, hi: int):
+    """argparse type: a whole number in ``[lo, hi]``."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"{n} is outside {lo} to {hi}")
+        return n
+    return parse
+
+
+def _number(lo: float, positive: bool = False):
+    """argparse type: a finite number ``>= lo`` (``> lo`` when ``positive``)."""
+    def parse(text: str) -> float:
+        x = _finite(text)
+        if x < lo or (positive and x == lo):
+            raise argparse.ArgumentTypeError(f"{text!r} must be {'>' if positive else '>='} {lo:g}")
+        return x
+    return parse
+
+
+def _finite(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if x != x or x in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return x
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cfmest", description="Ground contact forces and moments from kinematics "
+                                "(DDCS + minimum energy, Li et al. 2023).")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("convert", help="convert an OpenSim model to URDF (+ .cfmest.json sidecar)",
+                       description="Convert an OpenSim .osim model (4.x, or 3.x upgraded on reading) to a URDF and its sidecar "
+                                   "(coordinate map, feet, up axis). A model without identifiable feet converts "
+                                   "without feet (inverse dynamics only); --feet names them.")
+    c.add_argument("model", help="OpenSim .osim model")
+    c.add_argument("-o", "--output", help="output URDF (default: MODEL with .urdf)")
+    c.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml, see docs/exoskeleton.md) merged into the URDF")
+    _add_model_args(c, motion=False)
+    c.set_defaults(func=cmd_convert)
+
+    i = sub.add_parser("id", help="inverse dynamics with measured loads",
+                       description="Inverse dynamics of a motion with the loads of an ExternalLoads XML; "
+                                   "writes OUTDIR/<motion stem>_inverse_dynamics.sto with OpenSim's column names "
+                                   "(cfmest estimate's <stem>_id.sto holds the moments with the estimated loads).")
+    i.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
+    i.add_argument("motion", help="coordinates .mot/.sto")
+    i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it)")
+    i.add_argument("-o", "--output", default=".", help="output folder (default: .)")
+    _add_filter_args(i)
+    _add_model_args(i)
+    i.set_defaults(func=cmd_id)
+
+    e = sub.add_parser("estimate", help="estimate foot loads and joint moments from kinematics",
+                       description="Estimate each foot's ground reaction force, centre of pressure and free moment, "
+                                   "and the joint moments, from a motion alone. Writes to OUTDIR: <stem>_cfm.mot "
+                                   "(OpenSim GRF columns), <stem>_cfm.xml (ExternalLoads for OpenSim's inverse dynamics), "
+                                   "<stem>_id.sto (joint moments), <stem>_states.csv (support state, a, k, E, residual "
+                                   "per frame), <stem>_summary.json, and the figures <stem>_cfm.png and <stem>_energy.png.")
+    e.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
+    e.add_argument("motion", help="coordinates .mot/.sto (OpenSim IK or RRA output)")
+    e.add_argument("-o", "--output", required=True, help="output folder")
+    e.add_argument("--measured", metavar="LOADS", help="measured loads to compare with: an ExternalLoads XML (several "
+                   "forces on one foot are summed) or a plain GRF .mot (each plate's stances go to the foot under "
+                   "its centre of pressure; the assignment is printed)")
+    e.add_argument("--weights", help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
+                                     "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
+                                     "calibrate (default: the paper's 1,2.1,0.1)")
+    e.add_argument("--grid", type=_grid_points, default=200, help="grid points on the left sole for a (default 200)")
+    e.add_argument("--flight-force", type=_number(0.0), default=20.0,
+                   help="flight below this vertical force (N, >= 0, default 20)")
+    e.add_argument("--ground-height", type=_finite, default=None, metavar="M",
+                   help="height of the ground plane along the model's up axis (m; default: the model's, 0, unless "
+                        "the feet never come within 0.1 m of it: then the lowest point the soles reach, with a warning)")
+    e.add_argument("--no-plots", action="store_true", help="do not write the figures")
+    e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the dynamics)")
+    _add_filter_args(e)
+    _add_model_args(e)
+    e.set_defaults(func=cmd_estimate)
+
+    k = sub.add_parser("calibrate", help="fit the joint factors (q1 knee, q2 ankle) to measured loads",
+                       description="Fit the energy's joint factors on double-support frames against measured loads, "
+                                   "by the linear-in-weights trick (one matrix product per frame for the whole grid). "
+                                   "Writes <stem>_calibration.json (usable as --weights) and an error-surface figure.")
+    k.add_argument("model")
+    k.add_argument("motion")
+    k.add_argument("--measured", required=True, metavar="LOADS.xml", help="measured loads (ExternalLoads XML)")
+    k.add_argument("--q0", type=_number(0.0, positive=True), default=1.0, help="hip-adduction factor, fixed, > 0 (default 1)")
+    k.add_argument("--q1", default="0.1:5.0:0.1", help="knee factor grid START:STOP:STEP (default 0.1:5.0:0.1)")
+    k.add_argument("--q2", default="0.1:5.0:0.1", help="ankle factor grid (default 0.1:5.0:0.1)")
+    k.add_argument("--train", metavar="T0:T1", help="fit on frames in this time window only and report the rest out of sample")
+    k.add_argument("--grid", type=_grid_points, default=200, help="grid points for a (default 200)")
+    k.add_argument("--flight-force", type=_number(0.0), default=20.0, help="flight threshold (N, >= 0)")
+    k.add_argument("-o", "--output", default=".", help="output folder")
+    _add_filter_args(k)
+    _add_model_args(k)
+    k.set_defaults(func=cmd_calibrate)
+
+    from ..app.compare import add_compare_parser, add_split_parser
+
+    add_compare_parser(sub)
+    add_split_parser(sub)
+
+    d = sub.add_parser("demo", help="run the whole pipeline on subject01 walk1 and print the validation table")
+    d.add_argument("-o", "--output", default=None, help="output folder (default: a temporary folder)")
+    d.set_defaults(func=cmd_demo)
+    for command in sub.choices.values():  # -q after the command too (SUPPRESS keeps one given before it)
+        command.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
+                             help="print nothing but errors")
+    return p
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status (0 ok, 2 bad input, 3 internal error, 130 interrupted).
+
+    Set the environment variable ``CFMEST_DEBUG=1`` to get the traceback of an
+    internal error instead of its one-line report.
+    """
+    import os
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _one_line_warnings()
+    try:
+        return args.func(args)
+    except CfmestError as exc:
+        print(f"cfmest: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"cfmest: error: {_one_line(where + str(exc.strerror or exc))}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("cfmest: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: report it in one line, the traceback on request
+        if os.environ.get("CFMEST_DEBUG"):
+            raise
+        print(f"cfmest: internal error: {type(exc).__name__}: {_one_line(exc)} (this is a bug in cfmest; "
+              "set CFMEST_DEBUG=1 for the traceback)", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

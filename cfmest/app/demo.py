@@ -1,0 +1,46 @@
+"""``cfmest demo``: the whole pipeline on OpenSim's subject01 walk1, validated against the force plates.
+
+Data: the OpenSim gait2354 example (found by :func:`cfmest.data.data_path`),
+adjusted model and RRA full-cycle kinematics, which are already smooth and
+dynamically consistent, so no further low-pass is applied (``--cutoff 0``;
+re-filtering at 6 Hz would add ~10 N of vertical error to the total force
+itself). The paper's default joint factors. Raw comparison.
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+from ..data import data_path
+from ..errors import DataNotFoundError
+from ..method.estimator import EstimatorConfig
+from ..motion.kinematics import FilterSpec
+from ..app.metrics import PAPER_LI2023
+from ..model.model import Model
+from ..app.pipeline import compare, run_estimation, write_outputs
+
+TRIAL = "opensim-gait2354-subject01"
+
+
+def run_demo(args) -> int:
+    t0 = time.perf_counter()
+    try:
+        model_path = data_path(f"{TRIAL}/subject01_simbody_adjusted.osim")
+        motion = data_path(f"{TRIAL}/subject01_walk1_RRA_full_Kinematics_q.sto")
+        loads = data_path(f"{TRIAL}/subject01_walk1_grf.xml")
+        data_path(f"{TRIAL}/subject01_walk1_grf.mot")
+    except DataNotFoundError as exc:  # the CLI's one-line error on stderr, exit 2
+        raise DataNotFoundError(f"cfmest demo needs OpenSim's gait2354 example: {exc}") from None
+    model = Model.from_osim(model_path)
+    run = run_estimation(model, motion, EstimatorConfig(), FilterSpec(None), progress=not args.quiet)
+    outdir = Path(args.output) if args.output else Path(tempfile.mkdtemp(prefix="cfmest-demo-"))
+    paths = write_outputs(run, outdir, measured=loads)
+    report = compare(run, loads, "raw")
+    if not args.quiet:
+        print(f"cfmest demo: OpenSim gait2354 subject01 walk1, RRA kinematics, adjusted model ({model.total_mass:.1f} kg), "
+              f"{len(run.estimate)} frames, paper's joint factors")
+        print(report.table(paper=PAPER_LI2023))
+        print(f"\n{len(paths)} files in {outdir} ({time.perf_counter() - t0:.1f} s in all, "
+              f"{run.timings['frames_per_s']:.0f} frames/s)")
+    return 0

@@ -1,0 +1,1 @@
+"""Optional cross-checks against other physics engines (MuJoCo)."""

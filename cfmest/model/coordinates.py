@@ -1,0 +1,311 @@
+"""The coordinate map between a model's coordinates and its URDF joints.
+
+An OpenSim model's coordinates ``c`` (what motion files hold) drive the
+converted URDF's joints ``q`` (what Pinocchio integrates) through
+
+    q_j = f_j(c_k(j))                                           (method.md, eq. C2)
+    v_j = f_j'(c_k) ċ_k
+    a_j = f_j'(c_k) c̈_k + f_j''(c_k) ċ_k²
+
+and generalised forces map back as ``τ_c = Φ'(c)ᵀ τ_q`` (eq. C3), i.e.
+``τ_c,k = Σ_{j: k(j)=k} f_j'(c_k) τ_j``. Most joints are the identity
+(``f_j(c) = c``); spline-driven axes (the gait2354 knee translations) and
+coupled coordinates are not. Identity and linear joints are evaluated in one
+vectorised step; only the few non-linear functions are looped over.
+
+For one frame (a 1-D ``c``, the streaming estimator's case) :meth:`CoordinateMap.derivatives`
+evaluates the non-linear functions on Python floats through :func:`scalar_kernel`,
+the same arithmetic as their array evaluation in :mod:`cfmest.osim.functions` without
+its per-call array overhead (~15 µs per spline, docs/performance.md).
+"""
+from __future__ import annotations
+
+from bisect import bisect_right
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..osim.functions import Composite, Constant, Function, Linear, Multiplier, _PiecewiseCubic
+
+
+def scalar_kernel(fn: Function):
+    """``x ↦ (f(x), f'(x), f''(x))`` on a Python float, repeating ``fn``'s own arithmetic operation
+    by operation (so the results are bit-identical); for a type without a kernel, ``fn`` itself is called."""
+    if isinstance(fn, Linear):
+        slope, icpt = fn.slope, fn.intercept
+        return lambda x: (slope * x + icpt, slope, 0.0)
+    if isinstance(fn, Constant):
+        value = fn.value
+        return lambda x: (0.0 + value, 0.0, 0.0)
+    if isinstance(fn, Multiplier):
+        inner, scale = scalar_kernel(fn.function), fn.scale
+
+        def multiplier(x):
+            f, df, ddf = inner(x)
+            return scale * f, scale * df, scale * ddf
+        return multiplier
+    if isinstance(fn, Composite):
+        inner, outer = scalar_kernel(fn.inner), scalar_kernel(fn.outer)
+
+        def composite(x):
+            g, dg, ddg = inner(x)
+            f, df, ddf = outer(g)
+            return f, df * dg, ddf * dg * dg + df * ddg
+        return composite
+    if isinstance(fn, _PiecewiseCubic):
+        xs, ys = fn.x.tolist(), fn.y.tolist()
+        b, c, e = fn.b.tolist(), fn.c.tolist(), fn.e.tolist()
+        last = len(xs) - 2
+
+        def piecewise(x):
+            if x < xs[0]:
+                return ys[0] + (x - xs[0]) * b[0], b[0], 0.0
+            if x > xs[-1]:
+                return ys[-1] + (x - xs[-1]) * b[-1], b[-1], 0.0
+            i = min(max(bisect_right(xs, x) - 1, 0), last)
+            d = x - xs[i]
+            return (ys[i] + d * (b[i] + d * (c[i] + d * e[i])), b[i] + d * (2 * c[i] + 3 * d * e[i]),
+                    2 * c[i] + 6 * d * e[i])
+        return piecewise
+
+    def generic(x):
+        f, df, ddf = fn(x)
+        return float(f), float(df), float(ddf)
+    return generic
+
+
+@dataclass(frozen=True)
+class Dependent:
+    """A dependent coordinate of a ``CoordinateCouplerConstraint``: ``d = function(c[independent])``."""
+
+    name: str
+    independent: int  #: index into ``c`` of its independent coordinate
+    function: Function
+    motion_type: str  #: as OpenSim derives it for the dependent coordinate's own joint
+
+
+@dataclass(frozen=True)
+class CoordinateMap:
+    """``q = Φ(c)`` for a model without a free-flyer root.
+
+    Attributes:
+        coordinates: Names of the independent coordinates, in order of ``c``.
+        joint_names: Names of the model's 1-DoF joints, in order of ``q``.
+        source: For each joint, index into ``c`` of the coordinate that drives it.
+        functions: For each joint, ``f_j`` (of ``c[source[j]]``; composed with the coupler's
+            function for a joint of a dependent coordinate).
+        defaults: Default value of each coordinate (used when a motion lacks it).
+        motion_types: "rotational", "translational" or "coupled" per coordinate.
+        dependents: The dependent coordinates of coupler constraints (they are not in ``c``).
+        via: For each joint, the index into ``dependents`` of the dependent coordinate whose
+            axis it is, or -1 for a joint of an independent coordinate.
+
+    A joint's *own* coordinate is the one its OpenSim axis names: ``c[source[j]]``, or the
+    dependent ``dependents[via[j]]``. OpenSim's generalised forces are per own coordinate
+    (:meth:`mobility_forces`); the constrained system's force on an independent coordinate,
+    which adds the dependents' through the chain rule, is :meth:`generalized_forces`.
+    """
+
+    coordinates: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    source: np.ndarray
+    functions: tuple[Function, ...]
+    defaults: np.ndarray
+    motion_types: tuple[str, ...]
+    ranges: np.ndarray | None = None
+    dependents: tuple[Dependent, ...] = ()
+    via: np.ndarray | None = None
+
+    def __post_init__(self):
+        src = np.asarray(self.source, dtype=int)
+        object.__setattr__(self, "source", src)
+        via = np.full(len(src), -1, int) if self.via is None else np.asarray(self.via, dtype=int)
+        object.__setattr__(self, "via", via)
+        nc = len(self.coordinates)
+        own = np.where(via >= 0, nc + via, src)
+        object.__setattr__(self, "own_source", own)
+        S_own = np.zeros((len(self.functions), nc + len(self.dependents)))
+        S_own[np.arange(len(self.functions)), own] = 1.0
+        object.__setattr__(self, "_S_own", S_own)
+        # joints of dependent coordinates: their own derivative is outer'(g(c)), without g'
+        own_kernels = []
+        for j in np.flatnonzero(via >= 0):
+            fn = self.functions[j]
+            if not isinstance(fn, Composite):
+                raise InputError(f"joint {self.joint_names[j]!r} of a dependent coordinate has no composed function")
+            own_kernels.append((int(j), int(src[j]), fn.inner, fn.outer, scalar_kernel(fn.inner), scalar_kernel(fn.outer)))
+        object.__setattr__(self, "_own_kernels", own_kernels)
+        lin = np.array([isinstance(f, Linear) for f in self.functions], dtype=bool)
+        slope = np.array([f.slope if isinstance(f, Linear) else 0.0 for f in self.functions])
+        icpt = np.array([f.intercept if isinstance(f, Linear) else 0.0 for f in self.functions])
+        object.__setattr__(self, "_lin", np.flatnonzero(lin))
+        object.__setattr__(self, "_nonlin", np.flatnonzero(~lin))
+        object.__setattr__(self, "_slope", slope[lin])
+        object.__setattr__(self, "_icpt", icpt[lin])
+        S = np.zeros((len(self.functions), len(self.coordinates)))
+        S[np.arange(len(self.functions)), src] = 1.0
+        object.__setattr__(self, "_S", S)
+        d = np.zeros(len(self.functions))
+        d[self._lin] = self._slope
+        object.__setattr__(self, "_d_linear", d)
+        object.__setattr__(self, "_kernels", [(int(j), int(src[j]), scalar_kernel(self.functions[j]))
+                                              for j in self._nonlin])
+
+    def reordered(self, joint_names) -> "CoordinateMap":
+        """The same map with joints in the order ``joint_names`` (e.g. Pinocchio's)."""
+        joint_names = tuple(joint_names)
+        if sorted(joint_names) != sorted(self.joint_names):
+            extra = set(joint_names) ^ set(self.joint_names)
+            raise InputError(f"joint names differ between model and coordinate map: {', '.join(sorted(extra))}")
+        perm = [self.joint_names.index(n) for n in joint_names]
+        return CoordinateMap(self.coordinates, joint_names, self.source[perm], tuple(self.functions[i] for i in perm),
+                             self.defaults, self.motion_types, self.ranges, self.dependents, self.via[perm])
+
+    @property
+    def all_coordinates(self) -> tuple[str, ...]:
+        """Independent then dependent coordinate names: the columns of :meth:`mobility_forces`."""
+        return self.coordinates + tuple(d.name for d in self.dependents)
+
+    @property
+    def all_motion_types(self) -> tuple[str, ...]:
+        """Motion type of each of :attr:`all_coordinates`."""
+        return self.motion_types + tuple(d.motion_type for d in self.dependents)
+
+    def own_joints_of(self, coordinate: str) -> list[int]:
+        """Indices in ``q`` of the joints whose own coordinate (an independent or a dependent one) is ``coordinate``."""
+        names = self.all_coordinates
+        if coordinate not in names:
+            raise InputError(f"no coordinate {coordinate!r} (coordinates: {', '.join(names)})")
+        k = names.index(coordinate)
+        return [int(j) for j in np.flatnonzero(self.own_source == k)]
+
+    def dependent_values(self, c) -> np.ndarray:
+        """Values of the dependent coordinates, ``d_i = g_i(c[independent_i])``, shape ``(..., nd)``."""
+        c = np.asarray(c, dtype=float)
+        out = np.empty(c.shape[:-1] + (len(self.dependents),))
+        for i, d in enumerate(self.dependents):
+            out[..., i] = d.function(c[..., d.independent])[0]
+        return out
+
+    def own_derivatives(self, c) -> np.ndarray:
+        """``∂q_j/∂(own coordinate of j)`` for every joint, shape ``(..., nq)``: :meth:`derivatives`, except that a
+        joint of a dependent coordinate ``d = g(c_k)`` gets ``f_j'(g(c_k))`` (without the factor ``g'``)."""
+        d = self.derivatives(c)
+        if not self._own_kernels:
+            return d
+        c = np.asarray(c, dtype=float)
+        if c.ndim == 1:
+            cl = c.tolist()
+            for j, k, _inner, _outer, kin, kout in self._own_kernels:
+                d[j] = kout(kin(cl[k])[0])[1]
+            return d
+        for j, k, inner, outer, _kin, _kout in self._own_kernels:
+            d[..., j] = outer(inner(c[..., k])[0])[1]
+        return d
+
+    def mobility_forces(self, c, tau, own_derivatives=None) -> np.ndarray:
+        """OpenSim's generalised forces, one per coordinate of :attr:`all_coordinates`, shape ``(..., nc + nd)``:
+        ``τ_k = Σ_{j: own(j) = k} ∂q_j/∂x_k τ_j``, each coordinate's own force with constraints ignored
+        (what OpenSim's inverse dynamics reports, dependent coordinates included)."""
+        tau = np.asarray(tau, dtype=float)
+        w = (self.own_derivatives(c) if own_derivatives is None else own_derivatives) * tau
+        return w @ self._S_own
+    @property
+    def nc(self) -> int:
+        return len(self.coordinates)
+
+    @property
+    def nq(self) -> int:
+        return len(self.joint_names)
+
+    def index(self, name: str) -> int:
+        """Index of a coordinate in ``c``."""
+        try:
+            return self.coordinates.index(name)
+        except ValueError:
+            raise InputError(f"no coordinate {name!r} (coordinates: {', '.join(self.coordinates)})") from None
+
+    def joints_of(self, coordinate: str) -> list[int]:
+        """Indices in ``q`` of the joints driven by ``coordinate``."""
+        k = self.index(coordinate)
+        return [int(j) for j in np.flatnonzero(self.source == k)]
+
+    def map(self, c, cd=None, cdd=None):
+        """Joint positions, velocities, accelerations from coordinates (eq. C2).
+
+        Args:
+            c, cd, cdd: Arrays ``(..., nc)``; ``cd``/``cdd`` optional.
+
+        Returns:
+            ``q`` alone, or ``(q, v, a)`` when ``cd`` is given (``a`` needs ``cdd``).
+        """
+        c = np.asarray(c, dtype=float)
+        if c.ndim == 1 and cd is not None and cdd is not None:  # one frame: Python floats (bit-identical)
+            return self._map_one(c, np.asarray(cd, float), np.asarray(cdd, float))
+        shape = c.shape[:-1] + (self.nq,)
+        q = np.empty(shape)
+        v = np.empty(shape) if cd is not None else None
+        a = np.empty(shape) if cdd is not None else None
+        L, N = self._lin, self._nonlin
+        cs = c[..., self.source[L]]
+        q[..., L] = self._slope * cs + self._icpt
+        if v is not None:
+            v[..., L] = self._slope * np.asarray(cd)[..., self.source[L]]
+        if a is not None:
+            a[..., L] = self._slope * np.asarray(cdd)[..., self.source[L]]
+        for j in N:
+            k = self.source[j]
+            f, df, ddf = self.functions[j](c[..., k])
+            q[..., j] = f
+            if v is not None:
+                v[..., j] = df * cd[..., k]
+            if a is not None:
+                a[..., j] = df * cdd[..., k] + ddf * cd[..., k] ** 2
+        if v is None:
+            return q
+        return q, v, a
+
+    def _map_one(self, c, cd, cdd):
+        """:meth:`map` of one frame, the non-linear functions through :func:`scalar_kernel`."""
+        L = self._lin
+        q, v, a = np.empty(self.nq), np.empty(self.nq), np.empty(self.nq)
+        src = self.source[L]
+        q[L] = self._slope * c[src] + self._icpt
+        v[L] = self._slope * cd[src]
+        a[L] = self._slope * cdd[src]
+        cl, cdl, cddl = c.tolist(), cd.tolist(), cdd.tolist()
+        for j, k, kernel in self._kernels:
+            f, df, ddf = kernel(cl[k])
+            q[j], v[j], a[j] = f, df * cdl[k], df * cddl[k] + ddf * cdl[k] ** 2
+        return q, v, a
+
+    def jacobian(self, c) -> np.ndarray:
+        """``Φ'(c)``, shape ``(..., nq, nc)``."""
+        c = np.asarray(c, dtype=float)
+        J = np.zeros(c.shape[:-1] + (self.nq, self.nc))
+        d = self.derivatives(c)
+        J[..., np.arange(self.nq), self.source] = d
+        return J
+
+    def derivatives(self, c) -> np.ndarray:
+        """``f_j'(c_k(j))`` for every joint, shape ``(..., nq)``."""
+        c = np.asarray(c, dtype=float)
+        if c.ndim == 1:  # one frame: Python floats (bit-identical, see scalar_kernel)
+            d = self._d_linear.copy()
+            cl = c.tolist()
+            for j, k, kernel in self._kernels:
+                d[j] = kernel(cl[k])[1]
+            return d
+        d = np.empty(c.shape[:-1] + (self.nq,))
+        d[..., self._lin] = self._slope
+        for j in self._nonlin:
+            d[..., j] = self.functions[j](c[..., self.source[j]])[1]
+        return d
+
+    def generalized_forces(self, c, tau, derivatives=None) -> np.ndarray:
+        """Coordinate forces ``τ_c = Φ'(c)ᵀ τ_q`` (eq. C3), shape ``(..., nc)``
+        (``derivatives``: :meth:`derivatives` at ``c`` when already computed)."""
+        tau = np.asarray(tau, dtype=float)
+        w = (self.derivatives(c) if derivatives is None else derivatives) * tau
+        return w @ self._S  # sums the joints of each coordinate

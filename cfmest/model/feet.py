@@ -1,0 +1,183 @@
+"""Foot geometry: the sole segment (heel A → toe B) and a sole polygon per foot.
+
+The method (docs/method.md §4) puts each foot's centre of pressure on a
+segment fixed on the foot body, from a heel point to a toe point, and
+decides single support with a sole polygon (§3). Both are stored in the body
+frame of the foot (the body that the measured loads are applied to, e.g.
+``calcn_r``) and projected on the ground plane at run time.
+
+Default geometry, from anatomy (never tuned to a trial):
+
+* heel point = the heel marker (posterior calcaneus);
+* toe point = midpoint of the lateral and medial toe markers, i.e. the fifth
+  and first metatarsal heads. The foot body that carries the load in the
+  OpenSim gait models (``calcn``) ends at the metatarsophalangeal joints; the
+  toes are a separate body, and a centre of pressure on the calcaneus body can
+  only travel to its distal end.
+* sole polygon = six points: the two metatarsal heads, the toe tip, the
+  lateral midfoot marker, and two heel points placed either side of the heel
+  marker, across the foot, half the forefoot width apart (heel breadth is about
+  half to two thirds of the forefoot breadth).
+
+Without markers, the heel point is the foot body's origin projected to its
+lowest point, and the toe point the origin of its child (toes) body, when
+there is one. Any of these can be overridden.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ModelError
+
+SIDES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class FootGeometry:
+    """One foot's contact geometry, in the foot body's frame (m).
+
+    Attributes:
+        body: Name of the foot body (a URDF link / Pinocchio frame).
+        heel: Point A (left) or C (right) of the sole segment, shape (3,).
+        toe: Point B (left) or D (right), shape (3,).
+        sole: Sole polygon points, shape (K, 3), K >= 3 (default 6).
+    """
+
+    body: str
+    heel: np.ndarray
+    toe: np.ndarray
+    sole: np.ndarray
+
+    def __post_init__(self):
+        for name in ("heel", "toe", "sole"):
+            arr = np.array(getattr(self, name), dtype=float)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        if self.heel.shape != (3,) or self.toe.shape != (3,):
+            raise ModelError(f"foot {self.body!r}: heel and toe must be 3-vectors, got {self.heel.shape}, {self.toe.shape}")
+        if self.sole.ndim != 2 or self.sole.shape[1] != 3 or self.sole.shape[0] < 3:
+            raise ModelError(f"foot {self.body!r}: sole polygon must be (K>=3, 3), got {self.sole.shape}")
+        if np.linalg.norm(self.toe - self.heel) < 1e-3:
+            raise ModelError(f"foot {self.body!r}: heel and toe points coincide")
+
+    def to_dict(self) -> dict:
+        return {"body": self.body, "heel": self.heel.tolist(), "toe": self.toe.tolist(), "sole": self.sole.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "FootGeometry":
+        return cls(d["body"], d["heel"], d["toe"], d["sole"])
+
+
+_SIDE_PATTERNS = {
+    "right": (re.compile(r"(^|[._\-\s])(r|right)([._\-\s]|$)", re.I), re.compile(r"^r(?=[A-Z])")),
+    "left": (re.compile(r"(^|[._\-\s])(l|left)([._\-\s]|$)", re.I), re.compile(r"^l(?=[A-Z])")),
+}
+
+
+def side_of(name: str) -> str | None:
+    """'left'/'right' from a body or marker name (``calcn_r``, ``R.Heel``, ``LeftFoot``), else None."""
+    low = name.lower()
+    if "right" in low:
+        return "right"
+    if "left" in low:
+        return "left"
+    hits = [s for s, pats in _SIDE_PATTERNS.items() if any(p.search(name) for p in pats)]
+    return hits[0] if len(hits) == 1 else None
+
+
+_FOOT_BODY = re.compile(r"calcn|calcaneus|foot|heel", re.I)
+
+
+def find_foot_bodies(body_names: list[str]) -> dict[str, str]:
+    """Map 'left'/'right' to the foot body names.
+
+    Raises:
+        ModelError: When either foot cannot be identified (message lists the bodies).
+    """
+    out = {}
+    for side in SIDES:
+        cands = [b for b in body_names if _FOOT_BODY.search(b) and side_of(b) == side]
+        if len(cands) == 1:
+            out[side] = cands[0]
+        elif len(cands) > 1:
+            # prefer calcaneus-like names over e.g. 'foot_mesh'
+            pref = [b for b in cands if re.search(r"calcn|calcaneus", b, re.I)] or cands
+            out[side] = sorted(pref, key=len)[0]
+    missing = [s for s in SIDES if s not in out]
+    if missing:
+        raise ModelError(
+            f"cannot identify the {' and '.join(missing)} foot body (looked for names with calcn/foot/heel and a side); "
+            f"bodies: {', '.join(body_names)}"
+        )
+    return out
+
+
+def _letters(name: str, side: str) -> str:
+    """A marker name reduced to lower-case letters and digits, its side mark removed
+    (``R.Toe.Lat`` → ``toelat``, ``RMT5`` → ``mt5``, ``r_5meta_study`` → ``5metastudy``)."""
+    low = name.lower()
+    s = side[0]
+    low = re.sub(rf"(^|[._\-\s]){s}([._\-\s]|$)", " ", low)  # r_..., ..._r, R.
+    low = re.sub(rf"(^|[._\-\s]){side}", " ", low)  # right..., left...
+    low = re.sub(r"[^a-z0-9]", "", low)
+    if name[:1].upper() == s.upper() and name[1:2].isupper() and low.startswith(s):  # RCAL, LMT5
+        low = low[1:]
+    return low
+
+
+#: Marker roles on a foot body, recognised in the marker's reduced name (:func:`_letters`), first match wins.
+#: Plug-in-Gait/OpenCap names (CAL, MT5, TOE) and OpenSim's gait models' (Heel, Toe.Lat, Toe.Med, Toe.Tip).
+_ROLES = (
+    ("heel", re.compile(r"heel|hee$|^cal|calc")),
+    ("lateral", re.compile(r"toelat|lattoe|mt5|5mt|5meta|meta5|mth5|vmh")),
+    ("medial", re.compile(r"toemed|medtoe|mt1|1mt|1meta|meta1|mth1")),
+    ("tip", re.compile(r"toetip|tiptoe|hallux|^hlx")),
+    ("midfoot_lat", re.compile(r"midfootlat|latmidfoot")),
+    ("toe", re.compile(r"toe")),
+)
+
+
+def marker_roles(markers: dict[str, np.ndarray], side: str) -> dict[str, np.ndarray]:
+    """``{role: location}`` of the markers on one foot body (roles of :data:`_ROLES`; the first marker per role).
+
+    Markers that name the other side are skipped; a name without a side mark is taken for this foot
+    (it is on this foot's body)."""
+    other = "left" if side == "right" else "right"
+    out: dict[str, np.ndarray] = {}
+    for name, loc in markers.items():
+        if side_of(name) == other:
+            continue
+        letters = _letters(name, side)
+        for role, pattern in _ROLES:
+            if pattern.search(letters):
+                out.setdefault(role, np.asarray(loc, float))
+                break
+    return out
+
+
+def geometry_from_markers(body: str, side: str, markers: dict[str, np.ndarray]) -> FootGeometry | None:
+    """Default geometry (module docstring) from the markers on ``body``; None if they are missing.
+
+    Needs a heel marker and the lateral and medial metatarsal heads; where only a toe marker
+    stands beside the fifth metatarsal (Plug-in-Gait's and OpenCap's CAL, MT5, TOE), the toe
+    marker, on the second metatarsal head, is taken for the medial point.
+    """
+    roles = marker_roles(markers, side)
+    heel, lat = roles.get("heel"), roles.get("lateral")
+    med = roles.get("medial", roles.get("toe"))
+    if heel is None or lat is None or med is None:
+        return None
+    tip = roles.get("tip")
+    mid_lat = roles.get("midfoot_lat")
+    toe = 0.5 * (lat + med)
+    across = lat - med
+    if tip is None:
+        tip = toe + 0.35 * (toe - heel)
+    if mid_lat is None:
+        mid_lat = heel + 0.6 * (lat - heel)
+    half = 0.25 * across  # heel points half a forefoot width apart
+    sole = np.array([heel + half, mid_lat, lat, tip, med, heel - half])
+    return FootGeometry(body, heel, toe, sole)

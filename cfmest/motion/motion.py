@@ -1,0 +1,304 @@
+"""Motions: coordinate trajectories read from OpenSim files, in SI units, on a model.
+
+:func:`coordinates_from_table` turns a motion table into the model's
+coordinate array ``c`` (frames × coordinates), converting degrees to radians
+for rotational coordinates only (never translations, never coupled
+coordinates — OpenSim's rule), refusing a motion that lacks a coordinate of
+the model (unless :func:`with_defaults` fills it) and values that are plainly
+in the wrong unit.
+
+:func:`motion_kinematics` then filters and differentiates them
+(:mod:`cfmest.motion.kinematics`) and maps them onto the model's joints
+(:mod:`cfmest.model.coordinates`): the Pinocchio ``q, v, a`` every later step uses.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..osim.storage import Table, read_storage
+from ..motion.kinematics import FilterSpec, differentiate
+from ..model.model import Model
+
+#: A rotational coordinate beyond this (rad) in a file that says radians is taken for degrees.
+MAX_PLAUSIBLE_RADIANS = 4 * np.pi
+#: A joint coordinate this far (rad, ~57 deg) outside its range in a file that says radians,
+#: but inside it when read as degrees, is taken for degrees.
+DEGREES_EVIDENCE_RAD = 1.0
+
+
+class ExtrapolationWarning(UserWarning):
+    """A motion goes outside the model's coordinate ranges."""
+
+
+@dataclass(frozen=True)
+class MotionState:
+    """Model state over a motion.
+
+    Attributes:
+        time: (N,) s.
+        c, cd, cdd: coordinates and their derivatives (N, nc), SI.
+        q, v, a: Pinocchio joint positions, velocities, accelerations (N, nq/nv).
+    """
+
+    time: np.ndarray
+    c: np.ndarray
+    cd: np.ndarray
+    cdd: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+
+    def __len__(self):
+        return self.time.shape[0]
+
+
+def root_coordinates(model: Model) -> frozenset[str]:
+    """Coordinates of the joint between ground and the first body (pelvis): they place the whole model.
+
+    A joint belongs to that root chain when every joint after it in Pinocchio's
+    depth-first order is in its subtree. Such coordinates (pelvis rotation,
+    translations) have no anatomical limit: a subject may turn any amount.
+    """
+    if model.cmap is None:
+        return frozenset()
+    pm = model.model
+    names = model.cmap.coordinates
+    out = set()
+    for j, jname in enumerate(model.cmap.joint_names):
+        if not pm.existJointName(jname):
+            continue
+        jid = pm.getJointId(jname)
+        if len(pm.subtrees[jid]) == pm.njoints - jid:
+            out.add(names[int(model.cmap.source[j])])
+    return frozenset(out)
+
+
+def _bounded_range(lo: float, hi: float) -> bool:
+    return bool(np.isfinite(lo) and np.isfinite(hi) and 0 < hi - lo <= 2 * np.pi + 1e-9)
+
+
+def _check_units(model: Model, table: Table, present: list[str], warn: bool) -> None:
+    """Refuse degrees in a file that says radians; warn about radians in a file that says degrees.
+
+    Rules (rotational coordinates only):
+
+    * file says radians and a value exceeds :data:`MAX_PLAUSIBLE_RADIANS` (4 pi): error;
+    * file says radians and a joint coordinate (not of the ground-pelvis joint) with a
+      bounded range lies more than :data:`DEGREES_EVIDENCE_RAD` outside that range,
+      while the same values read as degrees lie inside it (+5 %): error;
+    * file says degrees and every joint angle stays within +-pi (degrees, i.e. the
+      joints hardly move): warning, as radians would look like that.
+
+    Limit: degrees that are small numbers inside the model's ranges in radians
+    (every |value| below about 2, e.g. a trial with little motion) cannot be told
+    from radians, and a still trial in degrees cannot be told from radians.
+    """
+    cmap = model.cmap
+    rot = [n for n in present if cmap.motion_types[cmap.index(n)] == "rotational"]
+    if not rot:
+        return
+    root = root_coordinates(model)
+    if not table.in_degrees:
+        for name in rot:
+            col = np.asarray(table.column(name), float)
+            peak = float(np.max(np.abs(col)))
+            if peak > MAX_PLAUSIBLE_RADIANS:
+                raise InputError(f"column {name!r} reaches {peak:.1f}, implausible in radians: "
+                                 "the file says inDegrees=no but the values look like degrees", table.path)
+        for name in rot:
+            if name in root or cmap.ranges is None:
+                continue
+            lo, hi = (float(x) for x in cmap.ranges[cmap.index(name)])
+            if not _bounded_range(lo, hi):
+                continue
+            col = np.asarray(table.column(name), float)
+            excess = max(lo - float(col.min()), float(col.max()) - hi, 0.0)
+            tol = 1e-6 + 0.05 * (hi - lo)
+            as_deg = np.deg2rad(col)
+            if excess > DEGREES_EVIDENCE_RAD and as_deg.min() >= lo - tol and as_deg.max() <= hi + tol:
+                raise InputError(
+                    f"column {name!r} spans {col.min():.3g} to {col.max():.3g}, {excess:.2f} rad outside the model's "
+                    f"range [{lo:.3g}, {hi:.3g}] rad but inside it if read as degrees: the file says inDegrees=no "
+                    "but the values look like degrees", table.path)
+        return
+    joints = [n for n in rot if n not in root] or rot
+    peak = max(float(np.max(np.abs(table.column(n)))) for n in joints)
+    if warn and peak <= np.pi:
+        warnings.warn(f"{table.path}: every joint angle stays within +-{peak:.2g} degrees (the file says inDegrees=yes); "
+                      "if the values are radians, the header should say inDegrees=no", stacklevel=3)
+
+
+#: A dependent coordinate's column may differ from its coupler's value by this much (rad or m)
+#: before the motion is said not to satisfy the model's constraint (files hold ~8 digits;
+#: OpenSim's assembly accuracy is 1e-5 or better).
+COUPLING_TOLERANCE = 1e-4
+
+
+def _locked(model: Model) -> frozenset[str]:
+    """Coordinates the model locks (a motion need not hold them)."""
+    return frozenset(model.locked_coordinates)
+
+
+def with_defaults(model: Model, table: Table) -> Table:
+    """The motion with every unlocked coordinate it lacks added as a column held at the model's default.
+
+    This is what ``--allow-missing-coordinates`` does: without it a missing coordinate is an error
+    (:func:`coordinates_from_table`). One warning names the coordinates held.
+    """
+    import dataclasses
+
+    cmap = model.cmap
+    if cmap is None:
+        return table
+    missing = [n for n in cmap.coordinates if n not in table.columns]
+    if not missing:
+        return table
+    warnings.warn(f"{table.path}: coordinates not in the motion, held at their defaults: {', '.join(missing)}",
+                  stacklevel=2)
+    vals = []
+    for n in missing:
+        k = cmap.index(n)
+        d = float(cmap.defaults[k])
+        vals.append(np.rad2deg(d) if table.in_degrees and cmap.motion_types[k] == "rotational" else d)
+    data = np.hstack([table.data, np.tile(vals, (len(table.time), 1))])
+    return dataclasses.replace(table, columns=table.columns + tuple(missing), data=data)
+
+
+def _check_dependents(model: Model, table: Table, c: np.ndarray) -> None:
+    """Warn when a dependent coordinate's column disagrees with its coupler (the model's value is used)."""
+    cmap = model.cmap
+    present = [(i, d) for i, d in enumerate(cmap.dependents) if d.name in table.columns]
+    if not present:
+        return
+    expected = cmap.dependent_values(c)
+    for i, d in present:
+        col = np.asarray(table.column(d.name), float)
+        if table.in_degrees and d.motion_type == "rotational":  # OpenSim converts rotational columns only
+            col = np.deg2rad(col)
+        err = np.abs(col - expected[:, i])
+        worst = int(np.argmax(err)) if len(err) else 0
+        if len(err) and not err[worst] <= COUPLING_TOLERANCE:
+            warnings.warn(f"{table.path}: column {d.name!r} differs from its coupling to "
+                          f"{cmap.coordinates[d.independent]!r} by up to {err[worst]:.3g} (at t = {table.time[worst]:g} s): "
+                          "the motion does not satisfy the model's constraint; the model's coupling is used", stacklevel=3)
+
+
+def coordinates_from_table(model: Model, table: Table, warn: bool = True) -> np.ndarray:
+    """The model's coordinates over a motion table, SI units, shape (N, nc).
+
+    Degrees are converted for rotational coordinates only, OpenSim's rule (translational and
+    coupled columns are in their own units). Columns of dependent coordinates (coupler
+    constraints) are checked against the coupling and otherwise not used: the dependent
+    coordinates follow their independent ones. Columns that are not coordinates of the model
+    are ignored (one warning names them).
+
+    Raises:
+        InputError: No model coordinate in the file; an unlocked coordinate of the model
+            missing from it (:func:`with_defaults` holds such coordinates at their defaults,
+            ``--allow-missing-coordinates`` on the command line); or rotational values that
+            look like degrees in a file that says radians (naming file and column; see
+            :func:`_check_units` for the rules and their limits).
+
+    Warns:
+        UserWarning: unknown columns, dependent columns that disagree with their coupling,
+            or values that look like radians in a file that says degrees.
+        ExtrapolationWarning: coordinates beyond the model's ranges by more than 5 %.
+    """
+    if model.cmap is None:
+        raise InputError("motion files drive converted OpenSim models; free-flyer models take q, v, a arrays", table.path)
+    cmap = model.cmap
+    present = [n for n in cmap.coordinates if n in table.columns]
+    if not present:
+        raise InputError(f"none of the model's coordinates are columns of the motion (model: {_some(cmap.coordinates)}; "
+                         f"file: {_some(table.columns)})", table.path)
+    locked = _locked(model)
+    missing = [n for n in cmap.coordinates if n not in table.columns and n not in locked]
+    if missing:
+        raise InputError(f"the motion lacks {len(missing)} coordinate(s) of the model: {_some(missing, 8)} "
+                         "(--allow-missing-coordinates holds them at their defaults)", table.path)
+    known = set(cmap.coordinates) | {d.name for d in cmap.dependents}
+    unknown = [n for n in table.columns if n not in known]
+    if unknown and warn:
+        warnings.warn(f"{table.path}: columns that are not coordinates of the model, ignored: {_some(unknown, 8)}",
+                      stacklevel=2)
+    _check_units(model, table, present, warn)
+    c = np.tile(cmap.defaults, (len(table.time), 1))
+    in_deg = bool(table.in_degrees)
+    for name in present:
+        k = cmap.index(name)
+        col = np.asarray(table.column(name), float)
+        if cmap.motion_types[k] == "rotational" and in_deg:
+            col = np.deg2rad(col)
+        c[:, k] = col
+    if warn:
+        _check_dependents(model, table, c)
+    if warn and cmap.ranges is not None:
+        lo, hi = cmap.ranges[:, 0], cmap.ranges[:, 1]
+        tol = 1e-6 + 0.05 * (hi - lo)
+        out = [cmap.coordinates[k] for k in range(cmap.nc) if np.any(c[:, k] < lo[k] - tol[k]) or np.any(c[:, k] > hi[k] + tol[k])]
+        if out:
+            warnings.warn(f"{table.path}: motion leaves the model's coordinate ranges (by more than 5 % of the range) for: "
+                          f"{', '.join(out)}", ExtrapolationWarning, stacklevel=2)
+    return c
+
+
+def _some(names, n: int = 6) -> str:
+    """The first ``n`` names, comma-separated, with a count of the rest."""
+    names = list(names)
+    if not names:
+        return "(none)"
+    more = f", ... ({len(names) - n} more)" if len(names) > n else ""
+    return ", ".join(names[:n]) + more
+
+
+def _merge_coincident(t: np.ndarray):
+    """Drop samples closer than 1e-6 of the median interval to the previous kept one
+    (OpenSim's RRA writes its last frame twice, 6e-14 s apart)."""
+    t = np.asarray(t, float)
+    if len(t) < 3:
+        return t, np.ones(len(t), bool)
+    tol = 1e-6 * float(np.median(np.diff(t)))
+    keep = np.ones(len(t), bool)
+    keep[1:] = np.diff(t) > tol
+    return t[keep], keep
+
+
+def motion_kinematics(model: Model, motion: Table | str | Path, spec: FilterSpec = FilterSpec(),
+                      times=None) -> MotionState:
+    """Filtered, differentiated model state over a motion (method.md §K).
+
+    Args:
+        model: A converted OpenSim model.
+        motion: Table or path of a ``.mot``/``.sto`` of coordinates.
+        spec: Low-pass filter applied to the coordinates before differentiation.
+        times: Output times (default: the file's frames), inside the data's range.
+    """
+    table = motion if isinstance(motion, Table) else read_storage(motion)
+    c_raw = coordinates_from_table(model, table)
+    t, keep = _merge_coincident(table.time)
+    if not keep.all():
+        warnings.warn(f"{table.path}: {int((~keep).sum())} frame(s) less than a millionth of the sampling "
+                      "interval after the previous one were dropped", stacklevel=2)
+        c_raw = c_raw[keep]
+    if times is None and not keep.all():
+        times = t
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            kin = differentiate(t, c_raw, spec, times)
+    except InputError as exc:
+        if exc.path is None:
+            raise InputError(exc.message, table.path) from None
+        raise
+    for w in caught:  # name the file in the kinematics' warnings (uneven sampling...)
+        msg = str(w.message)
+        if table.path and not msg.startswith(table.path):
+            msg = f"{table.path}: {msg}"
+        warnings.warn(msg, w.category, stacklevel=2)
+    q, v, a = model.state(kin.q, kin.qd, kin.qdd)
+    return MotionState(kin.time, kin.q, kin.qd, kin.qdd, q, v, a)

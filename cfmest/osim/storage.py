@@ -1,0 +1,1028 @@
+"""Reading and writing OpenSim time series and external-load descriptions.
+
+Two file kinds are handled:
+
+* OpenSim storage files (``.sto`` / ``.mot``): a text header closed by an
+  ``endheader`` line, a line of column labels whose first label is ``time``,
+  then one line of numbers per time step. :func:`read_storage` accepts the
+  header styles found in OpenSim's example data (``version=1`` with
+  ``nRows``/``nColumns``/``inDegrees``; ``version=3`` with ``DataType`` and
+  ``OpenSimVersion``; the older ``name``/``datacolumns``/``datarows``/``range``
+  style) and :func:`write_storage` writes ``version=1`` files that OpenSim
+  reads back.
+* ExternalLoads XML documents, which tell which columns of a storage file are
+  the force, point of application and torque acting on which body
+  (:func:`read_external_loads`, :func:`write_external_loads`), and
+  :func:`load_measured_wrenches`, which combines both into per-foot arrays.
+
+Every malformed input raises :class:`~cfmest.errors.InputError` with a
+one-line message and, where known, the 1-based line number at fault. Header
+counts that disagree with the data only warn (:class:`HeaderMismatchWarning`);
+the data is trusted.
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import os
+import re
+import secrets
+import warnings
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from xml.parsers import expat
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = [
+    "ColumnNotFoundError",
+    "ExternalForce",
+    "ExternalLoads",
+    "HeaderMismatchWarning",
+    "MeasuredWrench",
+    "Table",
+    "atomic_write_text",
+    "check_output_folder",
+    "format_external_loads",
+    "format_storage",
+    "load_measured_wrenches",
+    "prepare_output_folder",
+    "read_external_loads",
+    "read_storage",
+    "write_external_loads",
+    "write_storage",
+]
+
+PathLike = str | os.PathLike
+
+#: Header keys that describe the file layout; they are not kept in ``Table.header``
+#: because they would go stale (the writer recomputes them). Compared lower-case.
+_RESERVED_KEYS = frozenset(
+    {"name", "version", "nrows", "ncolumns", "indegrees", "datarows", "datacolumns", "range", "endheader"}
+)
+#: Canonical spelling of the keys that are recognised whatever their case.
+_CANONICAL_KEYS = {
+    "name": "name",
+    "version": "version",
+    "nrows": "nRows",
+    "ncolumns": "nColumns",
+    "indegrees": "inDegrees",
+    "datatype": "DataType",
+    "opensimversion": "OpenSimVersion",
+}
+_KEY_VALUE_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_.\-]*)\s*=(.*)$")
+_KEY_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
+_LINE_BREAKS = ("\n", "\r", "\v", "\f", "\x1c", "\x1d", "\x1e", "\x85", "\u2028", "\u2029")
+
+
+class HeaderMismatchWarning(UserWarning):
+    """A header count (``nRows``, ``nColumns``, ``datarows``...) disagrees with the data."""
+
+
+class ColumnNotFoundError(InputError, KeyError):
+    """A column asked of a :class:`Table` is not there (also a :class:`KeyError`)."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return Exception.__str__(self)
+
+
+# ---------------------------------------------------------------------------
+# Table
+# ---------------------------------------------------------------------------
+
+
+def _readonly_float_array(values, ndim: int, what: str, path: str | None) -> np.ndarray:
+    """A read-only float64 copy of ``values`` with ``ndim`` dimensions."""
+    try:
+        arr = np.array(values, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{what} is not numeric ({exc})", path=path) from None
+    if arr.ndim != ndim:
+        raise InputError(f"{what} must have {ndim} dimension(s), got shape {arr.shape}", path=path)
+    arr.setflags(write=False)
+    return arr
+
+
+def _has_line_break(text: str) -> bool:
+    """Whether ``text`` has a line break or a control character other than tab."""
+    return any(ch in _LINE_BREAKS or (ord(ch) < 32 and ch != "\t") or ord(ch) == 127 for ch in text)
+
+
+def _check_label(label: object, path: str | None) -> str:
+    """A valid data column label, or raise."""
+    if not isinstance(label, str):
+        raise InputError(f"column label {label!r} is not a string", path=path)
+    if not label or any(ch.isspace() for ch in label):
+        raise InputError(f"column label {label!r} is empty or contains whitespace", path=path)
+    if label.lower() == "time":
+        raise InputError(f"column label {label!r} is reserved for the time column", path=path)
+    return label
+
+
+@dataclass(frozen=True, eq=False)
+class Table:
+    """A time series as stored in an OpenSim ``.sto``/``.mot`` file.
+
+    The arrays are read-only copies; build a new table (for instance with
+    :func:`dataclasses.replace` or :meth:`select`) to change it. Equality is
+    identity: compare arrays with :func:`numpy.array_equal`.
+
+    Attributes:
+        time: ``(N,)`` float64 time stamps in seconds.
+        columns: Data column labels, excluding ``time``. Labels are non-empty,
+            unique and contain no whitespace (OpenSim splits labels on
+            whitespace).
+        data: ``(N, len(columns))`` float64 values.
+        name: First header line (or ``name`` entry); empty when absent.
+        in_degrees: The ``inDegrees=yes|no`` header entry, None when absent.
+        header: Other ``key=value`` header entries (such as ``DataType``),
+            without the layout entries (``version``, ``nRows``, ``nColumns``,
+            ``datarows``, ``datacolumns``, ``range``) that the writer recomputes.
+        path: The file the table was read from, used in error messages.
+    """
+
+    time: np.ndarray
+    columns: tuple[str, ...]
+    data: np.ndarray
+    name: str = ""
+    in_degrees: bool | None = None
+    header: Mapping[str, str] = field(default_factory=dict)
+    path: str | None = None
+
+    def __post_init__(self) -> None:
+        path = None if self.path is None else os.fspath(self.path)
+        object.__setattr__(self, "path", path)
+        if isinstance(self.columns, str):
+            raise InputError("columns must be a sequence of labels, not one string", path=path)
+        columns = tuple(_check_label(c, path) for c in self.columns)
+        seen: set[str] = set()
+        for c in columns:
+            if c in seen:
+                raise InputError(f"duplicated column label {c!r}", path=path)
+            seen.add(c)
+        time = _readonly_float_array(self.time, 1, "time", path)
+        data = _readonly_float_array(self.data, 2, "data", path)
+        if data.shape != (time.shape[0], len(columns)):
+            raise InputError(
+                f"data has shape {data.shape}, expected ({time.shape[0]}, {len(columns)}) "
+                "from the time and column labels",
+                path=path,
+            )
+        if not isinstance(self.name, str) or _has_line_break(self.name):
+            raise InputError(f"table name {self.name!r} must be a one-line string", path=path)
+        if self.in_degrees is not None and not isinstance(self.in_degrees, (bool, np.bool_)):
+            raise InputError(f"in_degrees must be True, False or None, got {self.in_degrees!r}", path=path)
+        header: dict[str, str] = {}
+        for key, value in dict(self.header).items():
+            if not isinstance(key, str) or not _KEY_RE.match(key) or key.lower() in _RESERVED_KEYS:
+                raise InputError(f"header key {key!r} is not allowed", path=path)
+            if not isinstance(value, str) or _has_line_break(value):
+                raise InputError(f"header value for {key!r} must be a one-line string", path=path)
+            key = _CANONICAL_KEYS.get(key.lower(), key)
+            if key in header:
+                raise InputError(f"header key {key!r} given twice (keys are matched ignoring case)", path=path)
+            if key == "DataType" and value.strip().lower() != "double":
+                raise InputError(f"DataType={value.strip()} is not supported (only double columns)", path=path)
+            header[key] = value.strip()
+        object.__setattr__(self, "columns", columns)
+        object.__setattr__(self, "time", time)
+        object.__setattr__(self, "data", data)
+        object.__setattr__(self, "in_degrees", None if self.in_degrees is None else bool(self.in_degrees))
+        object.__setattr__(self, "header", MappingProxyType(header))
+
+    def __len__(self) -> int:
+        """Number of rows (time steps)."""
+        return int(self.time.shape[0])
+
+    def _index(self, name: str) -> int:
+        try:
+            return self.columns.index(name)
+        except ValueError:
+            available = ", ".join(self.columns) if self.columns else "(none)"
+            raise ColumnNotFoundError(f"no column {name!r}; available columns: {available}", path=self.path) from None
+
+    def column(self, name: str) -> np.ndarray:
+        """The values of one column.
+
+        Args:
+            name: A data column label, or ``"time"`` (any case) for the time.
+
+        Returns:
+            A read-only ``(N,)`` view.
+
+        Raises:
+            InputError: When there is no such column; the message lists the
+                available ones.
+        """
+        if name.lower() == "time" and name not in self.columns:
+            return self.time
+        return self.data[:, self._index(name)]
+
+    def columns_like(self, prefix: str) -> tuple[str, ...]:
+        """The labels that start with ``prefix``, in file order."""
+        return tuple(c for c in self.columns if c.startswith(prefix))
+
+    def vec3(self, identifier: str, suffixes: tuple[str, str, str] = ("x", "y", "z")) -> np.ndarray:
+        """Three columns ``identifier + suffix`` stacked into an ``(N, 3)`` array.
+
+        Args:
+            identifier: Common label prefix, e.g. ``"ground_force_v"``.
+            suffixes: The three label endings.
+
+        Raises:
+            InputError: When any of the three columns is missing (all missing
+                ones are named).
+        """
+        names = [identifier + s for s in suffixes]
+        missing = [n for n in names if n not in self.columns]
+        if missing:
+            raise ColumnNotFoundError(f"missing column(s) {', '.join(missing)}", path=self.path)
+        return self.data[:, [self.columns.index(n) for n in names]]
+
+    def select(self, names: Iterable[str]) -> Table:
+        """A table with only the given data columns, in the given order.
+
+        Raises:
+            InputError: When a name is missing or given twice.
+        """
+        if isinstance(names, str):
+            names = [names]
+        names = tuple(names)
+        idx = [self._index(n) for n in names]
+        if len(set(names)) != len(names):
+            raise InputError(f"column names given twice in {list(names)!r}", path=self.path)
+        return Table(
+            time=self.time,
+            columns=names,
+            data=self.data[:, idx],
+            name=self.name,
+            in_degrees=self.in_degrees,
+            header=dict(self.header),
+            path=self.path,
+        )
+
+
+# ---------------------------------------------------------------------------
+# Storage reader
+# ---------------------------------------------------------------------------
+
+
+def _read_text(path: str) -> str:
+    """The file's text with newlines normalised to ``\\n`` (UTF-8, Latin-1 fallback)."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror or exc}", path=path) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    text = text.removeprefix("\ufeff")
+    nul = text.find("\x00")
+    if nul >= 0:
+        raise InputError("binary data (NUL byte) in a text file", path=path, line=text.count("\n", 0, nul) + 1)
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return "_" not in text
+
+
+def _classify_header_line(text: str, first: bool) -> tuple[str, str, str]:
+    """Classify one header line.
+
+    Returns:
+        ``("kv", key, value)`` for ``key=value`` and old-style
+        ``name X``/``datarows N``/``datacolumns N``/``range a b`` entries (key
+        canonicalised), ``("title", "", text)`` for a bare first line,
+        ``("text", "", text)`` for free text and ``("blank", "", "")``.
+    """
+    s = text.strip()
+    if not s:
+        return ("blank", "", "")
+    m = _KEY_VALUE_RE.match(s)
+    if m:
+        key = m.group(1)
+        return ("kv", _CANONICAL_KEYS.get(key.lower(), key), m.group(2).strip())
+    tokens = s.split()
+    head = tokens[0].lower()
+    if first and head == "name" and len(tokens) >= 2:
+        return ("kv", "name", s.split(None, 1)[1].strip())
+    if head in ("datarows", "datacolumns") and len(tokens) == 2 and tokens[1].isdigit():
+        return ("kv", head, tokens[1])
+    if head == "range" and len(tokens) == 3 and all(_is_number(t) for t in tokens[1:]):
+        return ("kv", "range", f"{tokens[1]} {tokens[2]}")
+    return ("title" if first else "text", "", s)
+
+
+@dataclass
+class _Header:
+    name: str = ""
+    in_degrees: bool | None = None
+    entries: dict[str, str] = field(default_factory=dict)
+    #: declared counts: "rows"/"columns" -> (key as written, value, line)
+    counts: dict[str, tuple[str, int, int]] = field(default_factory=dict)
+
+
+def _parse_header(lines: list[str], path: str) -> _Header:
+    """Parse the header lines (those before ``endheader``)."""
+    hdr = _Header()
+    first = True
+    for i, line in enumerate(lines):
+        kind, key, value = _classify_header_line(line, first)
+        if kind == "blank":
+            continue
+        first = False
+        lineno = i + 1
+        if kind == "title":
+            hdr.name = value
+        elif kind == "kv":
+            low = key.lower()
+            if low == "name":
+                hdr.name = value
+            elif low == "indegrees":
+                if value.lower() not in ("yes", "no"):
+                    raise InputError(f"inDegrees must be 'yes' or 'no', got {value!r}", path=path, line=lineno)
+                hdr.in_degrees = value.lower() == "yes"
+            elif low in ("nrows", "ncolumns", "datarows", "datacolumns"):
+                if not value.isdigit():
+                    raise InputError(f"{key} must be a whole number, got {value!r}", path=path, line=lineno)
+                which = "rows" if low in ("nrows", "datarows") else "columns"
+                hdr.counts[which] = (key, int(value), lineno)
+            elif low == "datatype" and value.lower() != "double":
+                raise InputError(
+                    f"DataType={value} is not supported (only double columns)", path=path, line=lineno
+                )
+            elif low not in _RESERVED_KEYS:
+                hdr.entries[key] = value
+    return hdr
+
+
+def _find_endheader(lines: list[str], path: str) -> int:
+    """Index of the ``endheader`` line, or raise naming where it was expected."""
+    for i, line in enumerate(lines):
+        if line.strip().lower() == "endheader":
+            return i
+    for i, line in enumerate(lines):
+        tokens = line.split()
+        if tokens and tokens[0].lower() == "time":
+            raise InputError(
+                "no 'endheader' line before the column labels", path=path, line=i + 1
+            )
+    last = max(i for i, line in enumerate(lines) if line.strip()) + 1
+    raise InputError("no 'endheader' line (end of file reached)", path=path, line=last)
+
+
+def _check_labels(labels: list[str], lineno: int, path: str) -> tuple[str, ...]:
+    """Check the column-label line; returns the data labels (without time)."""
+    if labels[0].lower() != "time":
+        raise InputError(f"first column must be 'time', found {labels[0]!r}", path=path, line=lineno)
+    seen: dict[str, int] = {}
+    for k, label in enumerate(labels):
+        if k > 0 and label.lower() == "time":
+            raise InputError(f"column {k + 1} is called {label!r} too; only the first may be time", path=path, line=lineno)
+        if label in seen:
+            raise InputError(
+                f"duplicated column label {label!r} (columns {seen[label] + 1} and {k + 1})", path=path, line=lineno
+            )
+        seen[label] = k
+    return tuple(labels[1:])
+
+
+def _strict_float(cell: str) -> float:
+    if "_" in cell:
+        raise ValueError(cell)
+    return float(cell)
+
+
+def _bad_cell(cells: list[str], linenos: list[int], labels: list[str], path: str) -> InputError:
+    """The error for the first cell that is not a number."""
+    ncols = len(labels)
+    for k, cell in enumerate(cells):
+        try:
+            _strict_float(cell)
+        except ValueError:
+            r, c = divmod(k, ncols)
+            return InputError(f"non-numeric value {cell!r} in column {labels[c]!r}", path=path, line=linenos[r])
+    raise AssertionError("no bad cell found")  # pragma: no cover
+
+
+def _parse_rows(
+    lines: list[str], start: int, labels: list[str], path: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Parse the data lines from index ``start``.
+
+    Returns:
+        ``(values, linenos)``: an ``(N, len(labels))`` float array and the
+        1-based line number of each row.
+    """
+    ncols = len(labels)
+    cells: list[str] = []
+    linenos: list[int] = []
+    suspicious = False
+    for i in range(start, len(lines)):
+        line = lines[i]
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) != ncols:
+            raise InputError(
+                f"row has {len(parts)} values but there are {ncols} column labels (truncated or malformed row)",
+                path=path,
+                line=i + 1,
+            )
+        suspicious = suspicious or "_" in line
+        cells.extend(parts)
+        linenos.append(i + 1)
+    if suspicious:
+        raise _bad_cell(cells, linenos, labels, path)
+    try:
+        flat = np.fromiter(map(float, cells), dtype=np.float64, count=len(cells))
+    except ValueError:
+        raise _bad_cell(cells, linenos, labels, path) from None
+    values = flat.reshape(len(linenos), ncols)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        cell = cells[r * ncols + c]
+        raise InputError(
+            f"non-finite value {cell!r} in column {labels[c]!r} (NaN and infinity are not allowed)",
+            path=path,
+            line=linenos[r],
+        )
+    return values, np.asarray(linenos, dtype=np.int64)
+
+
+def _check_time(time: np.ndarray, linenos: np.ndarray, path: str) -> None:
+    """Raise unless time is strictly increasing, naming the first offending line."""
+    steps = np.diff(time)
+    bad = np.flatnonzero(~(steps > 0))
+    if bad.size == 0:
+        return
+    k = int(bad[0]) + 1
+    prev, cur = repr(float(time[k - 1])), repr(float(time[k]))
+    kind = "duplicated" if time[k] == time[k - 1] else "decreasing"
+    raise InputError(
+        f"{kind} time {cur} after {prev} on line {linenos[k - 1]} (time must be strictly increasing)",
+        path=path,
+        line=int(linenos[k]),
+    )
+
+
+def _count_mismatches(hdr: _Header, n_rows: int, n_labels: int, path: str) -> list[str]:
+    """Messages for header counts that disagree with the data (nColumns includes time)."""
+    actual = {"rows": (n_rows, "data rows"), "columns": (n_labels, "columns (with time)")}
+    out = []
+    for which, (key, declared, lineno) in hdr.counts.items():
+        found, what = actual[which]
+        if declared != found:
+            out.append(f"{path}:{lineno}: header says {key}={declared} but the file has {found} {what}; using the data")
+    return out
+
+
+def read_storage(path: PathLike) -> Table:
+    """Read an OpenSim storage file (``.sto``/``.mot``).
+
+    Args:
+        path: The file.
+
+    Returns:
+        The table; ``table.path`` is ``str(path)``.
+
+    Raises:
+        InputError: On a malformed file: empty, no ``endheader``, no column
+            labels or no data rows, a row with the wrong number of values, a
+            non-numeric, NaN or infinite value, duplicated labels, a first
+            column not called ``time``, or time not strictly increasing.
+
+    Warns:
+        HeaderMismatchWarning: When ``nRows``/``datarows`` or
+            ``nColumns``/``datacolumns`` disagree with the data.
+    """
+    spath = os.fspath(path)
+    lines = _read_text(spath).split("\n")
+    if not any(line.strip() for line in lines):
+        raise InputError("empty file", path=spath, line=1)
+    end = _find_endheader(lines, spath)
+    hdr = _parse_header(lines[:end], spath)
+    label_idx = next((i for i in range(end + 1, len(lines)) if lines[i].strip()), None)
+    if label_idx is None:
+        raise InputError("no column labels after 'endheader'", path=spath, line=end + 1)
+    labels = lines[label_idx].split()
+    columns = _check_labels(labels, label_idx + 1, spath)
+    values, linenos = _parse_rows(lines, label_idx + 1, labels, spath)
+    if values.shape[0] == 0:
+        raise InputError("no data rows after the column labels", path=spath, line=label_idx + 1)
+    _check_time(values[:, 0], linenos, spath)
+    for message in _count_mismatches(hdr, values.shape[0], len(labels), spath):
+        warnings.warn(message, HeaderMismatchWarning, stacklevel=2)
+    return Table(
+        time=values[:, 0],
+        columns=columns,
+        data=values[:, 1:],
+        name=hdr.name,
+        in_degrees=hdr.in_degrees,
+        header=hdr.entries,
+        path=spath,
+    )
+
+
+# ---------------------------------------------------------------------------
+# Storage writer
+# ---------------------------------------------------------------------------
+
+
+def _atomic_write_bytes(path: PathLike, payload: bytes) -> None:
+    """Write ``payload`` to ``path`` through a temporary file in the same folder.
+
+    The destination is either left untouched or fully replaced; the temporary
+    file is removed on failure. Permissions follow the umask.
+    """
+    spath = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(spath))
+    base = os.path.basename(spath)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    try:
+        while True:
+            tmp = os.path.join(folder, f".{base}.{secrets.token_hex(6)}.tmp")
+            try:
+                fd = os.open(tmp, flags, 0o666)
+                break
+            except FileExistsError:
+                continue
+    except OSError as exc:
+        raise InputError(f"cannot write file: {exc.strerror or exc}", path=spath) from None
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(payload)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, spath)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise InputError(f"cannot write file: {exc.strerror or exc}", path=spath) from None
+        raise
+
+
+def check_output_folder(outdir) -> None:
+    """Fail early, before any computing, when ``outdir`` clearly cannot receive the outputs.
+
+    Raises:
+        InputError: When it is an existing file, lies under a file, or its nearest existing
+            folder is not writable. (Nothing is created; :func:`prepare_output_folder` does that.)
+    """
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise InputError("the output folder is an existing file", outdir)
+    probe = outdir
+    while not probe.exists():
+        if probe.parent == probe:
+            return
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"cannot create the output folder: {probe} is a file", outdir)
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError(f"cannot write in the output folder: {probe} is not writable", outdir)
+
+
+def prepare_output_folder(outdir) -> tuple[Path, bool]:
+    """Create the output folder if need be; returns it and whether it was created.
+
+    Raises:
+        InputError: When the path is an existing file, or the folder cannot be created.
+    """
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise InputError("the output folder is an existing file", outdir)
+    existed = outdir.is_dir()
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the output folder: {exc.strerror or exc}", exc.filename or outdir) from None
+    return outdir, not existed
+
+
+def _check_writable(table: Table, path: str) -> None:
+    """Raise unless the table's values can be written and read back."""
+    finite = np.isfinite(table.data)
+    if not finite.all():
+        r, c = np.argwhere(~finite)[0]
+        raise InputError(
+            f"cannot write non-finite value {float(table.data[r, c])!r} in column {table.columns[c]!r} "
+            f"at row {r} (time {float(table.time[r])!r})",
+            path=path,
+        )
+    if not np.isfinite(table.time).all():
+        r = int(np.flatnonzero(~np.isfinite(table.time))[0])
+        raise InputError(f"cannot write non-finite time at row {r}", path=path)
+    bad = np.flatnonzero(~(np.diff(table.time) > 0))
+    if bad.size:
+        r = int(bad[0]) + 1
+        raise InputError(f"cannot write: time is not strictly increasing at row {r}", path=path)
+    if len(table) == 0:
+        raise InputError("cannot write a table without rows", path=path)
+
+
+def _name_line(name: str) -> str | None:
+    """The header line that reads back as ``name`` (None for no name)."""
+    name = name.strip()
+    if not name:
+        return None
+    if name.lower() != "endheader" and _classify_header_line(name, first=True) == ("title", "", name):
+        return name
+    return f"name={name}"
+
+
+def format_storage(table: Table, *, version: int = 1) -> str:
+    """The text of a storage file for ``table`` (see :func:`write_storage`)."""
+    if version not in (1, 3):
+        raise ValueError(f"version must be 1 or 3, got {version!r}")
+    head = []
+    name_line = _name_line(table.name)
+    if name_line is not None:
+        head.append(name_line)
+    head += [
+        f"version={version}",
+        f"nRows={len(table)}",
+        f"nColumns={len(table.columns) + 1}",
+        f"inDegrees={'yes' if table.in_degrees else 'no'}",
+    ]
+    entries = dict(table.header)
+    if version == 3 and not any(k.lower() == "datatype" for k in entries):
+        head.append("DataType=double")
+    head += [f"{k}={v.strip()}" for k, v in entries.items()]
+    head += ["endheader", "\t".join(("time", *table.columns))]
+    # repr() of a Python float is the shortest text that parses back to the
+    # same bits, so the round trip is lossless.
+    rows = np.column_stack([table.time, table.data]).tolist()
+    body = ["\t".join(map(repr, row)) for row in rows]
+    return "\n".join(head + body) + "\n"
+
+
+def atomic_write_text(path: PathLike, text: str) -> None:
+    """Write text to ``path`` atomically (temporary file in the same folder, then rename)."""
+    _atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_storage(path: PathLike, table: Table, *, version: int = 1) -> None:
+    """Write a table as an OpenSim storage file, atomically.
+
+    The header has the name line (omitted when the name is empty),
+    ``version``, ``nRows``, ``nColumns`` (counting time), ``inDegrees``
+    (``no`` when None), the table's other header entries and ``endheader``;
+    then tab-separated labels and values. Values are written with the
+    shortest repr that reads back bit for bit.
+
+    Args:
+        path: Destination; replaced only once the new file is complete.
+        table: What to write. Its values must be finite and its time strictly
+            increasing.
+        version: 1 (default) or 3; version 3 adds ``DataType=double``.
+
+    Raises:
+        InputError: When the table cannot be written faithfully or the file
+            cannot be created.
+        ValueError: For an unsupported ``version``.
+    """
+    spath = os.fspath(path)
+    _check_writable(table, spath)
+    _atomic_write_bytes(spath, format_storage(table, version=version).encode("utf-8"))
+
+
+# ---------------------------------------------------------------------------
+# ExternalLoads
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ExternalForce:
+    """One ``<ExternalForce>`` of an ExternalLoads document.
+
+    The data columns are ``force_identifier + "x"/"y"/"z"`` and likewise for
+    the point and torque. ``line`` is where the element starts in the file it
+    was read from (not compared).
+    """
+
+    name: str
+    applied_to_body: str
+    force_identifier: str
+    point_identifier: str
+    torque_identifier: str
+    force_expressed_in_body: str = "ground"
+    point_expressed_in_body: str = "ground"
+    data_source_name: str = "Unassigned"
+    line: int | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            if f.name == "line":
+                continue
+            value = getattr(self, f.name)
+            if not isinstance(value, str) or _has_line_break(value):
+                raise InputError(f"ExternalForce {f.name} must be a one-line string, got {value!r}")
+            object.__setattr__(self, f.name, value.strip())
+
+
+@dataclass(frozen=True)
+class ExternalLoads:
+    """An OpenSim ExternalLoads document.
+
+    Attributes:
+        forces: The enabled external forces (disabled ones are dropped when
+            reading).
+        datafile: The storage file with the data, as written in the document
+            (relative paths are relative to the document's folder).
+        name: The ``name`` attribute.
+        lowpass_cutoff: ``lowpass_cutoff_frequency_for_load_kinematics``
+            (OpenSim 3 documents), -1 when absent.
+        path: The file it was read from (not compared).
+    """
+
+    forces: tuple[ExternalForce, ...]
+    datafile: str = ""
+    name: str = "ExternalLoads"
+    lowpass_cutoff: float = -1.0
+    path: str | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        forces = tuple(self.forces)
+        for f in forces:
+            if not isinstance(f, ExternalForce):
+                raise InputError(f"{f!r} is not an ExternalForce", path=self.path)
+        names = [f.name for f in forces]
+        for n in names:
+            if names.count(n) > 1:
+                raise InputError(f"ExternalForce name {n!r} used more than once", path=self.path)
+        object.__setattr__(self, "forces", forces)
+        object.__setattr__(self, "lowpass_cutoff", float(self.lowpass_cutoff))
+        object.__setattr__(self, "path", None if self.path is None else os.fspath(self.path))
+
+
+def _parse_xml(path: str) -> tuple[ET.Element, dict[ET.Element, int]]:
+    """Parse an XML file into an ElementTree, recording each element's line."""
+    builder = ET.TreeBuilder()
+    lines: dict[ET.Element, int] = {}
+    parser = expat.ParserCreate()
+    parser.buffer_text = True
+
+    def start(tag: str, attrs: dict[str, str]) -> None:
+        lines[builder.start(tag, attrs)] = parser.CurrentLineNumber
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = builder.end
+    parser.CharacterDataHandler = builder.data
+    try:
+        with open(path, "rb") as fh:
+            parser.ParseFile(fh)
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror or exc}", path=path) from None
+    except expat.ExpatError as exc:
+        raise InputError(f"malformed XML: {expat.ErrorString(exc.code)}", path=path, line=exc.lineno) from None
+    return builder.close(), lines
+
+
+def _text(el: ET.Element | None, default: str = "") -> str:
+    if el is None:
+        return default
+    return (el.text or "").strip()
+
+
+def _parse_bool(el: ET.Element, path: str, line: int | None) -> bool:
+    value = _text(el).lower()
+    if value not in ("true", "false"):
+        raise InputError(f"<{el.tag}> must be true or false, got {_text(el)!r}", path=path, line=line)
+    return value == "true"
+
+
+def _parse_external_force(el: ET.Element, lines: dict[ET.Element, int], path: str) -> ExternalForce | None:
+    """One ExternalForce, or None when it is disabled."""
+    line = lines.get(el)
+    for tag, disabled_when in (("isDisabled", True), ("appliesForce", False)):
+        flag = el.find(tag)
+        if flag is not None and _parse_bool(flag, path, lines.get(flag)) == disabled_when:
+            return None
+    name = el.get("name", "").strip()
+    body = _text(el.find("applied_to_body"))
+    if not body:
+        raise InputError(f"ExternalForce {name!r} has no <applied_to_body>", path=path, line=line)
+    return ExternalForce(
+        name=name,
+        applied_to_body=body,
+        force_identifier=_text(el.find("force_identifier")),
+        point_identifier=_text(el.find("point_identifier")),
+        torque_identifier=_text(el.find("torque_identifier")),
+        force_expressed_in_body=_text(el.find("force_expressed_in_body"), "ground") or "ground",
+        point_expressed_in_body=_text(el.find("point_expressed_in_body"), "ground") or "ground",
+        data_source_name=_text(el.find("data_source_name"), "Unassigned") or "Unassigned",
+        line=line,
+    )
+
+
+def read_external_loads(path: PathLike) -> ExternalLoads:
+    """Read an OpenSim ExternalLoads XML document.
+
+    Accepts ``<OpenSimDocument><ExternalLoads>`` or a bare ``<ExternalLoads>``
+    root. Forces with ``<isDisabled>true`` or ``<appliesForce>false`` are
+    skipped. ``external_loads_model_kinematics_file`` is ignored.
+
+    Raises:
+        InputError: On malformed XML, a missing ``<ExternalLoads>``, an
+            object other than ExternalForce, an ExternalForce without a body,
+            duplicated force names or a bad number/flag.
+    """
+    spath = os.fspath(path)
+    root, lines = _parse_xml(spath)
+    el = root if root.tag == "ExternalLoads" else root.find("ExternalLoads")
+    if el is None:
+        raise InputError(f"no <ExternalLoads> element under <{root.tag}>", path=spath, line=lines.get(root))
+    forces: list[ExternalForce] = []
+    objects = el.find("objects")
+    for child in [] if objects is None else list(objects):
+        if child.tag != "ExternalForce":
+            raise InputError(
+                f"unsupported <{child.tag}> in <objects> (only ExternalForce)", path=spath, line=lines.get(child)
+            )
+        force = _parse_external_force(child, lines, spath)
+        if force is None:
+            continue
+        if any(f.name == force.name for f in forces):
+            raise InputError(f"ExternalForce name {force.name!r} used more than once", path=spath, line=force.line)
+        forces.append(force)
+    cutoff_el = el.find("lowpass_cutoff_frequency_for_load_kinematics")
+    cutoff = -1.0
+    if cutoff_el is not None and _text(cutoff_el):
+        try:
+            cutoff = float(_text(cutoff_el))
+        except ValueError:
+            raise InputError(
+                f"lowpass cutoff {_text(cutoff_el)!r} is not a number", path=spath, line=lines.get(cutoff_el)
+            ) from None
+        if math.isnan(cutoff):
+            raise InputError("lowpass cutoff is NaN", path=spath, line=lines.get(cutoff_el))
+    return ExternalLoads(
+        forces=tuple(forces),
+        datafile=_text(el.find("datafile")),
+        name=el.get("name", "ExternalLoads"),
+        lowpass_cutoff=cutoff,
+        path=spath,
+    )
+
+
+def format_external_loads(loads: ExternalLoads) -> str:
+    """The XML text of an ExternalLoads document (see :func:`write_external_loads`)."""
+    doc = ET.Element("OpenSimDocument", Version="40000")
+    el = ET.SubElement(doc, "ExternalLoads", name=loads.name)
+    objects = ET.SubElement(el, "objects")
+    tags = (
+        "applied_to_body",
+        "force_expressed_in_body",
+        "point_expressed_in_body",
+        "force_identifier",
+        "point_identifier",
+        "torque_identifier",
+        "data_source_name",
+    )
+    for force in loads.forces:
+        fe = ET.SubElement(objects, "ExternalForce", name=force.name)
+        for tag in tags:
+            ET.SubElement(fe, tag).text = getattr(force, tag)
+    ET.SubElement(el, "groups")
+    ET.SubElement(el, "datafile").text = loads.datafile
+    if loads.lowpass_cutoff != -1.0:
+        ET.SubElement(el, "lowpass_cutoff_frequency_for_load_kinematics").text = repr(loads.lowpass_cutoff)
+    ET.indent(doc, space="\t")
+    return '<?xml version="1.0" encoding="UTF-8" ?>\n' + ET.tostring(doc, encoding="unicode") + "\n"
+
+
+def write_external_loads(path: PathLike, loads: ExternalLoads) -> None:
+    """Write an ExternalLoads document that OpenSim 4 reads, atomically.
+
+    All forces are written enabled; the lowpass cutoff is written only when
+    set (OpenSim 4 ignores it).
+
+    Raises:
+        InputError: When the file cannot be created.
+    """
+    _atomic_write_bytes(path, format_external_loads(loads).encode("utf-8"))
+
+
+# ---------------------------------------------------------------------------
+# Measured wrenches
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class MeasuredWrench:
+    """A measured external load on one body, in the ground frame.
+
+    Attributes:
+        body: The body it acts on (e.g. ``calcn_l``).
+        time: ``(N,)`` seconds.
+        force: ``(N, 3)`` force, N.
+        point: ``(N, 3)`` point of application, m.
+        torque: ``(N, 3)`` free torque, N m (zeros when the document names
+            no torque columns).
+    """
+
+    body: str
+    time: np.ndarray
+    force: np.ndarray
+    point: np.ndarray
+    torque: np.ndarray
+
+    def __post_init__(self) -> None:
+        time = _readonly_float_array(self.time, 1, "time", None)
+        object.__setattr__(self, "time", time)
+        for name in ("force", "point", "torque"):
+            arr = _readonly_float_array(getattr(self, name), 2, name, None)
+            if arr.shape != (time.shape[0], 3):
+                raise InputError(f"{name} has shape {arr.shape}, expected ({time.shape[0]}, 3)")
+            object.__setattr__(self, name, arr)
+
+
+def _wrench_columns(table: Table, force: ExternalForce, xml_path: str) -> tuple[np.ndarray, ...]:
+    """The force, point and torque arrays of one ExternalForce."""
+    wanted = {"force": force.force_identifier, "point": force.point_identifier}
+    for what, ident in wanted.items():
+        if not ident:
+            raise InputError(
+                f"ExternalForce {force.name!r} has no {what}_identifier; it is required", path=xml_path, line=force.line
+            )
+    idents = [force.force_identifier, force.point_identifier] + (
+        [force.torque_identifier] if force.torque_identifier else []
+    )
+    needed = [i + s for i in idents for s in "xyz"]
+    missing = [n for n in needed if n not in table.columns]
+    if missing:
+        raise InputError(
+            f"ExternalForce {force.name!r} of {os.path.basename(xml_path)} needs column(s) "
+            f"{', '.join(missing)}, which are missing",
+            path=table.path,
+        )
+    f = table.vec3(force.force_identifier)
+    p = table.vec3(force.point_identifier)
+    t = table.vec3(force.torque_identifier) if force.torque_identifier else np.zeros_like(f)
+    return f, p, t
+
+
+def _resolve_datafile(datafile: str, xml_path: str) -> Path:
+    """``datafile`` relative to the XML document's folder (Windows separators tolerated)."""
+    folder = Path(os.path.abspath(xml_path)).parent
+    candidates = [Path(datafile)]
+    if "\\" in datafile:
+        candidates.append(Path(datafile.replace("\\", "/")))
+    resolved = [c if c.is_absolute() else folder / c for c in candidates]
+    return next((r for r in resolved if r.is_file()), resolved[0])
+
+
+def load_measured_wrenches(xml_path: PathLike) -> dict[str, MeasuredWrench]:
+    """Measured loads per ExternalForce, from an ExternalLoads document and its data.
+
+    The document's ``<datafile>`` is resolved relative to the document's
+    folder and read with :func:`read_storage`.
+
+    Args:
+        xml_path: The ExternalLoads XML file.
+
+    Returns:
+        ``{force name: MeasuredWrench}`` in document order, in the ground frame.
+
+    Raises:
+        InputError: When the document has no datafile, a force or point is
+            not expressed in ground ("only ground-expressed loads are
+            supported"), an identifier is empty, or columns are missing.
+    """
+    xpath = os.fspath(xml_path)
+    loads = read_external_loads(xpath)
+    if not loads.datafile:
+        raise InputError("ExternalLoads has no <datafile>", path=xpath)
+    for force in loads.forces:
+        for what in ("force_expressed_in_body", "point_expressed_in_body"):
+            frame = getattr(force, what)
+            if frame != "ground":
+                raise InputError(
+                    f"ExternalForce {force.name!r} has {what}={frame!r}; only ground-expressed loads are supported",
+                    path=xpath,
+                    line=force.line,
+                )
+    datafile = _resolve_datafile(loads.datafile, xpath)
+    if not datafile.is_file():
+        raise InputError(f"datafile {loads.datafile!r} not found (looked at {datafile})", path=xpath)
+    table = read_storage(datafile)
+    out: dict[str, MeasuredWrench] = {}
+    for force in loads.forces:
+        f, p, t = _wrench_columns(table, force, xpath)
+        out[force.name] = MeasuredWrench(body=force.applied_to_body, time=table.time, force=f, point=p, torque=t)
+    return out
