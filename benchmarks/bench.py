@@ -39,14 +39,12 @@ import numpy as np
 import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the NumPy DDCS of the naive search
 
 import cfmest  # noqa: E402
-from cfmest.method.ddcs import boundary_candidates, ddcs  # noqa: E402
-from cfmest.method.estimator import Estimator, EstimatorConfig  # noqa: E402
-from cfmest.motion.kinematics import FilterSpec  # noqa: E402
-from cfmest.model.model import Model  # noqa: E402
-from cfmest.motion.motion import MotionState, motion_kinematics  # noqa: E402
-from cfmest.method.support import Support  # noqa: E402
+from cfmest import Estimator, EstimatorConfig, FilterSpec, Model, MotionState, Support, motion_kinematics  # noqa: E402
+from cfmest.method import kernel  # noqa: E402
+from reference.ddcs import boundary_candidates, ddcs  # noqa: E402
 
 DATA = Path("/work/shared/data/opensim-gait2354-subject01")
 OSIM = "subject01_simbody_adjusted.osim"
@@ -165,7 +163,7 @@ class Naive:
 
     def energies(self, q, v, a, c, cand):
         """``E*`` of every candidate (two RNEA each; inf where the DDCS is infeasible)."""
-        w = self.est._w
+        w = self.est.settings.weights
         E = np.full(len(cand.a), np.inf)
         M, N = cand.M, cand.N
         for i in range(len(cand.a)):
@@ -181,28 +179,32 @@ class Naive:
     def solve(self, q, v, a, c):
         """``(a, E, rnea_calls, of_which_feasible)`` of one double-support frame."""
         est, cfg = self.est, self.est.config
-        fr = est._prepare(q, v, a, c)
+        s = est.settings
+        x = est.frame_inputs(q[None], v[None], a[None], None if c is None else c[None])
+        K = s.local.shape[1] - 2
+        f, _, (A, B, oL), (C, D, oR), _, _, _, p_axis, T, _, sx, sy = kernel.frame_geometry(
+            x, 0, s, np.empty((2, K)), np.empty((2, K)))
         pin.forwardKinematics(self.m.model, self.m.data, q)
         # energy rows of Φ'ᵀ at this frame (coordinate map slopes; identity rows for free-flyer models)
-        self.G = np.zeros((len(est._w), self.m.nv))
-        slopes = self.m.cmap.derivatives(c)[est._G_joints] if self.m.cmap is not None else 1.0
-        self.G[est._G_rows, est._G_cols] = slopes
-        A, B, C, D = fr.feet
-        f, p_axis, T = fr.f, np.array(fr.p_axis), np.array(fr.T)
+        self.G = est.selection(x.slopes)[0]
+        nsel = len(s.weights)
+        JL, JR, tau0s = np.empty((nsel, 6)), np.empty((nsel, 6)), np.empty(nsel)
+        kernel.energy_rows(x.slopes[0], x.tau0[0], x.jacobian[0], s.G_rows, s.G_cols, s.G_joints, JL, JR, tau0s)
+        # the axis the kernel searches on (moved into the soles' quadrilateral when nothing is feasible)
+        _, _, p_axis, _, _, _ = kernel.ddcs_table(f, p_axis, T, A, B, C, D, oL, oR, JL, JR, tau0s, s.unit_grid,
+                                                  s.project, s.shrink, sx, sy, s.e1, s.e2,
+                                                  kernel.new_table(len(s.unit_grid), nsel))
+        f, p_axis, T, A, B, C, D = (np.array(z) for z in (f, p_axis, T, A, B, C, D))
         L = float(np.linalg.norm(np.subtract(B, A)))
-        grid = np.concatenate([est._unit_grid * L, boundary_candidates(f, p_axis, A, B, C, D)])
+        grid = np.concatenate([s.unit_grid * L, boundary_candidates(f, p_axis, A, B, C, D)])
         cand = ddcs(grid, f, p_axis, T, A, B, C, D)
-        if not cand.feasible.any():
-            _, _, p_axis, _, _ = est._candidates(fr)
-            grid = np.concatenate([est._unit_grid * L, boundary_candidates(f, p_axis, A, B, C, D)])
-            cand = ddcs(grid, f, p_axis, T, A, B, C, D)
         calls, feasible = 2 * len(grid), 2 * int(cand.feasible.sum())
         E = self.energies(q, v, a, c, cand)
         i = int(np.argmin(E))
         best_a, best_E = grid[i], E[i]
         da = L / (cfg.grid_points - 1)
         for _ in range(cfg.refine_rounds if cfg.refine else 0):
-            fine = np.clip(best_a + est._unit_refine * da, 0.0, L)
+            fine = np.clip(best_a + s.unit_refine * da, 0.0, L)
             fine = fine[fine != best_a]
             cf = ddcs(fine, f, p_axis, T, A, B, C, D)
             calls, feasible = calls + 2 * len(fine), feasible + 2 * int(cf.feasible.sum())

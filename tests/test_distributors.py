@@ -10,9 +10,10 @@ import pytest
 
 from conftest import GAIT, need
 from cfmest.baselines import distributors as D
-from cfmest.method.central_axis import ground_basis
+from reference.central_axis import ground_basis
 from cfmest.errors import InputError
-from cfmest.method.support import Support, convex_hull_2d
+from cfmest.method.support import Support
+from reference.support import convex_hull_2d
 
 UP = np.array([0.0, 1.0, 0.0])
 BASIS = np.stack(ground_basis(UP))

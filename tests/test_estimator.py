@@ -5,9 +5,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cfmest.method.central_axis import central_axis, wrench_at_cop
+from reference.central_axis import central_axis, wrench_at_cop
 from cfmest.model.convert import convert, to_urdf_string
-from cfmest.method.ddcs import ddcs
+from reference.ddcs import ddcs
 from cfmest.method.dynamics import inverse_dynamics
 from cfmest.method.estimator import Estimator, EstimatorConfig
 from cfmest.motion.kinematics import FilterSpec
@@ -113,7 +113,7 @@ def test_grid_minimum_equals_brute_force_rnea(gait_adjusted, walk):
 
     best = (np.inf, None, None)
     ks = np.linspace(-4, 5, 181)
-    from cfmest.method.ddcs import boundary_candidates
+    from reference.ddcs import boundary_candidates
 
     for a in np.concatenate([np.linspace(0, L, 60), boundary_candidates(f, p_axis, A, B, C, D)]):
         E = energies(a, ks)

@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 
 from cfmest.method import kernel as K
-from cfmest.method.central_axis import wrench_at_cop
-from cfmest.method.ddcs import boundary_points, ddcs, nearest_in_convex
-from cfmest.method.energy import EnergyFrame, FootJacobians
+from reference.central_axis import central_axis, subpoint, wrench_at_cop
+from reference.ddcs import boundary_points, ddcs, nearest_in_convex
+from reference.energy import EnergyFrame, FootJacobians
 from cfmest.method.estimator import Estimator
 from cfmest.motion.kinematics import FilterSpec
 from cfmest.model.model import Model
 from cfmest.motion.motion import motion_kinematics
-from cfmest.method.support import Support, classify, convex_hull_2d, distance_to_convex
+from cfmest.method.support import Support
+from reference.support import classify, convex_hull_2d, distance_to_convex
 from conftest import GAIT, HAMNER, need
 
 def t3(x):
@@ -52,12 +53,12 @@ def test_ddcs_candidates_equal_reference(seed):
         ref = ddcs(a, f, p, T, A, B, C, D)
         if ref.feasible.any() and not ref.feasible.all():
             break
-    dd, L_k = K._ddcs_frame(t3(f), t3(p), t3(T), t3(A), t3(B), t3(C), t3(D))
+    dd, L_k = K.ddcs_frame(t3(f), t3(p), t3(T), t3(A), t3(B), t3(C), t3(D))
     assert L_k == pytest.approx(L, rel=1e-15)
     for j, aj in enumerate(a):
         if not np.isfinite(aj):
             continue
-        ok, s, cL, d = K._ddcs(float(aj), dd)
+        ok, s, cL, d = K.ddcs_candidate(float(aj), dd)
         assert ok == bool(ref.feasible[j]), j
         if ok:
             assert s == pytest.approx(ref.s[j], rel=1e-12, abs=1e-14)
@@ -71,7 +72,7 @@ def test_boundary_candidates_equal_reference(seed):
     L = float(np.linalg.norm(B - A))
     ref = boundary_points(f, p, A, B, C, D)
     for P, r in zip((C, D), ref):
-        got = K._boundary(t3(f), t3(p), t3(A), t3(B), t3(P), L)
+        got = K.boundary_candidate(t3(f), t3(p), t3(A), t3(B), t3(P), L)
         assert (np.isnan(got) and np.isnan(r)) or got == pytest.approx(r, rel=1e-12, abs=1e-15)
 
 
@@ -92,8 +93,10 @@ def test_energy_minimum_equals_reference(seed):
     u, ww = t3(cand.u[0]), t3(cand.w[0])
     checked = 0
     for j in np.flatnonzero(cand.feasible):
-        k, E = K._energy(float(a[j]), float(cand.s[j]), t3(cand.c_left[j]), t3(cand.d[j]), t3(f), t3(A), u, t3(C), ww,
-                         t3(oL), t3(oR), JL, JR, tau0s, w)
+        c, delta = np.empty(nsel), np.empty(nsel)
+        K.torque_terms(float(a[j]), float(cand.s[j]), t3(cand.c_left[j]), t3(cand.d[j]), t3(f), t3(A), u, t3(C), ww,
+                       t3(oL), t3(oR), JL, JR, tau0s, c, delta)
+        k, E = K.energy_minimum(c, delta, w)
         assert k == pytest.approx(k_ref[j], rel=1e-9, abs=1e-12)
         assert E == pytest.approx(E_ref[j], rel=1e-10)
         checked += 1
@@ -108,16 +111,16 @@ def test_hull_and_distance_equal_reference(seed):
     if seed % 3 == 0 and n >= 3:  # duplicated and collinear points
         P[1] = P[0]
         P[2] = 0.5 * (P[0] + P[-1])
-    hx, hy, m = K._polygon(P[:, 0].copy(), P[:, 1].copy(), n)
+    hx, hy, m = K.polygon(P[:, 0].copy(), P[:, 1].copy(), n)
     ref = convex_hull_2d(P)
     if n > 2:
         np.testing.assert_array_equal(np.c_[hx[:m], hy[:m]], ref)
     for s in list(rng.normal(0, 0.15, (10, 2))) + [P.mean(axis=0), np.array([np.nan, 0.0])]:
-        got = K._distance(hx, hy, m, float(s[0]), float(s[1]))
+        got = K.hull_distance(hx, hy, m, float(s[0]), float(s[1]))
         if n > 2:
             assert got == distance_to_convex(ref, s)
         if n > 2:
-            nx, ny = K._nearest_inside(hx, hy, m, float(s[0]), float(s[1]), 0.002)
+            nx, ny = K.nearest_inside(hx, hy, m, float(s[0]), float(s[1]), 0.002)
             if np.all(np.isfinite(s)):
                 np.testing.assert_allclose([nx, ny], nearest_in_convex(ref, s, 0.002), rtol=0, atol=1e-15)
 
@@ -129,16 +132,16 @@ def test_wrench_at_cop_equals_reference(seed):
     up /= np.linalg.norm(up)
     f, tau, O, h = rng.normal(0, 300, 3) + 500 * up, rng.normal(0, 50, 3), rng.normal(0, 1, 3), rng.normal(0, 0.1)
     p_ref, m_ref = wrench_at_cop(f, tau, O, up, h)
-    p, m = K._wrench_at_cop(t3(f), t3(tau), t3(O), t3(up), float(h))
+    p, m = K.wrench_at_cop(t3(f), t3(tau), t3(O), t3(up), float(h))
     np.testing.assert_allclose(p, p_ref, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(m, m_ref, rtol=1e-12, atol=1e-10)
 
 
 @pytest.mark.parametrize("trial", ["walk1", "walk1_ik", "run"])
 def test_support_states_equal_the_reference_rule(trial, gait_adjusted):
-    """The kernel's support state of every frame is :func:`cfmest.method.support.classify` applied to the
-    frame's feet and subpoint as the estimator's NumPy preparation computes them (walking, walking
-    from noisier IK kinematics, running with flight)."""
+    """The kernel's support state of every frame is the NumPy reference rule (``reference.support.classify``)
+    applied to the frame's feet and subpoint computed in NumPy from the estimator's Pinocchio results
+    (walking, walking from noisier IK kinematics, running with flight)."""
     if trial == "run":
         model = Model.from_osim(need(f"{HAMNER}/subject02_RRA_Adjusted.osim"))
         state = motion_kinematics(model, need(f"{HAMNER}/rra_run_1_Kinematics_q.sto"), FilterSpec(None))
@@ -148,10 +151,27 @@ def test_support_states_equal_the_reference_rule(trial, gait_adjusted):
         state = motion_kinematics(model, need(f"{GAIT}/{name}"), FilterSpec(None if trial == "walk1" else 6.0))
     est = Estimator(model)
     result = est.estimate(state)
+    x = est.frame_inputs(state.q, state.v, state.a, state.c)
+    cfg = est.settings
+    up, e = np.array(cfg.up), est.ground_axes
     counts = {}
     for i in range(len(state.time)):
-        fr = est._prepare(state.q[i], state.v[i], state.a[i], state.c[i])
-        ref = classify(float(np.asarray(fr.f) @ est.up), est._flight, fr.s2, est._hulls(fr), fr.low, fr.planted)
+        f, tau_O = x.wrench[i, :3], x.wrench[i, 3:]
+        p_axis, _ = central_axis(f, tau_O, np.zeros(3))
+        s2 = e @ subpoint(p_axis, f, up, cfg.h)
+        hulls, low, lowest_v = {}, {}, []
+        for k, side in enumerate(("left", "right")):  # the feet in NumPy, from the placements and Jacobians
+            H, J = x.placement[i, k], x.jacobian[i, k]
+            sole = cfg.local[k, 2:cfg.n_local[k]] @ H[:3, :3].T + H[:3, 3]
+            height = sole @ up - cfg.h
+            hulls[side] = convex_hull_2d((sole - np.outer(height, up)) @ e.T)
+            low[side] = bool(height.min() <= cfg.max_height)
+            tw = J @ x.velocity[i]
+            lowest_v.append(tw[:3] + np.cross(tw[3:], sole[np.argmin(height)] - H[:3, 3]))
+        rel = lowest_v[0] - lowest_v[1]
+        rel -= (rel @ up) * up
+        planted = low["left"] and low["right"] and float(np.linalg.norm(rel)) < cfg.max_speed
+        ref = classify(float(f @ up), cfg.flight, s2, hulls, low, planted)
         assert result.state[i] == int(ref), i
         counts[ref] = counts.get(ref, 0) + 1
     assert counts.get(Support.LEFT, 0) > 0 and counts.get(Support.RIGHT, 0) > 0
@@ -183,7 +203,7 @@ def test_estimate_equals_step_bit_for_bit(gait_adjusted):
 def test_central_axis_and_subpoint_equal_reference(seed):
     """The kernel's central axis from the moment about any reference point (the estimator uses the
     left foot joint's origin) is the reference's (eqs. 2–3, about the world origin)."""
-    from cfmest.method.central_axis import central_axis, ground_basis, subpoint
+    from reference.central_axis import central_axis, ground_basis, subpoint
 
     rng = np.random.default_rng(500 + seed)
     up = rng.normal(size=3)
@@ -192,7 +212,7 @@ def test_central_axis_and_subpoint_equal_reference(seed):
     f, tau_O, ref, h = rng.normal(0, 200, 3) + 700 * up, rng.normal(0, 80, 3), rng.normal(0, 1, 3), rng.normal(0, 0.1)
     p_ref, T_ref = central_axis(f, tau_O, np.zeros(3))
     S_ref = subpoint(p_ref, f, up, h)
-    p, T, tau_ref, sx, sy = K._axis(t3(f), t3(tau_O), t3(ref), t3(up), float(h), t3(e1), t3(e2))
+    p, T, tau_ref, sx, sy = K.central_axis(t3(f), t3(tau_O), t3(ref), t3(up), float(h), t3(e1), t3(e2))
     np.testing.assert_allclose(np.cross(np.subtract(p, p_ref), f), 0.0, atol=1e-9 * np.linalg.norm(f))  # same line
     np.testing.assert_allclose(T, T_ref, rtol=1e-12, atol=1e-10)
     np.testing.assert_allclose(tau_ref, tau_O - np.cross(ref, f), rtol=1e-12, atol=1e-10)

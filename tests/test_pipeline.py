@@ -78,22 +78,24 @@ def test_opensim_inverse_dynamics_consumes_our_loads(estimated, tmp_path):
     assert worst <= 1.0, worst
 
 
-def test_calibration_trick_equals_rerunning_the_estimator(gait_adjusted):
-    """e0, e1, e2 from one matrix product per frame give the same choice as the estimator per weight set."""
+@pytest.mark.parametrize("refine", [False, True])
+def test_calibration_trick_equals_rerunning_the_estimator(gait_adjusted, refine):
+    """Calibration's loads per weight set (the kernel's search on a weight-independent grid table) are
+    the estimator's, re-run with those weights: without and with the refinement rounds."""
     m = gait_adjusted
     state = motion_kinematics(m, need(RRA), FilterSpec(None))
     mf, _ = measured_at_frames(m, need(f"{GAIT}/subject01_walk1_grf.xml"), state.time)
     frames = np.zeros(len(state.time), bool)
     frames[190:260:7] = True
     frames[1240 - 420:1400 - 420:9] = True
-    cfg = EstimatorConfig(refine=False, joint_moments=False)
+    cfg = EstimatorConfig(refine=refine, joint_moments=False)
     est = Estimator(m, cfg)
     q1, q2 = np.array([0.5, 2.1, 4.0]), np.array([0.1, 1.0, 3.0])
     cal = calibrate(est, state, mf, frames, q1=q1, q2=q2)
     assert cal.frames > 10
     for a, x1 in enumerate(q1):
         for b, x2 in enumerate(q2):
-            e = Estimator(m, EstimatorConfig(weights=factors_to_weights(m.coordinates, 1.0, x1, x2), refine=False,
+            e = Estimator(m, EstimatorConfig(weights=factors_to_weights(m.coordinates, 1.0, x1, x2), refine=refine,
                                              joint_moments=False))
             sq, n = 0.0, 0
             for i in np.flatnonzero(frames):

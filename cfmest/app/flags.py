@@ -37,7 +37,7 @@ from itertools import combinations
 import numpy as np
 import pinocchio as pin
 
-from ..method.central_axis import ground_basis
+from ..method.support import ground_basis
 from ..method.support import Support
 
 #: fraction of body weight below which a centre of pressure is not checked: for small loads

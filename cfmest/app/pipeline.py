@@ -240,7 +240,7 @@ def measured_at_frames(model: Model, loads_xml, times: np.ndarray, spec: FilterS
         if q is None:
             raise InputError("a plain GRF file needs the motion's kinematics to assign its plates to the feet "
                              "(pass q)", loads_xml)
-        from ..method.central_axis import ground_basis
+        from ..method.support import ground_basis
         from ..app.flags import foot_placements, sole_points
 
         B = np.stack(ground_basis(up))

@@ -60,7 +60,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..method.central_axis import central_axis, project_to_ground, subpoint, wrench_at_cop
+from ..method.kernel import central_axis, foot_in_world, polygon, wrench_at_cop
 from ..errors import InputError
 from ..method.support import Support
 
@@ -157,8 +157,10 @@ class Context:
 
     def total_cop(self) -> np.ndarray:
         """Centre of pressure of the total wrench on the ground (its subpoint), (3,)."""
-        p_axis, _ = central_axis(self.force, self.moment, np.zeros(3))
-        return subpoint(p_axis, self.force, self.up, self.h)
+        e1, e2 = self.basis
+        _, _, _, sx, sy = central_axis(_t3(self.force), _t3(self.moment), (0.0, 0.0, 0.0), _t3(self.up), float(self.h),
+                                       _t3(e1), _t3(e2))
+        return sx * e1 + sy * e2 + self.h * self.up
 
     def centroid(self, i: int) -> np.ndarray:
         """Centroid of foot ``i``'s sole polygon on the ground, (3,)."""
@@ -223,6 +225,22 @@ class Distributor(Protocol):
 
 
 # ---------------------------------------------------------------------- shared rules
+def _t3(x) -> tuple:
+    return tuple(float(v) for v in x)
+
+
+def _at_cop(f, tau_O, O, up, h: float):
+    """Force ``f`` at its centre of pressure plus a free moment (eq. 4, the kernel's
+    :func:`~cfmest.method.kernel.wrench_at_cop`); ``tau_O`` is the moment about ``O``."""
+    p, m = wrench_at_cop(_t3(f), _t3(tau_O), _t3(O), _t3(up), float(h))
+    return np.array(p), np.array(m)
+
+
+def _on_ground(x, up, h: float) -> np.ndarray:
+    """Orthogonal projection of points (..., 3) on the ground plane ``u·x = h``."""
+    x, up = np.asarray(x, float), np.asarray(up, float)
+    return x - ((x @ up) - h)[..., None] * up
+
 def _empty() -> FootWrenches:
     return FootWrenches(np.zeros((2, 3)), np.full((2, 3), np.nan), np.zeros((2, 3)))
 
@@ -231,7 +249,7 @@ def single_support(ctx: Context, foot: int) -> FootWrenches:
     """The whole wrench on one foot, at its centre of pressure with a free moment (exact)."""
     w = _empty()
     w.force[foot] = ctx.force
-    w.cop[foot], w.free_moment[foot] = wrench_at_cop(ctx.force, ctx.moment, np.zeros(3), ctx.up, ctx.h)
+    w.cop[foot], w.free_moment[foot] = _at_cop(ctx.force, ctx.moment, np.zeros(3), ctx.up, ctx.h)
     return w
 
 
@@ -262,7 +280,7 @@ def complete_cops(ctx: Context, force: np.ndarray, nominal: np.ndarray, flagged:
     """
     u, h = ctx.up, ctx.h
     force = np.asarray(force, float)
-    p0 = project_to_ground(np.asarray(nominal, float), u, h)
+    p0 = _on_ground(np.asarray(nominal, float), u, h)
     r = ctx.moment - np.cross(p0[0], force[0]) - np.cross(p0[1], force[1])
     rh = r - (r @ u) * u
     fn = force @ u
@@ -314,8 +332,8 @@ class DDCSDistributor(_Method):
         self.estimator = estimator
 
     def _double(self, ctx: Context) -> FootWrenches:
-        batch, row = ctx._frame
-        return batch.ddcs(row)
+        outputs, row = ctx._frame
+        return _loads(outputs, row)
 
 
 # ---------------------------------------------------------------------- 2. linear CoM–ankle
@@ -355,7 +373,7 @@ class LinearCoMDistributor(_Method):
         force = np.stack([s * ctx.force, (1.0 - s) * ctx.force])
         S = ctx.total_cop()
         if not np.all(np.isfinite(S)):
-            S = project_to_ground(ctx.com, ctx.up, ctx.h)
+            S = _on_ground(ctx.com, ctx.up, ctx.h)
         nominal = np.stack([nearest_on_segment(S, ft.heel, ft.toe) for ft in ctx.feet])
         return complete_cops(ctx, force, nominal)
 
@@ -609,7 +627,7 @@ def _from_reference_wrenches(ctx: Context, x, refs, flagged=False) -> FootWrench
     for i in (LEFT, RIGHT):
         f, m = x[6 * i:6 * i + 3], x[6 * i + 3:6 * i + 6]
         if abs(f @ ctx.up) > 1e-9:
-            cop[i], free[i] = wrench_at_cop(f, m, refs[i], ctx.up, ctx.h)
+            cop[i], free[i] = _at_cop(f, m, refs[i], ctx.up, ctx.h)
         elif np.any(f) or np.any(m):  # no vertical force: keep the wrench at the reference point
             cop[i] = refs[i]
             free[i] = m + 0.0
@@ -681,38 +699,19 @@ def make_distributor(name: str, estimator, mu: float = 0.8) -> Distributor:
 
 
 # ---------------------------------------------------------------------- contexts
-# --- the only place that touches Estimator internals (_prepare, _Frame, classify, _hulls, _solve,
-# --- _derivatives, _G_*, _w, _B2, _coordinates_from_q); if those change, only this block follows ---
-class _Batch:
-    """The estimator's prepared frames of one motion, shared by its contexts; the DDCS of all of
-    them is solved together on first use (the estimator's own vectorised path)."""
-
-    def __init__(self, est, frs):
-        self.est, self.frs = est, frs
-        self._loads = None
-
-    def ddcs(self, row: int) -> FootWrenches:
-        """The estimator's loads of prepared frame ``row`` (its own support state and DDCS)."""
-        if self._loads is None:
-            self._loads = self.est._solve(self.frs)
-        L = self._loads
-        return FootWrenches(L.force[row].copy(), L.cop[row].copy(), L.free_moment[row].copy(), bool(L.projected[row]),
-                            float(L.a[row]), float(L.k[row]))
-
-
-def _selection(est, frs) -> np.ndarray:
-    """``G`` (n, nsel, nv) of prepared frames: the energy rows of ``Φ'ᵀ`` (as ``Estimator._inputs``)."""
-    G = np.zeros((len(frs), len(est._w), est.model.nv))
-    if est.model.cmap is None:
-        G[:, est._G_rows, est._G_cols] = 1.0
-    else:
-        G[:, est._G_rows, est._G_cols] = est._derivatives(frs)[:, est._G_joints]
-    return G
+def _loads(outputs, row: int) -> "FootWrenches":
+    """The estimator's loads of one frame of kernel outputs (its own support state and DDCS)."""
+    return FootWrenches(outputs.force[row].copy(), outputs.cop[row].copy(), outputs.free_moment[row].copy(),
+                        bool(outputs.projected[row]), float(outputs.a[row]), float(outputs.k[row]))
 
 
 def _prepared(est, state, totals=None) -> list:
-    """Contexts of every frame: the estimator's preparation of the valid frames, optionally with
-    another total wrench (force, moment about the origin) in place of the kinematic one."""
+    """Contexts of every frame, from the estimator's public path: its Pinocchio calls of the valid
+    frames (:meth:`~cfmest.method.estimator.Estimator.frame_inputs`), optionally with another total
+    wrench (force, moment about the origin) in place of the kinematic one, and the kernel's support
+    state and DDCS of each (:meth:`~cfmest.method.estimator.Estimator.solve`, all frames at once)."""
+    import pinocchio as pin
+
     Q, V, A = (np.asarray(x, float) for x in (state.q, state.v, state.a))
     time = np.asarray(state.time, float)
     n = len(time)
@@ -720,39 +719,43 @@ def _prepared(est, state, totals=None) -> list:
     if totals is not None:
         ok &= np.isfinite(totals[0]).all(axis=1) & np.isfinite(totals[1]).all(axis=1)
     valid = np.flatnonzero(ok)
+    cfg = est.settings
+    up, h, basis, weights = np.array(cfg.up), cfg.h, est.ground_axes, cfg.weights
     C = None
     if est.model.cmap is not None:
         c_all = getattr(state, "c", None)
-        C = est._coordinates_from_q(Q[valid]) if c_all is None else np.asarray(c_all, float)[valid]
+        C = est.coordinates_from_q(Q[valid]) if c_all is None else np.asarray(c_all, float)[valid]
     out: list = [None] * n
     for i in np.flatnonzero(~ok):
         z = np.zeros(3)
         out[i] = Context(int(i), float(time[i]), Support.INVALID, z, z.copy(), np.full(3, np.nan), None, None, None,
-                         est._w, est.up, float(est.h), est._B2)
-    frs = []
-    for j, i in enumerate(valid):
-        fr = est._prepare(Q[i], V[i], A[i], None if C is None else C[j])
-        if totals is not None:
-            f, tau_O = totals[0][i], totals[1][i]
-            tau_com = tau_O - np.cross(fr.com, f)
-            p_axis, T = central_axis(f, tau_com, fr.com) if f @ f > 0 else (fr.com, np.zeros(3))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                s2 = subpoint(p_axis, f, est.up, est.h) @ est._B2.T
-            fr = replace(fr, f=f, tau_origin=tau_O, p_axis=p_axis, T=T, s2=s2)
-        frs.append(fr)
-    if not frs:
+                         weights, up, h, basis)
+    if not len(valid):
         return out
-    G = _selection(est, frs)
-    batch = _Batch(est, frs)
-    for j, (i, fr) in enumerate(zip(valid, frs)):
-        hulls = est._hulls(fr)
-        feet = tuple(FootState(fr.J[k], fr.origin[k], fr.heel[k], fr.toe[k], fr.soles[k], hulls[side],
-                               bool(fr.low[side])) for k, side in enumerate(SIDES))
-        out[i] = Context(int(i), float(time[i]), est.classify(fr), np.array(fr.f, float), np.array(fr.tau_origin, float),
-                         np.array(fr.com, float), feet, G[j], fr.tau0, est._w, est.up, float(est.h), est._B2,
-                         None if C is None else C[j], None, (batch, j))
+    x = est.frame_inputs(Q[valid], V[valid], A[valid], C)
+    if totals is not None:
+        x = x._replace(wrench=np.ascontiguousarray(np.concatenate([totals[0][valid], totals[1][valid]], axis=1)))
+    loads = est.solve(x)
+    G = est.selection(x.slopes)
+    model, data = est.model.model, est.model.model.createData()
+    K = cfg.local.shape[1] - 2
+    px, py = np.empty(K), np.empty(K)
+    for j, i in enumerate(valid):
+        feet = []
+        for k in range(2):
+            H = x.placement[j, k]
+            heel, toe, o, low, _ = foot_in_world(H, x.jacobian[j, k], x.velocity[j], cfg.local[k], cfg.n_local[k],
+                                                 cfg.up, cfg.h, cfg.e1, cfg.e2, cfg.max_height, px, py)
+            nsole = int(cfg.n_local[k]) - 2
+            hx, hy, m = polygon(px[:nsole].copy(), py[:nsole].copy(), nsole)
+            sole = cfg.local[k, 2:cfg.n_local[k]] @ H[:3, :3].T + H[:3, 3]
+            feet.append(FootState(x.jacobian[j, k].copy(), np.array(o), np.array(heel), np.array(toe), sole,
+                                  np.c_[hx[:m], hy[:m]], bool(low)))
+        com = pin.centerOfMass(model, data, Q[i]).copy()
+        out[i] = Context(int(i), float(time[i]), Support(int(loads.state[j])), x.wrench[j, :3].copy(),
+                         x.wrench[j, 3:].copy(), com, tuple(feet), G[j], x.tau0[j].copy(), weights, up, h, basis,
+                         None if C is None else C[j], None, (loads, j))
     return out
-# ---------------------------------------------------------------------------------------------
 
 
 def contexts_from_kinematics(estimator, state) -> list[Context]:

@@ -1,37 +1,40 @@
-"""The estimator's per-frame core, compiled (Numba): §2–6 of docs/method.md for a stack of frames.
+"""The method at run time, compiled (Numba): §1–7 of docs/method.md as named functions.
 
-:meth:`cfmest.method.estimator.Estimator.step` (a stack of one frame) and
-:meth:`~cfmest.estimator.Estimator.estimate` (all frames of a motion) make the
-Pinocchio calls and then run :func:`solve_frames` on what they return, so both
-entry points share one implementation of everything after the dynamics:
+This is the one implementation of the method that runs. :class:`cfmest.method.estimator.Estimator`
+makes the Pinocchio calls of each frame (:data:`FrameInputs`: the total ground wrench, the foot
+joints' placements and Jacobians, the RNEA without ground loads) and its constant
+:data:`Settings`, and hands both to :func:`solve_frames`, frame stacks of any length
+(``step``: one frame; ``estimate``: blocks). Read top to bottom, the functions are the
+method's steps:
 
-* the feet (sole points in the world, the lowest point and its velocity), the
-  *planted together* test and the support rule (§3, :mod:`cfmest.method.support`);
-* the central axis, pitch moment and subpoint (§2, :mod:`cfmest.method.central_axis`);
-* single support: the whole wrench at the foot's centre of pressure (eq. 4);
-* double support: the DDCS of each candidate ``a`` (eqs. 5–9,
-  :mod:`cfmest.method.ddcs`), the closed-form ``k*`` and ``E*(a)`` (eqs. 10–11,
-  :mod:`cfmest.method.energy`) on the grid plus the two boundary candidates, the
-  refinement rounds in the best cell, and the move of the central axis into the
-  soles' quadrilateral for frames with no feasible candidate;
-* the residual moment and the joint moments with the estimated loads (§6).
+* §2 the central axis, pitch moment and subpoint: :func:`central_axis`;
+* §3 the feet (:func:`foot_in_world`), *planted together* and the support rule
+  (:func:`support_state`, with the sole polygons :func:`polygon`, :func:`hull_distance`);
+* §4 single support, the whole wrench at the foot's centre of pressure (:func:`wrench_at_cop`);
+  double support, the DDCS of a candidate ``a`` (:func:`ddcs_frame`, :func:`ddcs_candidate`,
+  eqs. 5–9) on the grid and the two boundary candidates (:func:`boundary_candidate`),
+  tabulated by :func:`grid_table`, with the move of the central axis into the soles'
+  quadrilateral for frames with no feasible candidate (:func:`ddcs_table`, :func:`nearest_inside`);
+* §5 the joint torques as ``c + k δ`` (:func:`torque_terms`), the closed-form ``k*`` and
+  ``E*`` (:func:`energy_minimum`), the minimum and its refinement (:func:`search`);
+* §6 the residual and the joint moments with the estimated loads (in :func:`solve_frames`);
+* §7 the same search under many weight sets, for calibration (:func:`weight_search`), and
+  ``E*(a)`` of one frame (:func:`energy_profile`, Figure 7c).
 
-The NumPy modules named above state the same equations vectorised over
-candidates and frames; they are the reference the tests hold this kernel to
-(``tests/test_kernel.py``) and what the analysis tools (calibration, the energy
-profile, the distributor comparison) use. Here every quantity is a scalar or a
-3-tuple inside one compiled loop, because the per-frame work is a few thousand
-flops: as NumPy calls it costs ~100× more in call overhead than in arithmetic
-(docs/performance.md).
+Every quantity is a scalar or a 3-tuple inside one compiled loop, because the per-frame work
+is a few thousand flops: as NumPy calls it costs ~100× more in call overhead than in arithmetic
+(docs/performance.md). The NumPy statements of the same equations, vectorised over candidates,
+live with the tests as oracles (``tests/reference``; ``tests/test_kernel.py``).
 
-Arithmetic is IEEE double (``error_model="numpy"``: division by zero gives
-±inf/NaN as in NumPy, no ``fastmath``). The first call compiles the kernel
-(~10–20 s); the result is cached on disk next to this file (or in the user's
-cache directory) and reused by later processes.
+Arithmetic is IEEE double (``error_model="numpy"``: division by zero gives ±inf/NaN as in NumPy,
+no ``fastmath``). The first call compiles the kernel (~10–20 s); the result is cached on disk next
+to this file (or in the user's cache directory) and reused by later processes
+(:meth:`~cfmest.method.estimator.Estimator.warm_up` loads it and says how long it took).
 """
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -39,7 +42,7 @@ from numba import njit
 _jit = njit(cache=True, error_model="numpy", nogil=True)
 
 #: support states, as :class:`cfmest.method.support.Support`
-FLIGHT, LEFT, RIGHT, DOUBLE, INVALID = 0, 1, 2, 3, -1
+FLIGHT, SINGLE_LEFT, SINGLE_RIGHT, DOUBLE, INVALID = 0, 1, 2, 3, -1
 
 _EPS = 1e-12
 _S_TOL = 1e-10  # rounding allowance on 0 <= s <= 1 (the boundary candidates sit exactly on it)
@@ -119,7 +122,7 @@ def _hull(px, py, n, out):
 
 
 @_jit
-def _distance(hx, hy, m, sx, sy):
+def hull_distance(hx, hy, m, sx, sy):
     """Distance from ``(sx, sy)`` to the convex polygon of ``m`` vertices (0 inside, as
     :func:`cfmest.method.support.distance_to_convex`)."""
     finite = math.isfinite(sx) and math.isfinite(sy)
@@ -146,7 +149,7 @@ def _distance(hx, hy, m, sx, sy):
 
 
 @_jit
-def _polygon(px, py, n):
+def polygon(px, py, n):
     """Hull vertices ``(hx, hy, m)`` of ``n`` points."""
     idx = np.empty(2 * n + 2, np.int64)
     m = _hull(px, py, n, idx)
@@ -157,10 +160,10 @@ def _polygon(px, py, n):
 
 
 @_jit
-def _nearest_inside(hx, hy, m, sx, sy, shrink):
+def nearest_inside(hx, hy, m, sx, sy, shrink):
     """Nearest point of a convex polygon to ``(sx, sy)``, moved ``shrink`` towards the vertices' mean
     when outside (:func:`cfmest.method.ddcs.nearest_in_convex`)."""
-    if m >= 3 and _distance(hx, hy, m, sx, sy) == 0.0:
+    if m >= 3 and hull_distance(hx, hy, m, sx, sy) == 0.0:
         return sx, sy
     bx, by, best_d = math.nan, math.nan, math.inf
     found = False
@@ -188,10 +191,10 @@ def _nearest_inside(hx, hy, m, sx, sy, shrink):
 
 
 @_jit
-def _ddcs(a, dd):
+def ddcs_candidate(a, dd):
     """The DDCS of candidate ``a`` (eqs. 5–9, :class:`cfmest.method.ddcs.DDCSFrame`): ``(feasible, s, c_L, d)``.
 
-    ``dd`` is the candidate-independent part of the frame (:func:`_ddcs_frame`).
+    ``dd`` is the candidate-independent part of the frame (:func:`ddcs_frame`).
     """
     f, T, u, w, r0, n0, n1, den0, den1, num0, num1, f_T = dd
     den = den0 + a * den1
@@ -218,7 +221,7 @@ def _ddcs(a, dd):
 
 
 @_jit
-def _ddcs_frame(f, p, T, A, B, C, D):
+def ddcs_frame(f, p, T, A, B, C, D):
     """Candidate-independent DDCS terms: with ``M = A + a u``, ``n = (M − p) × f = n0 + a n1``."""
     AB = _sub(B, A)
     L = math.sqrt(_dot(AB, AB))
@@ -230,7 +233,7 @@ def _ddcs_frame(f, p, T, A, B, C, D):
 
 
 @_jit
-def _boundary(f, p, A, B, P, L):
+def boundary_candidate(f, p, A, B, P, L):
     """The ``a`` at which ``N`` reaches ``P`` (``C`` or ``D``), NaN outside ``[0, L]``
     (:func:`cfmest.method.ddcs.boundary_points`)."""
     AB = _sub(B, A)
@@ -244,30 +247,42 @@ def _boundary(f, p, A, B, P, L):
     return math.nan
 
 
-@_jit
-def _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights):
-    """``(k*, E*)`` of one candidate (eqs. 10–11, :class:`cfmest.method.energy.EnergyFrame`).
+# ---------------------------------------------------------------------------- §5 energy of one candidate
 
-    ``JL``, ``JR``: (nsel, 6) ``G J_footᵀ`` of each foot (its world-aligned joint Jacobian at the
-    joint origin ``o``), so that a force ``F`` at ``P`` gives ``JL @ (F, (P − o) × F)``.
+
+@_jit
+def torque_terms(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, c_out, delta_out):
+    """The selected joint torques of candidate ``a`` as ``τ(k) = c + k δ`` (eq. 10): writes ``c_j``
+    and ``δ_j`` into ``c_out`` and ``delta_out``.
+
+    The left foot carries ``c_L + k d`` at ``M = A + a u``, the right ``f − c_L − k d`` at
+    ``N = C + s w``. ``JL``, ``JR``: (nsel, 6) ``G J_footᵀ`` of each foot (its world-aligned joint
+    Jacobian at the joint origin ``o``), so that a force ``F`` at ``P`` gives ``JL @ (F, (P − o) × F)``.
     """
     cR = _sub(f, cL)
     rM = _sub(_add(A, _scale(a, u)), oL)
     rN = _sub(_add(C, _scale(s, w)), oR)
     mL, mR = _cross(rM, cL), _cross(rN, cR)
     dL, dR = _cross(rM, d), _cross(rN, d)
-    e0 = e1 = e2 = 0.0
     for j in range(tau0s.shape[0]):
         l0, l1, l2, l3, l4, l5 = JL[j, 0], JL[j, 1], JL[j, 2], JL[j, 3], JL[j, 4], JL[j, 5]
         r0, r1, r2, r3, r4, r5 = JR[j, 0], JR[j, 1], JR[j, 2], JR[j, 3], JR[j, 4], JR[j, 5]
-        c = (tau0s[j] - (l0 * cL[0] + l1 * cL[1] + l2 * cL[2] + l3 * mL[0] + l4 * mL[1] + l5 * mL[2])
-             - (r0 * cR[0] + r1 * cR[1] + r2 * cR[2] + r3 * mR[0] + r4 * mR[1] + r5 * mR[2]))
-        delta = ((r0 * d[0] + r1 * d[1] + r2 * d[2] + r3 * dR[0] + r4 * dR[1] + r5 * dR[2])
-                 - (l0 * d[0] + l1 * d[1] + l2 * d[2] + l3 * dL[0] + l4 * dL[1] + l5 * dL[2]))
-        wj = weights[j]
-        e0 += wj * delta * delta
-        e1 += wj * delta * c
-        e2 += wj * c * c
+        c_out[j] = (tau0s[j] - (l0 * cL[0] + l1 * cL[1] + l2 * cL[2] + l3 * mL[0] + l4 * mL[1] + l5 * mL[2])
+                    - (r0 * cR[0] + r1 * cR[1] + r2 * cR[2] + r3 * mR[0] + r4 * mR[1] + r5 * mR[2]))
+        delta_out[j] = ((r0 * d[0] + r1 * d[1] + r2 * d[2] + r3 * dR[0] + r4 * dR[1] + r5 * dR[2])
+                        - (l0 * d[0] + l1 * d[1] + l2 * d[2] + l3 * dL[0] + l4 * dL[1] + l5 * dL[2]))
+
+
+@_jit
+def energy_minimum(c, delta, weights):
+    """``(k*, E*)``: the minimum over ``k`` of ``E(k) = Σ_j w_j (c_j + k δ_j)²`` (eq. 11) in closed
+    form, ``k* = −e1 / 2 e0``; ``k* = 1/2`` when ``k`` has no effect (``e0 ≈ 0``)."""
+    e0 = e1 = e2 = 0.0
+    for j in range(c.shape[0]):
+        wj, cj, dj = weights[j], c[j], delta[j]
+        e0 += wj * dj * dj
+        e1 += wj * dj * cj
+        e2 += wj * cj * cj
     e1 *= 2.0
     if e0 <= 1e-12 * max(abs(e2), 1.0):  # k has no effect
         k = 0.5
@@ -276,66 +291,123 @@ def _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights):
     return k, e0 * k * k + e1 * k + e2
 
 
-# ---------------------------------------------------------------------------- the double-support search
+# ---------------------------------------------------------------------------- §4–5 the double-support search
+
+#: the DDCS and torque terms of one frame's grid candidates (the uniform grid on the left sole
+#: segment, then the two boundary candidates), weight-independent: :func:`grid_table`
+GridTable = namedtuple("GridTable", ("a", "ok", "s", "cL", "d", "c", "delta"))
 
 
 @_jit
-def _best(candidates, n, dd, f, A, C, oL, oR, JL, JR, tau0s, weights):
-    """The lowest ``E*`` among the first ``n`` candidate ``a`` (NaN ones skipped; ties go to the
-    first, as ``np.argmin``): ``(E, a, k, s, c_L, d)``, ``E = inf`` when none is feasible."""
+def new_table(n_grid, nsel):
+    """An empty :data:`GridTable` for ``n_grid`` uniform candidates and ``nsel`` energy rows."""
+    n = n_grid + 2
+    return GridTable(np.empty(n), np.zeros(n, np.bool_), np.empty(n), np.empty((n, 3)), np.empty((n, 3)),
+                     np.empty((n, nsel)), np.empty((n, nsel)))
+
+
+@_jit
+def grid_table(dd, L, f, p, A, B, C, D, oL, oR, JL, JR, tau0s, unit_grid, tab):
+    """Fill ``tab`` with the DDCS (eqs. 5–9) and the torque terms (eq. 10) of every grid candidate;
+    returns the number of feasible ones (NaN boundary candidates, off the segment, are never feasible)."""
+    ng = unit_grid.shape[0]
+    for i in range(ng):
+        tab.a[i] = unit_grid[i] * L
+    tab.a[ng] = boundary_candidate(f, p, A, B, C, L)
+    tab.a[ng + 1] = boundary_candidate(f, p, A, B, D, L)
     u, w = dd[2], dd[3]
-    zero = (0.0, 0.0, 0.0)
-    best_E, best_a, best_k, best_s, best_cL, best_d = math.inf, math.nan, math.nan, math.nan, zero, zero
-    for i in range(n):
-        a = candidates[i]
+    feasible = 0
+    for i in range(ng + 2):
+        a = tab.a[i]
+        tab.ok[i] = False
         if not math.isfinite(a):
             continue
-        ok, s, cL, d = _ddcs(a, dd)
+        ok, s, cL, d = ddcs_candidate(a, dd)
         if ok:
-            k, E = _energy(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, weights)
-            if E < best_E:
-                best_E, best_a, best_k, best_s, best_cL, best_d = E, a, k, s, cL, d
-    return best_E, best_a, best_k, best_s, best_cL, best_d
+            tab.ok[i] = True
+            tab.s[i] = s
+            for x in range(3):
+                tab.cL[i, x], tab.d[i, x] = cL[x], d[x]
+            torque_terms(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, tab.c[i], tab.delta[i])
+            feasible += 1
+    return feasible
 
 
 @_jit
-def _search(f, p, T, A, B, C, D, oL, oR, JL, JR, tau0s, weights, unit_grid, unit_refine, rounds):
-    """Minimum of ``E*(a)`` over the grid on the left sole segment plus the two boundary candidates,
-    refined ``rounds`` times in the best cell (§5).
+def ddcs_table(f, p_axis, T, A, B, C, D, oL, oR, JL, JR, tau0s, unit_grid, project, shrink, sx, sy, e1, e2, tab):
+    """§4 for one frame: the grid table (:func:`grid_table`); when no candidate is feasible and
+    ``project``, again with the central axis moved parallel to itself, its subpoint to the nearest
+    point of the soles' quadrilateral ``shrink`` inside (the least change of the moment that makes
+    the DDCS feasible).
 
     Returns:
-        ``(solved, a, k, E, s, c_L, d)`` at the optimum.
+        ``(dd, L, p_axis, moved, projected, feasible)``: the DDCS frame terms and the axis point
+        the table was made with, the move (zero unless projected and feasible), whether the
+        frame counts as projected, and whether some candidate is feasible.
     """
-    dd, L = _ddcs_frame(f, p, T, A, B, C, D)
-    ng, nr = unit_grid.shape[0], unit_refine.shape[0]
-    candidates = np.empty(max(ng + 2, nr))
-    for i in range(ng):
-        candidates[i] = unit_grid[i] * L
-    candidates[ng] = _boundary(f, p, A, B, C, L)
-    candidates[ng + 1] = _boundary(f, p, A, B, D, L)
-    best = _best(candidates, ng + 2, dd, f, A, C, oL, oR, JL, JR, tau0s, weights)
-    if not best[0] < math.inf:
-        zero = (0.0, 0.0, 0.0)
-        return False, math.nan, math.nan, math.nan, math.nan, zero, zero
-    da = L / (ng - 1)
-    for _ in range(rounds):  # the best so far is not a candidate of the next round
-        centre = best[1]
-        for j in range(nr):
-            a = min(max(centre + unit_refine[j] * da, 0.0), L)
-            candidates[j] = a if a != centre else math.nan
-        better = _best(candidates, nr, dd, f, A, C, oL, oR, JL, JR, tau0s, weights)
-        if better[0] < best[0]:
-            best = better
-        da = da * (2.0 / (nr - 1))
-    E, a, k, s, cL, d = best
-    return True, a, k, E, s, cL, d
-
-
-# ---------------------------------------------------------------------------- one foot carries the wrench
+    dd, L = ddcs_frame(f, p_axis, T, A, B, C, D)
+    zero = (0.0, 0.0, 0.0)
+    n_ok = grid_table(dd, L, f, p_axis, A, B, C, D, oL, oR, JL, JR, tau0s, unit_grid, tab)
+    if n_ok > 0 or not project:
+        return dd, L, p_axis, zero, n_ok == 0, n_ok > 0
+    qx, qy = np.empty(4), np.empty(4)
+    for c, P in enumerate((A, B, C, D)):
+        qx[c], qy[c] = _dot(P, e1), _dot(P, e2)
+    hx, hy, m = polygon(qx, qy, 4)
+    nx, ny = nearest_inside(hx, hy, m, sx, sy, shrink)
+    moved = _add(_scale(nx - sx, e1), _scale(ny - sy, e2))
+    p_moved = _add(p_axis, moved)
+    dd, L = ddcs_frame(f, p_moved, T, A, B, C, D)
+    n_ok = grid_table(dd, L, f, p_moved, A, B, C, D, oL, oR, JL, JR, tau0s, unit_grid, tab)
+    return dd, L, p_moved, (moved if n_ok > 0 else zero), True, n_ok > 0
 
 
 @_jit
-def _wrench_at_cop(f, tau_O, O, up, h):
+def search(tab, dd, L, f, A, C, oL, oR, JL, JR, tau0s, weights, unit_refine, rounds, c_tmp, d_tmp):
+    """§5: the lowest ``E*`` over the grid table (ties: the first, as ``np.argmin``), refined
+    ``rounds`` times in the best cell by ``unit_refine`` (each round shrinks the cell by
+    ``(R − 1)/2``; the best so far is not a candidate of the next round).
+
+    Returns:
+        ``(solved, a, k, E, s, c_L, d)`` at the optimum (``solved`` False when no candidate is feasible).
+    """
+    zero = (0.0, 0.0, 0.0)
+    best_E, best_a, best_k, best_s, best_cL, best_d = math.inf, math.nan, math.nan, math.nan, zero, zero
+    for i in range(tab.a.shape[0]):
+        if tab.ok[i]:
+            k, E = energy_minimum(tab.c[i], tab.delta[i], weights)
+            if E < best_E:
+                best_E, best_a, best_k, best_s = E, tab.a[i], k, tab.s[i]
+                best_cL, best_d = _vec(tab.cL, i), _vec(tab.d, i)
+    if not best_E < math.inf:
+        return False, math.nan, math.nan, math.nan, math.nan, zero, zero
+    u, w = dd[2], dd[3]
+    nr = unit_refine.shape[0]
+    da = L / (tab.a.shape[0] - 3)  # the uniform grid's step
+    for _ in range(rounds):
+        centre = best_a
+        r_E, r_a, r_k, r_s, r_cL, r_d = math.inf, math.nan, math.nan, math.nan, zero, zero
+        for j in range(nr):
+            a = min(max(centre + unit_refine[j] * da, 0.0), L)
+            if a == centre:
+                continue
+            ok, s, cL, d = ddcs_candidate(a, dd)
+            if ok:
+                torque_terms(a, s, cL, d, f, A, u, C, w, oL, oR, JL, JR, tau0s, c_tmp, d_tmp)
+                k, E = energy_minimum(c_tmp, d_tmp, weights)
+                if E < r_E:
+                    r_E, r_a, r_k, r_s, r_cL, r_d = E, a, k, s, cL, d
+        if r_E < best_E:
+            best_E, best_a, best_k, best_s, best_cL, best_d = r_E, r_a, r_k, r_s, r_cL, r_d
+        da = da * (2.0 / (nr - 1))
+    return True, best_a, best_k, best_E, best_s, best_cL, best_d
+
+
+# ---------------------------------------------------------------------------- §4 one foot carries the wrench
+
+
+@_jit
+def wrench_at_cop(f, tau_O, O, up, h):
     """Force ``f`` at its centre of pressure plus a free moment about ``u`` (eq. 4,
     :func:`cfmest.method.central_axis.wrench_at_cop`); ``tau_O`` is the moment about ``O``."""
     q = _project(O, up, h)
@@ -349,7 +421,7 @@ def _wrench_at_cop(f, tau_O, O, up, h):
 # ---------------------------------------------------------------------------- frames
 
 @_jit
-def _foot(H, J, v, local, n_local, up, h, e1, e2, max_height, px, py):
+def foot_in_world(H, J, v, local, n_local, up, h, e1, e2, max_height, px, py):
     """One foot in the world: ``(heel, toe, origin, low, velocity of the lowest sole point)``, the
     heel and toe projected on the ground; the sole points' ground-plane coordinates go to ``px, py``."""
     o = (H[0, 3], H[1, 3], H[2, 3])
@@ -385,7 +457,7 @@ def _foot(H, J, v, local, n_local, up, h, e1, e2, max_height, px, py):
 
 
 @_jit
-def _axis(f, tau_O, ref, up, h, e1, e2):
+def central_axis(f, tau_O, ref, up, h, e1, e2):
     """Central axis and pitch moment (eq. 2) from the moment about ``ref``, and the subpoint's
     ground-plane coordinates (eq. 3): ``(p_axis, T, τ_ref, sx, sy)``."""
     tau_ref = _sub(tau_O, _cross(ref, f))
@@ -400,8 +472,8 @@ def _axis(f, tau_O, ref, up, h, e1, e2):
 
 
 @_jit
-def _support_state(fz, flight, planted, low0, low1, px, py, nsole, sx, sy):
-    """The support rule (§3, :func:`cfmest.method.support.classify`); ``px, py`` (2, K): sole points in
+def support_state(fz, flight, planted, low0, low1, px, py, nsole, sx, sy):
+    """The support rule (§3, docs/method.md); ``px, py`` (2, K): sole points in
     ground-plane coordinates, ``nsole`` used per foot."""
     if not math.isfinite(fz):
         return INVALID
@@ -410,18 +482,18 @@ def _support_state(fz, flight, planted, low0, low1, px, py, nsole, sx, sy):
     if planted:
         return DOUBLE
     if low0 != low1:  # one foot within the contact height: it carries the load
-        return LEFT if low0 else RIGHT
-    hx, hy, m = _polygon(px[0], py[0], nsole[0])
-    dl = _distance(hx, hy, m, sx, sy)
-    hx, hy, m = _polygon(px[1], py[1], nsole[1])
-    dr = _distance(hx, hy, m, sx, sy)
+        return SINGLE_LEFT if low0 else SINGLE_RIGHT
+    hx, hy, m = polygon(px[0], py[0], nsole[0])
+    dl = hull_distance(hx, hy, m, sx, sy)
+    hx, hy, m = polygon(px[1], py[1], nsole[1])
+    dr = hull_distance(hx, hy, m, sx, sy)
     if dl == 0.0 and dr == 0.0:
         return DOUBLE
-    return RIGHT if dr < dl else LEFT  # a tie goes to the left
+    return SINGLE_RIGHT if dr < dl else SINGLE_LEFT  # a tie goes to the left
 
 
 @_jit
-def _energy_rows(slopes, tau0, jacobian, G_rows, G_cols, G_joints, JL, JR, tau0s):
+def energy_rows(slopes, tau0, jacobian, G_rows, G_cols, G_joints, JL, JR, tau0s):
     """One frame's energy rows (§5): ``JL, JR = G J_footᵀ`` (nsel × 6) and ``tau0s = G τ0``."""
     JL[:, :], JR[:, :], tau0s[:] = 0.0, 0.0, 0.0
     for e in range(G_rows.shape[0]):
@@ -434,38 +506,12 @@ def _energy_rows(slopes, tau0, jacobian, G_rows, G_cols, G_joints, JL, JR, tau0s
 
 
 @_jit
-def _double_support(f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s, weights, unit_grid, unit_refine, rounds,
-                    project, shrink, sx, sy, e1, e2):
-    """The DDCS search of one frame (§4–5); when no candidate is feasible and ``project``, again with
-    the central axis moved parallel to itself, its subpoint to the nearest point of the soles'
-    quadrilateral ``shrink`` inside.
-
-    Returns:
-        ``(solved, a, k, E, s, c_L, d, shift, projected)``.
-    """
-    solved, a, k, E, s, cL, d = _search(f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s, weights,
-                                        unit_grid, unit_refine, rounds)
-    moved = (0.0, 0.0, 0.0)
-    if solved or not project:
-        return solved, a, k, E, s, cL, d, moved, not solved
-    qx, qy = np.empty(4), np.empty(4)
-    for c, P in enumerate((A, B, C, D)):
-        qx[c], qy[c] = _dot(P, e1), _dot(P, e2)
-    hx, hy, m = _polygon(qx, qy, 4)
-    nx, ny = _nearest_inside(hx, hy, m, sx, sy, shrink)
-    moved = _add(_scale(nx - sx, e1), _scale(ny - sy, e2))
-    solved, a, k, E, s, cL, d = _search(f, _add(p_axis, moved), T, A, B, C, D, o0, o1, JL, JR, tau0s, weights,
-                                        unit_grid, unit_refine, rounds)
-    return solved, a, k, E, s, cL, d, (moved if solved else (0.0, 0.0, 0.0)), True
-
-
-@_jit
-def _nearer_foot(px, py, nsole, sx, sy):
+def nearer_foot(px, py, nsole, sx, sy):
     """The foot whose sole polygon's vertex mean is nearer the subpoint (a tie or NaN: the left, as
     ``np.argmin``)."""
     near, side_near = math.inf, 0
     for side in range(2):
-        hx, hy, m = _polygon(px[side], py[side], nsole[side])
+        hx, hy, m = polygon(px[side], py[side], nsole[side])
         cx, cy = hx[:m].mean() - sx, hy[:m].mean() - sy
         dc = math.sqrt(cx * cx + cy * cy)
         if dc < near or side == 0:
@@ -473,97 +519,135 @@ def _nearer_foot(px, py, nsole, sx, sy):
     return side_near
 
 
+# ---------------------------------------------------------------------------- frames: named inputs
+
+#: per-frame inputs (leading axis: frames), from the Pinocchio calls of
+#: :meth:`cfmest.method.estimator.Estimator.frame_inputs`
+FrameInputs = namedtuple("FrameInputs", (
+    "wrench",     # (n, 6) total ground wrench (f, τ_O) about the world origin (eq. 1)
+    "placement",  # (n, 2, 4, 4) world placements of the left and right foot joints
+    "jacobian",   # (n, 2, 6, nv) their world-aligned joint Jacobians (linear rows first)
+    "velocity",   # (n, nv) Pinocchio v
+    "tau0",       # (n, nv) RNEA without ground loads
+    "slopes",     # (n, nq) coordinate-map slopes f_j'(c) (converted models; (n, 0) otherwise)
+))
+
+#: the estimator's constant inputs (model geometry, thresholds, energy, grids)
+Settings = namedtuple("Settings", (
+    "local",          # (2, 2 + K, 3) heel, toe and sole points of each foot in its joint's frame
+    "n_local",        # (2,) rows of ``local`` used by each foot
+    "up", "h",        # up axis (3-tuple), ground height (m)
+    "e1", "e2",       # ground-plane basis (3-tuples)
+    "flight",         # flight below this vertical force (N)
+    "max_height",     # contact height (m)
+    "max_speed",      # planted-together relative speed (m/s)
+    "shrink",         # how far inside the soles' quadrilateral a moved subpoint goes (m)
+    "rounds",         # refinement rounds
+    "project",        # move the central axis of frames with no feasible candidate
+    "joint_moments",  # compute the joint moments
+    "weights",        # (nsel,) energy weights
+    "G_rows", "G_cols", "G_joints",  # the energy's selection G[row, col] = slopes[joint] (1 where joint < 0)
+    "source",         # (nq,) coordinate of each joint (joint moments τ_c = Φ'ᵀ τ); empty: τ itself
+    "unit_grid",      # (G,) grid on [0, 1]
+    "unit_refine",    # (R,) refinement grid on [−1, 1]
+))
+
+#: per-frame outputs, written in place (the fields of :class:`cfmest.method.estimator.Estimate`)
+Outputs = namedtuple("Outputs", ("state", "force", "cop", "free_moment", "a", "k", "energy", "projected", "shift",
+                                 "residual", "total_force", "total_moment", "joint_moments"))
+
+
 @_jit
-def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
-                 local, n_local, geometry, thresholds, options, weights, G_rows, G_cols, G_joints,
-                 source, unit_grid, unit_refine,
-                 state, force, cop, free, a_opt, k_opt, E_opt, projected, shift, residual, total_force, total_moment,
-                 joint_moments):
-    """Support state, foot loads, residual and joint moments of ``n`` frames (§2–6).
+def frame_geometry(x, i, cfg, px, py):
+    """§1–2 of frame ``i``: its wrench, both feet in the world, *planted together*, and the central
+    axis with the moment about the left foot joint; the sole points' ground-plane coordinates go to
+    ``px, py`` (2, K).
+
+    Returns:
+        ``(f, τ_O, (heel, toe, origin) left, (heel, toe, origin) right, low_left, low_right, planted,
+        p_axis, T, τ_ref, sx, sy)``.
+    """
+    f = (x.wrench[i, 0], x.wrench[i, 1], x.wrench[i, 2])
+    tau_O = (x.wrench[i, 3], x.wrench[i, 4], x.wrench[i, 5])
+    up, h = cfg.up, cfg.h
+    heel0, toe0, o0, low0, vel0 = foot_in_world(x.placement[i, 0], x.jacobian[i, 0], x.velocity[i], cfg.local[0],
+                                                cfg.n_local[0], up, h, cfg.e1, cfg.e2, cfg.max_height, px[0], py[0])
+    heel1, toe1, o1, low1, vel1 = foot_in_world(x.placement[i, 1], x.jacobian[i, 1], x.velocity[i], cfg.local[1],
+                                                cfg.n_local[1], up, h, cfg.e1, cfg.e2, cfg.max_height, px[1], py[1])
+    rel = _sub(vel0, vel1)
+    rel = _sub(rel, _scale(_dot(rel, up), up))  # horizontal relative velocity of the lowest points
+    planted = low0 and low1 and math.sqrt(_dot(rel, rel)) < cfg.max_speed
+    p_axis, T, tau_ref, sx, sy = central_axis(f, tau_O, o0, up, h, cfg.e1, cfg.e2)  # about the left foot joint
+    return f, tau_O, (heel0, toe0, o0), (heel1, toe1, o1), low0, low1, planted, p_axis, T, tau_ref, sx, sy
+
+
+@_jit
+def _scratch(cfg, nv):
+    K = cfg.local.shape[1] - 2
+    nsel = cfg.weights.shape[0]
+    return (np.empty((2, K)), np.empty((2, K)), np.empty((nsel, 6)), np.empty((nsel, 6)), np.empty(nsel),
+            new_table(cfg.unit_grid.shape[0], nsel), np.empty(nsel), np.empty(nsel))
+
+
+@_jit
+def solve_frames(x, cfg, out):
+    """Support state, foot loads, residual and joint moments of every frame of ``x`` (§2–6).
 
     Args:
-        wrench: (n, 6) total ground wrench ``(f, τ_O)`` about the world origin (eq. 1).
-        placement: (n, 2, 4, 4) world placements of the left and right foot joints.
-        jacobian: (n, 2, 6, nv) their world-aligned joint Jacobians (linear rows first).
-        velocity: (n, nv) Pinocchio ``v``.
-        tau0: (n, nv) RNEA without ground loads.
-        slopes: (n, nq) coordinate-map slopes ``f_j'(c)`` (converted models; (n, 0) otherwise).
-        local: (2, 2 + K, 3) heel, toe and sole points of each foot in its joint's frame.
-        n_local: (2,) number of rows of ``local`` used by each foot.
-        geometry: ``(u0, u1, u2, h, e1…, e2…)``: up axis, ground height, ground-plane basis.
-        thresholds: ``(flight force, max contact height, max relative speed, shrink)``.
-        options: ``(refine rounds, project infeasible, joint moments)``.
-        weights: (nsel,) energy weights; ``G_rows``, ``G_cols``, ``G_joints``: the energy's selection
-            ``G[row, col] = slopes[joint]`` (1 where ``joint < 0``).
-        source: (nq,) coordinate of each joint (joint moments ``τ_c = Φ'ᵀ τ``), empty: ``τ`` itself.
-        unit_grid: (G,) grid on [0, 1]; unit_refine: (R,) refinement grid on [−1, 1].
+        x: :data:`FrameInputs` of ``n`` frames. cfg: :data:`Settings`.
+        out: :data:`Outputs` for ``n`` frames, written in place: ``state``; ``force``, ``cop``,
+            ``free_moment`` (n, 2, 3); ``a``, ``k``, ``energy`` (n,) the double-support optimum;
+            ``projected``; ``shift``, ``residual``, ``total_force``, ``total_moment`` (n, 3);
+            ``joint_moments`` (n, nc).
 
-    Outputs (written in place, one row per frame): ``state``; ``force``, ``cop``, ``free``
-    (n, 2, 3); ``a_opt``, ``k_opt``, ``E_opt`` (n,) the double-support optimum; ``projected``;
-    ``shift``, ``residual``, ``total_force``, ``total_moment`` (n, 3); ``joint_moments`` (n, nc).
     A frame whose outputs are not all finite is ``INVALID`` with zero loads.
     """
-    n = wrench.shape[0]
-    up = (geometry[0], geometry[1], geometry[2])
-    h = geometry[3]
-    e1 = (geometry[4], geometry[5], geometry[6])
-    e2 = (geometry[7], geometry[8], geometry[9])
-    flight, max_height, max_speed, shrink = thresholds[0], thresholds[1], thresholds[2], thresholds[3]
-    rounds, project, want_jm = options[0], options[1] != 0, options[2] != 0
-    nsel, nv = weights.shape[0], tau0.shape[1]
-    K = local.shape[1] - 2
-    px, py = np.empty((2, K)), np.empty((2, K))
-    JL, JR = np.empty((nsel, 6)), np.empty((nsel, 6))
-    tau0s = np.empty(nsel)
+    n, nv = x.wrench.shape[0], x.tau0.shape[1]
+    up, h = cfg.up, cfg.h
+    px, py, JL, JR, tau0s, tab, c_tmp, d_tmp = _scratch(cfg, nv)
     tau = np.empty(nv)
-    nsole = (n_local[0] - 2, n_local[1] - 2)
+    nsole = (cfg.n_local[0] - 2, cfg.n_local[1] - 2)
+    force, cop, free, shift, jm = out.force, out.cop, out.free_moment, out.shift, out.joint_moments
     for i in range(n):
-        f = (wrench[i, 0], wrench[i, 1], wrench[i, 2])
-        tau_O = (wrench[i, 3], wrench[i, 4], wrench[i, 5])
-        # ---- the feet, planted together or not, the central axis and the support state (§2–3)
-        heel0, toe0, o0, low0, vel0 = _foot(placement[i, 0], jacobian[i, 0], velocity[i], local[0], n_local[0],
-                                           up, h, e1, e2, max_height, px[0], py[0])
-        heel1, toe1, o1, low1, vel1 = _foot(placement[i, 1], jacobian[i, 1], velocity[i], local[1], n_local[1],
-                                           up, h, e1, e2, max_height, px[1], py[1])
-        rel = _sub(vel0, vel1)
-        rel = _sub(rel, _scale(_dot(rel, up), up))  # horizontal relative velocity of the lowest points
-        planted = low0 and low1 and math.sqrt(_dot(rel, rel)) < max_speed
-        p_axis, T, tau_ref, sx, sy = _axis(f, tau_O, o0, up, h, e1, e2)  # moments about the left foot joint
-        st = _support_state(_dot(f, up), flight, planted, low0, low1, px, py, nsole, sx, sy)
-        # ---- loads (§4–5)
+        # ---- §1–3: the feet, the central axis and the support state
+        f, tau_O, left, right, low0, low1, planted, p_axis, T, tau_ref, sx, sy = frame_geometry(x, i, cfg, px, py)
+        (A, B, o0), (C, D, o1) = left, right
+        st = support_state(_dot(f, up), cfg.flight, planted, low0, low1, px, py, nsole, sx, sy)
+        # ---- §4–5: the loads
         force[i], cop[i], free[i] = 0.0, math.nan, 0.0
-        a_opt[i], k_opt[i], E_opt[i] = math.nan, math.nan, math.nan
-        projected[i], shift[i] = False, 0.0
+        out.a[i], out.k[i], out.energy[i] = math.nan, math.nan, math.nan
+        out.projected[i], shift[i] = False, 0.0
         single = -1
-        if st == LEFT or st == RIGHT:
+        if st == SINGLE_LEFT or st == SINGLE_RIGHT:
             single = st - 1
         elif st == DOUBLE:
-            A, B, C, D = heel0, toe0, heel1, toe1
-            _energy_rows(slopes[i], tau0[i], jacobian[i], G_rows, G_cols, G_joints, JL, JR, tau0s)
-            solved, a, k, E, s, cL, d, moved, projected[i] = _double_support(
-                f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s, weights, unit_grid, unit_refine, rounds,
-                project, shrink, sx, sy, e1, e2)
+            energy_rows(x.slopes[i], x.tau0[i], x.jacobian[i], cfg.G_rows, cfg.G_cols, cfg.G_joints, JL, JR, tau0s)
+            dd, L, _, moved, projected, _ = ddcs_table(f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s, cfg.unit_grid,
+                                                       cfg.project, cfg.shrink, sx, sy, cfg.e1, cfg.e2, tab)
+            solved, a, k, E, s, cL, d = search(tab, dd, L, f, A, C, o0, o1, JL, JR, tau0s, cfg.weights,
+                                               cfg.unit_refine, cfg.rounds, c_tmp, d_tmp)
+            out.projected[i] = projected
             if solved:
                 AB = _sub(B, A)
                 M = _add(A, _scale(a / math.sqrt(_dot(AB, AB)), AB))
                 N = _add(C, _scale(s, _sub(D, C)))
                 fL, fR = _add(cL, _scale(k, d)), _sub(_sub(f, cL), _scale(k, d))
-                for x in range(3):
-                    force[i, 0, x], force[i, 1, x] = fL[x], fR[x]
-                    cop[i, 0, x], cop[i, 1, x] = M[x], N[x]
-                    shift[i, x] = moved[x]
-                a_opt[i], k_opt[i], E_opt[i] = a, k, E
+                for c in range(3):
+                    force[i, 0, c], force[i, 1, c] = fL[c], fR[c]
+                    cop[i, 0, c], cop[i, 1, c] = M[c], N[c]
+                    shift[i, c] = moved[c]
+                out.a[i], out.k[i], out.energy[i] = a, k, E
             else:  # unsolved: flagged; the foot nearer the subpoint carries the wrench
-                if not project:
+                if not cfg.project:
                     st = INVALID
-                single = _nearer_foot(px, py, nsole, sx, sy)
+                single = nearer_foot(px, py, nsole, sx, sy)
         if single >= 0:
-            p_cop, m_free = _wrench_at_cop(f, tau_ref, o0, up, h)
-            for x in range(3):
-                force[i, single, x], cop[i, single, x], free[i, single, x] = f[x], p_cop[x], m_free[x]
-        # ---- residual and joint moments (§6)
+            p_cop, m_free = wrench_at_cop(f, tau_ref, o0, up, h)
+            for c in range(3):
+                force[i, single, c], cop[i, single, c], free[i, single, c] = f[c], p_cop[c], m_free[c]
+        # ---- §6: residual and joint moments
         feet_moment = (0.0, 0.0, 0.0)
-        tau[:] = tau0[i]
+        tau[:] = x.tau0[i]
         for side in range(2):
             F = (force[i, side, 0], force[i, side, 1], force[i, side, 2])
             if not (F[0] != 0.0 or F[1] != 0.0 or F[2] != 0.0):
@@ -571,33 +655,81 @@ def solve_frames(wrench, placement, jacobian, velocity, tau0, slopes,
             P = (cop[i, side, 0], cop[i, side, 1], cop[i, side, 2])
             Mf = (free[i, side, 0], free[i, side, 1], free[i, side, 2])
             feet_moment = _add(feet_moment, _add(_cross(P, F), Mf))
-            if want_jm:  # τ0 − J_footᵀ (F, (P − o) × F + M_free)
+            if cfg.joint_moments:  # τ0 − J_footᵀ (F, (P − o) × F + M_free)
                 mo = _add(_cross(_sub(P, o0 if side == 0 else o1), F), Mf)
-                Jm = jacobian[i, side]
+                Jm = x.jacobian[i, side]
                 for col in range(nv):
                     tau[col] -= (F[0] * Jm[0, col] + F[1] * Jm[1, col] + F[2] * Jm[2, col]
                                  + mo[0] * Jm[3, col] + mo[1] * Jm[4, col] + mo[2] * Jm[5, col])
         res = _sub(tau_O, feet_moment)
-        residual[i, 0], residual[i, 1], residual[i, 2] = res
-        if want_jm:
-            if source.shape[0] == 0:  # free-flyer models: generalised forces on v
-                joint_moments[i] = tau
+        out.residual[i, 0], out.residual[i, 1], out.residual[i, 2] = res
+        if cfg.joint_moments:
+            if cfg.source.shape[0] == 0:  # free-flyer models: generalised forces on v
+                jm[i] = tau
             else:  # τ_c = Φ'ᵀ τ
-                joint_moments[i] = 0.0
-                for j in range(source.shape[0]):
-                    joint_moments[i, source[j]] += slopes[i, j] * tau[j]
+                jm[i] = 0.0
+                for j in range(cfg.source.shape[0]):
+                    jm[i, cfg.source[j]] += x.slopes[i, j] * tau[j]
         # ---- frames whose dynamics overflow: INVALID with zero loads
-        finite = (np.isfinite(force[i]).all() and np.isfinite(free[i]).all() and np.isfinite(residual[i]).all()
-                  and np.isfinite(shift[i]).all() and np.isfinite(wrench[i]).all()
-                  and (not want_jm or np.isfinite(joint_moments[i]).all()))
+        finite = (np.isfinite(force[i]).all() and np.isfinite(free[i]).all() and np.isfinite(out.residual[i]).all()
+                  and np.isfinite(shift[i]).all() and np.isfinite(x.wrench[i]).all()
+                  and (not cfg.joint_moments or np.isfinite(jm[i]).all()))
         if not finite:
             st = INVALID
             force[i], cop[i], free[i] = 0.0, math.nan, 0.0
-            residual[i], shift[i], projected[i] = 0.0, 0.0, False
-            a_opt[i], k_opt[i], E_opt[i] = math.nan, math.nan, math.nan
-            if want_jm:
-                joint_moments[i] = 0.0
-        for x in range(3):
-            total_force[i, x] = wrench[i, x] if finite else 0.0
-            total_moment[i, x] = wrench[i, 3 + x] if finite else 0.0
-        state[i] = st
+            out.residual[i], shift[i], out.projected[i] = 0.0, 0.0, False
+            out.a[i], out.k[i], out.energy[i] = math.nan, math.nan, math.nan
+            if cfg.joint_moments:
+                jm[i] = 0.0
+        for c in range(3):
+            out.total_force[i, c] = x.wrench[i, c] if finite else 0.0
+            out.total_moment[i, c] = x.wrench[i, 3 + c] if finite else 0.0
+        out.state[i] = st
+
+
+@_jit
+def energy_profile(x, cfg, a_out, E_out):
+    """``E*(a)`` of frame 0 of ``x`` treated as double support (Figure 7c), on the candidates the
+    estimate searches first (the grid and the two boundary ones, after the move of the central axis
+    when none is feasible): writes ``a`` and ``E`` (``inf`` where infeasible) into ``a_out``, ``E_out``
+    (G + 2,); returns whether some candidate is feasible."""
+    px, py, JL, JR, tau0s, tab, c_tmp, d_tmp = _scratch(cfg, x.tau0.shape[1])
+    f, tau_O, left, right, low0, low1, planted, p_axis, T, tau_ref, sx, sy = frame_geometry(x, 0, cfg, px, py)
+    (A, B, o0), (C, D, o1) = left, right
+    energy_rows(x.slopes[0], x.tau0[0], x.jacobian[0], cfg.G_rows, cfg.G_cols, cfg.G_joints, JL, JR, tau0s)
+    dd, L, _, moved, projected, feasible = ddcs_table(f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s, cfg.unit_grid,
+                                                      cfg.project, cfg.shrink, sx, sy, cfg.e1, cfg.e2, tab)
+    for i in range(tab.a.shape[0]):
+        a_out[i] = tab.a[i]
+        E_out[i] = energy_minimum(tab.c[i], tab.delta[i], cfg.weights)[1] if tab.ok[i] else math.inf
+    return feasible
+
+
+@_jit
+def weight_search(x, cfg, W, measured, sq):
+    """§7: the loads of every frame of ``x`` (double-support frames) under each weight set ``W[s]``
+    (S × nsel), by the estimate's own search (the same grid table, refinement and move of the
+    central axis), against the measured forces ``measured`` (n, 2, 3): adds
+    ``|F_L − F̂_L|² + |F_R − F̂_R|²`` to ``sq[s]``. The grid table is weight-independent and made
+    once per frame. Returns the number of frames solved (the others are skipped)."""
+    px, py, JL, JR, tau0s, tab, c_tmp, d_tmp = _scratch(cfg, x.tau0.shape[1])
+    used = 0
+    for i in range(x.wrench.shape[0]):
+        f, tau_O, left, right, low0, low1, planted, p_axis, T, tau_ref, sx, sy = frame_geometry(x, i, cfg, px, py)
+        (A, B, o0), (C, D, o1) = left, right
+        energy_rows(x.slopes[i], x.tau0[i], x.jacobian[i], cfg.G_rows, cfg.G_cols, cfg.G_joints, JL, JR, tau0s)
+        dd, L, _, moved, projected, feasible = ddcs_table(f, p_axis, T, A, B, C, D, o0, o1, JL, JR, tau0s,
+                                                          cfg.unit_grid, cfg.project, cfg.shrink, sx, sy, cfg.e1,
+                                                          cfg.e2, tab)
+        if not feasible:
+            continue
+        for s in range(W.shape[0]):
+            solved, a, k, E, sa, cL, d = search(tab, dd, L, f, A, C, o0, o1, JL, JR, tau0s, W[s], cfg.unit_refine,
+                                                cfg.rounds, c_tmp, d_tmp)
+            fL, fR = _add(cL, _scale(k, d)), _sub(_sub(f, cL), _scale(k, d))
+            err = 0.0
+            for c in range(3):
+                err += (fL[c] - measured[i, 0, c]) ** 2 + (fR[c] - measured[i, 1, c]) ** 2
+            sq[s] += err
+        used += 1
+    return used

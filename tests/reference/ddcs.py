@@ -40,7 +40,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..method.central_axis import cross, dot, norm
+from reference.central_axis import cross, dot, norm
 
 _EPS = 1e-12
 _S_TOL = 1e-10  #: rounding allowance on 0 <= s <= 1 (the boundary candidates below sit exactly on it)
@@ -244,7 +244,7 @@ def boundary_candidates(f, p_axis, A, B, C, D) -> np.ndarray:
 def nearest_in_convex(hull: np.ndarray, s: np.ndarray, shrink: float = 0.0) -> np.ndarray:
     """Nearest point to 2-D ``s`` of a counter-clockwise convex polygon, moved ``shrink`` (m)
     towards the polygon's centroid when ``s`` was outside (so the result is strictly inside)."""
-    from ..method.support import inside_convex
+    from reference.support import inside_convex
 
     if inside_convex(hull, s):
         return s

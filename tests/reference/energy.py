@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..method.central_axis import cross
-from ..method.ddcs import DDCSCandidates, skew
+from reference.central_axis import cross
+from reference.ddcs import DDCSCandidates, skew
 
 
 def _T(x):
