@@ -18,7 +18,7 @@ import numpy as np
 from cfmest.baselines import distributors as D
 from cfmest.app.compare import MODES, overlay_figure, pooled_rmse, run_comparison
 from cfmest.data import data_path
-from cfmest.osim.storage import load_measured_wrenches
+from cfmest.osim.loads import load_measured_wrenches
 from cfmest.motion.kinematics import FilterSpec
 from cfmest.model.model import Model
 from cfmest.app.pipeline import DEFAULT_FILTER

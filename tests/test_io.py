@@ -16,17 +16,8 @@ from hypothesis import strategies as st
 from cfmest.osim import storage as io
 from cfmest.data import data_path, registry
 from cfmest.errors import DataNotFoundError, InputError
-from cfmest.osim.storage import (
-    ExternalForce,
-    ExternalLoads,
-    HeaderMismatchWarning,
-    Table,
-    load_measured_wrenches,
-    read_external_loads,
-    read_storage,
-    write_external_loads,
-    write_storage,
-)
+from cfmest.osim.loads import ExternalForce, ExternalLoads, load_measured_wrenches, read_external_loads, write_external_loads
+from cfmest.osim.storage import HeaderMismatchWarning, Table, read_storage, write_storage
 
 G = 9.81
 WALKER_MASS = 72.6  # kg, opensim-gait2354-subject01 (SOURCES.md)

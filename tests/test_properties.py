@@ -31,7 +31,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from cfmest.errors import InputError, ModelError
-from cfmest.osim.storage import Table, load_measured_wrenches, read_external_loads, read_storage, write_storage
+from cfmest.osim.loads import load_measured_wrenches, read_external_loads
+from cfmest.osim.storage import Table, read_storage, write_storage
 from cfmest.method.support import Support
 
 CORPUS = Path(__file__).parent / "corpus"

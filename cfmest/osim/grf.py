@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..osim.storage import MeasuredWrench, read_storage
+from .loads import MeasuredWrench
+from .storage import read_storage
 
 #: N; a plate carries a stance while its vertical force exceeds this (force-plate noise floor)
 LOADED_N = 20.0
