@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import GAIT, need
+from cfmest.app import cli
 from cfmest.app import compare as C
 from cfmest.baselines import distributors as D
 from cfmest.errors import InputError
@@ -66,7 +67,7 @@ def test_split_ddcs_reproduces_the_measured_total(gait_adjusted, files):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         run, dist = C.run_split(gait_adjusted, files["motion"], files["loads"], "ddcs", FilterSpec(None))
-    f, tau = D.combined_wrench(files["loads"], run.state.time)
+    f, tau = C.combined_wrench(files["loads"], run.state.time)
     e = run.estimate
     np.testing.assert_allclose(e.total_force, f, atol=1e-12)
     np.testing.assert_allclose(e.force.sum(axis=1), f, atol=1e-9)  # forces: exactly the measured total
@@ -80,8 +81,8 @@ def test_split_ddcs_reproduces_the_measured_total(gait_adjusted, files):
 def _parser():
     p = argparse.ArgumentParser(prog="cfmest")
     sub = p.add_subparsers(dest="command", required=True)
-    C.add_compare_parser(sub)
-    C.add_split_parser(sub)
+    cli.add_compare_parser(sub)
+    cli.add_split_parser(sub)
     return p
 
 

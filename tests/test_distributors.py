@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import GAIT, need
+from cfmest.app.compare import combined_wrench
 from cfmest.baselines import distributors as D
 from reference.central_axis import ground_basis
 from cfmest.errors import InputError
@@ -261,7 +262,7 @@ def walk(gait_adjusted):
                                   FilterSpec(None))
     loads = need(f"{GAIT}/subject01_walk1_grf.xml")
     est = Estimator(gait_adjusted)
-    f, tau = D.combined_wrench(loads, state.time)
+    f, tau = combined_wrench(loads, state.time)
     return {"model": gait_adjusted, "state": state, "est": est, "loads": loads, "f": f, "tau": tau,
             "kinematics": D.contexts_from_kinematics(est, state),
             "split": D.contexts_from_wrench(est, state, f, tau)}

@@ -7,7 +7,8 @@ import pytest
 from cfmest.method.calibrate import calibrate
 from cfmest.app.cli import main
 from cfmest.method.estimator import Estimator, EstimatorConfig
-from cfmest.osim.storage import read_external_loads, read_storage
+from cfmest.osim.loads import read_external_loads
+from cfmest.osim.storage import read_storage
 from cfmest.motion.kinematics import FilterSpec
 from cfmest.motion.motion import motion_kinematics
 from cfmest.app.pipeline import measured_at_frames

@@ -6,6 +6,10 @@ output is computed first, written to temporary files and renamed into place).
 Warnings are one line each, ``cfmest: warning: <file>: <what>``. An unexpected
 failure (a bug) is one line ``cfmest: internal error: ...`` and exit status 3
 (``CFMEST_DEBUG=1`` shows its traceback).
+
+This module is argparse only: the numerical stack (NumPy, Pinocchio, Numba) is imported
+inside the commands, so ``cfmest --help`` and ``cfmest --version`` stay fast. ``-q`` goes
+before or after the command.
 """
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ import time
 import warnings
 from pathlib import Path
 
+from .. import __version__
 from ..errors import CfmestError
 
 
@@ -77,21 +82,20 @@ def _read_motion(path):
     return read_storage(path)
 
 
-def _read_loads(path, grf_ok: bool = True) -> None:
+def _read_loads(path, grf_ok: bool = True):
     """Read an ExternalLoads document and its data (or a plain GRF file, when ``grf_ok``) once,
-    early, so that a bad file fails fast."""
-    if path:
-        from ..errors import InputError
-        from ..osim.grf import is_grf_storage, read_grf_plates
-        from ..osim.storage import load_measured_wrenches
+    early, so that a bad file fails fast: the :class:`~cfmest.osim.loads.MeasuredLoads` that the
+    command passes on (None without a path)."""
+    if not path:
+        return None
+    from ..errors import InputError
+    from ..osim.grf import is_grf_storage
+    from ..osim.loads import read_measured_loads
 
-        if is_grf_storage(path):
-            if not grf_ok:
-                raise InputError("a plain GRF file does not say which body each plate acts on; cfmest id needs an "
-                                 "ExternalLoads XML (estimate and calibrate --measured accept a GRF file)", path)
-            read_grf_plates(path)
-        else:
-            load_measured_wrenches(path)
+    if not grf_ok and is_grf_storage(path):
+        raise InputError("a plain GRF file does not say which body each plate acts on; cfmest id needs an "
+                         "ExternalLoads XML (estimate and calibrate --measured accept a GRF file)", path)
+    return read_measured_loads(path)
 
 
 def _check_output(folder) -> None:
@@ -143,16 +147,15 @@ def cmd_convert(args) -> int:
 def cmd_id(args) -> int:
     t0 = time.perf_counter()
     motion = _read_motion(args.motion)
-    _read_loads(args.loads, grf_ok=False)
+    loads = _read_loads(args.loads, grf_ok=False)
     _check_output(args.output)
 
     from ..app.inverse_dynamics import run_inverse_dynamics
     from ..osim.storage import prepare_output_folder, write_storage
-    from ..model.model import Model
 
     spec = _filter_spec(args)
     model = _load_model(args)
-    table = run_inverse_dynamics(model, _complete_motion(model, motion, args), args.loads, spec)
+    table = run_inverse_dynamics(model, _complete_motion(model, motion, args), loads, spec)
     outdir, _ = prepare_output_folder(args.output)
     # its own stem: never overwrite the _id.sto (estimated loads) of cfmest estimate in the same folder
     out = outdir / f"{Path(args.motion).stem}_inverse_dynamics.sto"
@@ -234,11 +237,11 @@ def _resolve_weights(model, config):
 
 
 def cmd_estimate(args) -> int:
+    t0 = time.perf_counter()
     motion = _read_motion(args.motion)
-    _read_loads(args.measured)
+    loads = _read_loads(args.measured)
     _check_output(args.output)
 
-    from ..model.model import Model
     from ..app.pipeline import compare, measured_at_frames, run_estimation, write_outputs
 
     spec = _filter_spec(args)
@@ -251,19 +254,22 @@ def cmd_estimate(args) -> int:
 
         model = apply_exo(model, args.exo)
     config = _resolve_weights(model, config)
-    from ..osim.grf import is_grf_storage
-
-    if args.measured and not is_grf_storage(args.measured):  # check bodies, columns, time range before the long part
-        measured_at_frames(model, args.measured, motion.time)
+    if loads is not None and not loads.grf:  # check bodies, columns, time range before the long part
+        measured_at_frames(model, loads, motion.time)
+    t_setup = time.perf_counter() - t0
     run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
-    paths = write_outputs(run, args.output, measured=args.measured, plots=not args.no_plots)
+    t1 = time.perf_counter()
+    paths = write_outputs(run, args.output, measured=loads, plots=not args.no_plots)
     if not args.quiet:
-        e = run.estimate
-        print(f"{len(e)} frames in {run.timings['estimation_s']:.2f} s ({run.timings['frames_per_s']:.0f} frames/s); wrote:")
+        tm = run.timings
+        print(f"{len(run.estimate)} frames: estimation {tm['estimation_s']:.2f} s ({tm['frames_per_s']:.0f} frames/s), "
+              f"reading {tm['reading_s']:.2f} s, filtering {tm['filtering_s']:.2f} s, flags {tm['flags_s']:.2f} s, "
+              f"writing {time.perf_counter() - t1:.2f} s; model and set-up {t_setup:.2f} s, kernel "
+              f"{'compile/load' if tm['compile_s'] > 0 else 'loaded'} {tm['compile_s']:.2f} s. Wrote:")
         for p in paths:
             print(f"  {p}")
-        if args.measured:
-            print(compare(run, args.measured, "raw").table())
+        if loads is not None:
+            print(compare(run, loads, "raw").table())
     return 0
 
 
@@ -294,27 +300,24 @@ def _grid(text: str, name: str):
 
 
 def cmd_calibrate(args) -> int:
-    import json
-
     import numpy as np
 
     motion = _read_motion(args.motion)
-    _read_loads(args.measured)
+    loads = _read_loads(args.measured)
     _check_output(args.output)
 
-    from ..method.calibrate import calibrate
+    from ..app.pipeline import Progress, measured_at_frames, write_all
     from ..errors import InputError
+    from ..method.calibrate import calibrate
     from ..method.estimator import Estimator
-    from ..osim.storage import atomic_write_text
-    from ..model.model import Model
     from ..motion.motion import motion_kinematics
-    from ..app.pipeline import measured_at_frames, write_all
+    from ..osim.storage import atomic_write_text
 
     spec = _filter_spec(args)
     model = _load_model(args)
     model.require_feet()
     state = motion_kinematics(model, _complete_motion(model, motion, args), spec)
-    meas, _ = measured_at_frames(model, args.measured, state.time, q=state.q)
+    meas, _ = measured_at_frames(model, loads, state.time, q=state.q)
     mask = None
     if args.train:
         try:
@@ -327,7 +330,12 @@ def cmd_calibrate(args) -> int:
     import warnings
 
     est = Estimator(model, _estimator_config(args))
-    cal = calibrate(est, state, meas, mask, q0=args.q0, q1=_grid(args.q1, "--q1"), q2=_grid(args.q2, "--q2"))
+    est.warm_up()
+    bar = Progress(not args.quiet)
+    estimate = est.estimate(state, progress=bar)  # the support states, once for both calls below
+    bar.close()
+    cal = calibrate(est, state, meas, mask, q0=args.q0, q1=_grid(args.q1, "--q1"), q2=_grid(args.q2, "--q2"),
+                    estimate=estimate)
     if cal.frames == 0:
         raise InputError(f"no double-support frame{' in --train ' + args.train if args.train else ''}: nothing to "
                          "calibrate the energy's factors on", args.motion)
@@ -347,7 +355,7 @@ def cmd_calibrate(args) -> int:
         test = None
         if (~mask).any():
             test = calibrate(est, state, meas, ~mask, q0=args.q0, q1=np.array([cal.best[1], 2.1]),
-                             q2=np.array([cal.best[2], 0.1]))
+                             q2=np.array([cal.best[2], 0.1]), estimate=estimate)
         if test is not None and test.frames > 0:
             result["out_of_sample"] = {"frames": test.frames, "rmse_N_calibrated": float(test.rmse[0, 0]),
                                        "rmse_N_paper_factors": float(test.rmse[1, 1])}
@@ -434,10 +442,163 @@ def _finite(text: str) -> float:
     return x
 
 
+# ---------------------------------------------------------------------- compare and split (cfmest.app.compare)
+def _compare_args(p):
+    """The filter and model options of ``cfmest estimate``, plus the flight force and μ."""
+    _add_filter_args(p)
+    _add_model_args(p)
+    p.add_argument("--flight-force", type=_number(0.0), default=20.0,
+                   help="flight below this vertical force (N, >= 0, default 20)")
+    p.add_argument("--mu", type=_finite, default=0.8, help="friction coefficient of the qp method (> 0, default 0.8)")
+
+
+def _feet_model(args):
+    model = _load_model(args)
+    model.require_feet()
+    return model
+
+
+def _motion(model, args):
+    return _complete_motion(model, _read_motion(args.motion), args)
+
+
+def _compare_config(args):
+    from ..errors import InputError
+    from ..method.estimator import EstimatorConfig
+    from ..method.support import SupportConfig
+
+    try:
+        return EstimatorConfig(support=SupportConfig(flight_force=args.flight_force))
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _check_mu(mu: float):
+    import math
+
+    from ..errors import InputError
+
+    if not (math.isfinite(mu) and mu > 0):
+        raise InputError(f"--mu must be a positive number, got {mu!r}")
+
+
+def cmd_compare(args) -> int:
+    _check_mu(args.mu)
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    measured, combined = _read_loads(args.measured), _read_loads(args.combined)
+
+    from ..app.compare import run_comparison, write_comparison
+
+    model = _feet_model(args)
+    cmp = run_comparison(model, _motion(model, args), measured, methods=args.methods, modes=modes,
+                         combined=combined, spec=_filter_spec(args), config=_compare_config(args), mu=args.mu)
+    paths = write_comparison(cmp, args.output, plots=not args.no_plots)
+    if not getattr(args, "quiet", False):
+        print(cmp.markdown())
+        print("wrote:")
+        for p in paths:
+            print(f"  {p}")
+    return 0
+
+
+def cmd_split(args) -> int:
+    import dataclasses
+    import json as _json
+
+    import numpy as np
+
+    _check_mu(args.mu)
+    combined, measured = _read_loads(args.combined), _read_loads(args.measured)
+
+    from ..app.compare import run_split
+    from ..app.pipeline import measured_at_frames, write_outputs
+    from ..baselines.distributors import LABELS
+    from ..method.support import Support
+    from ..osim.storage import atomic_write_text
+
+    model = _feet_model(args)
+    run, dist = run_split(model, _motion(model, args), combined, args.method, _filter_spec(args),
+                          _compare_config(args), args.mu)
+    # its own stem: never overwrite the files of cfmest estimate on the same motion in the same folder
+    run = dataclasses.replace(run, name=f"{run.stem}_split")
+    paths = write_outputs(run, args.output, measured=measured, plots=False)
+    out = Path(args.output)
+    if not args.no_plots:
+        from ..app.plots import cfm_figure, save_figure
+
+        meas = measured_at_frames(model, measured, run.state.time, q=run.state.q)[0] if measured else None
+        p = out / f"{run.stem}_cfm.png"
+        save_figure(cfm_figure(run, meas), p)
+        paths.append(p)
+    ds = dist.state == int(Support.DOUBLE)
+    info = {"method": dist.method, "combined": str(args.combined), "frames": len(dist),
+            "double_support_frames": int(ds.sum()), "flagged_frames": int(dist.flagged.sum()),
+            "max_residual_force_N": float(np.nanmax(np.abs(dist.residual_force))) if len(dist) else None,
+            "max_residual_moment_Nm": float(np.nanmax(np.abs(dist.residual))) if len(dist) else None}
+    p = out / f"{run.stem}.json"
+    atomic_write_text(p, _json.dumps(info, indent=1) + "\n")
+    paths.append(p)
+    if not getattr(args, "quiet", False):
+        print(f"{len(dist)} frames split with {LABELS.get(dist.method, dist.method)} "
+              f"({int(ds.sum())} double support); wrote:")
+        for p in paths:
+            print(f"  {p}")
+        if measured is not None:
+            from ..app.pipeline import compare
+
+            print(compare(run, measured, "raw").table())
+    return 0
+
+
+def add_compare_parser(subparsers):
+    """Register ``cfmest compare`` on an argparse subparsers object; returns the parser."""
+    methods = "ddcs, linear, sta, qp (needs proxsuite), minnorm"
+    p = subparsers.add_parser(
+        "compare", help="compare every load-distribution method against measured loads",
+        description="Run the load-distribution methods (DDCS + minimum energy, linear CoM-ankle, smooth transition, "
+                    "full-wrench QP, minimum norm) in both modes — the total wrench from the kinematics, and the "
+                    "measured total split to the feet — and write OUTDIR/comparison.md and comparison.json (RMSE, "
+                    "errors, r and CoP error per method, foot and component) and overlay plots comparison_<mode>.png.")
+    p.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
+    p.add_argument("motion", help="coordinates .mot/.sto")
+    p.add_argument("--measured", required=True, metavar="LOADS.xml", help="measured per-foot loads (ExternalLoads XML)")
+    p.add_argument("--combined", metavar="LOADS.xml",
+                   help="loads whose summed wrench is split in split mode (default: --measured, its plates summed)")
+    p.add_argument("--methods", default="all", help=f"comma-separated methods (default all available: {methods})")
+    p.add_argument("--modes", default="kinematics,split", help="comma-separated modes (default kinematics,split)")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--no-plots", action="store_true", help="do not write the figures")
+    _compare_args(p)
+    p.set_defaults(func=cmd_compare)
+    return p
+
+
+def add_split_parser(subparsers):
+    """Register ``cfmest split`` on an argparse subparsers object; returns the parser."""
+    p = subparsers.add_parser(
+        "split", help="distribute a measured combined ground wrench (one plate under both feet) to the feet",
+        description="Split mode: the combined ground wrench of a loads file (the sum of all its forces; one force for "
+                    "a single plate under both feet) is distributed to the two feet with one method, using the "
+                    "kinematics for everything else. Writes the files of cfmest estimate under the stem <stem>_split "
+                    "(<stem>_split_cfm.mot, _cfm.xml, _id.sto, _states.csv, _summary.json, _cfm.png) and "
+                    "<stem>_split.json, so that they never overwrite cfmest estimate's.")
+    p.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
+    p.add_argument("motion", help="coordinates .mot/.sto")
+    p.add_argument("--combined", required=True, metavar="LOADS.xml", help="loads whose summed wrench is split")
+    p.add_argument("--method", default="ddcs", help="ddcs (default), linear, sta, qp or minnorm")
+    p.add_argument("--measured", metavar="LOADS.xml", help="measured per-foot loads to compare with")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--no-plots", action="store_true", help="do not write the figure")
+    _compare_args(p)
+    p.set_defaults(func=cmd_split)
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cfmest", description="Ground contact forces and moments from kinematics "
                                 "(DDCS + minimum energy, Li et al. 2023).")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    p.add_argument("--version", action="version", version=f"cfmest {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     c = sub.add_parser("convert", help="convert an OpenSim model to URDF (+ .cfmest.json sidecar)",
@@ -506,8 +667,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_filter_args(k)
     _add_model_args(k)
     k.set_defaults(func=cmd_calibrate)
-
-    from ..app.compare import add_compare_parser, add_split_parser
 
     add_compare_parser(sub)
     add_split_parser(sub)

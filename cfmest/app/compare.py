@@ -7,7 +7,7 @@ Two modes (docs/comparison.md):
     method's error is the kinematics error plus its distribution error;
 ``split``
     the total ground wrench measured, by a plate under both feet or (for a
-    two-plate trial) the sum of both plates (:func:`cfmest.baselines.distributors.combined_wrench`),
+    two-plate trial) the sum of both plates (:func:`combined_wrench`),
     so the error is the distribution error alone (plus the support-state detection).
 
 :func:`run_comparison` runs the methods in the modes and computes
@@ -16,12 +16,12 @@ Two modes (docs/comparison.md):
 overlay plots. :func:`run_split` is ``cfmest split``: one method on a measured
 combined wrench, written out like ``cfmest estimate``.
 
-The command-line subcommands are registered by :func:`add_compare_parser` and
-:func:`add_split_parser`.
+The command-line subcommands ``cfmest compare`` and ``cfmest split`` (:mod:`cfmest.app.cli`) call
+:func:`run_comparison` and :func:`run_split`. Measured loads are read once
+(:func:`cfmest.osim.loads.read_measured_loads`) and passed on.
 """
 from __future__ import annotations
 
-import dataclasses
 
 import json
 import math
@@ -31,15 +31,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..baselines.distributors import LABELS, SIDES, Distribution, available_methods, combined_wrench, contexts_from_kinematics, \
-    contexts_from_wrench, distribute, make_distributor, parse_methods
+from ..baselines.distributors import LABELS, SIDES, Distribution, contexts_from_kinematics, contexts_from_wrench, \
+    distribute, make_distributor, parse_methods
 from ..errors import InputError
 from ..method.estimator import Estimator, EstimatorConfig
-from ..motion.kinematics import FilterSpec
-from ..app.metrics import TABLE_COMPONENTS, ValidationReport, validation_report
-from ..model.model import Model
-from ..motion.motion import MotionState, motion_kinematics
 from ..method.support import Support
+from ..model.model import Model
+from ..motion.kinematics import FilterSpec
+from ..motion.motion import MotionState, motion_kinematics
+from ..osim.loads import read_measured_loads
+from .metrics import TABLE_COMPONENTS, ValidationReport, interpolate_measured, validation_report
 
 MODES = ("kinematics", "split")
 MODE_LABELS = {"kinematics": "kinematics only (total wrench from the motion)",
@@ -254,7 +255,8 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
 
     Args:
         model, motion: the model and the motion file (or Table).
-        measured: ExternalLoads XML of the per-foot measurements (the reference).
+        measured: the per-foot measurements (the reference): a :class:`~cfmest.osim.loads.MeasuredLoads`
+            or the path of an ExternalLoads XML.
         methods: names (default: every available one, :data:`cfmest.baselines.distributors.METHODS`).
         modes: ``"kinematics"`` and/or ``"split"``.
         combined: loads whose summed wrench is split in split mode (default: ``measured``).
@@ -266,7 +268,7 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
     Raises:
         InputError: unknown method or mode, unreadable inputs, frames outside the measured record.
     """
-    from ..app.pipeline import DEFAULT_FILTER, measured_at_frames
+    from .pipeline import DEFAULT_FILTER, measured_at_frames
 
     spec = DEFAULT_FILTER if spec is None else spec
     methods = parse_methods(",".join(methods)) if methods is not None and not isinstance(methods, str) \
@@ -279,9 +281,11 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
         raise InputError("no mode to run")
     state = window_state(motion_kinematics(model, motion, spec), window)
     est = Estimator(model, config)
+    measured = read_measured_loads(measured)
+    combined = None if combined is None else read_measured_loads(combined)
     mf, mc = measured_at_frames(model, measured, state.time, q=state.q)
-    cmp = Comparison(title or Path(_motion_path(motion)).stem, model, _motion_path(motion), str(measured),
-                     None if combined is None else str(combined), spec, state, methods, modes,
+    cmp = Comparison(title or Path(_motion_path(motion)).stem, model, _motion_path(motion), measured.path,
+                     None if combined is None else combined.path, spec, state, methods, modes,
                      measured_force=mf, measured_cop=mc)
     for mode in modes:
         t0 = _time.perf_counter()
@@ -392,146 +396,41 @@ def run_split(model: Model, motion, combined, method: str = "ddcs", spec: Filter
     return run, dist
 
 
-# ---------------------------------------------------------------------- command line
-def _filter_args(p):
-    """The filter options of ``cfmest estimate`` (one definition, in cli.py), plus the flight force and μ."""
-    from ..app.cli import _add_filter_args, _add_model_args, _finite, _number
+# ---------------------------------------------------------------------- the measured total wrench
+def combined_wrench(loads_xml, times) -> tuple[np.ndarray, np.ndarray]:
+    """The combined ground wrench of every ExternalForce in a loads file (a
+    :class:`~cfmest.osim.loads.MeasuredLoads`, or its path), at the frame times.
 
-    _add_filter_args(p)
-    _add_model_args(p)
-    p.add_argument("--flight-force", type=_number(0.0), default=20.0,
-                   help="flight below this vertical force (N, >= 0, default 20)")
-    p.add_argument("--mu", type=_finite, default=0.8, help="friction coefficient of the qp method (> 0, default 0.8)")
+    ``f = Σ f_k``, ``τ_O = Σ (p_k × f_k + τ_k)`` on the measured time base (a point is
+    ignored while its force is zero), then linearly interpolated to ``times``
+    (:func:`cfmest.app.metrics.interpolate_measured`, no extrapolation). A single-plate file
+    has one force; for a two-plate trial the sum is the signal one plate under both
+    feet would have recorded.
 
+    Returns:
+        ``(force, moment)``, each (N, 3), moment about the world origin.
 
-def _spec(args) -> FilterSpec:
-    from ..app.cli import _filter_spec
-
-    return _filter_spec(args)
-
-
-def _model(args) -> Model:
-    from ..app.cli import _load_model
-
-    model = _load_model(args)
-    model.require_feet()
-    return model
-
-
-def _motion(model: Model, args):
-    from ..app.cli import _complete_motion, _read_motion
-
-    return _complete_motion(model, _read_motion(args.motion), args)
-
-
-def _config(args) -> EstimatorConfig:
-    from ..method.support import SupportConfig
-
+    Raises:
+        InputError: no force in the file, forces on different time bases, or frames outside the record.
+    """
+    loads = read_measured_loads(loads_xml)
+    wrenches, loads_xml = loads.wrenches, loads.path
+    if not wrenches:
+        raise InputError("no ExternalForce in the loads file", loads_xml)
+    ws = list(wrenches.values())
+    t = np.asarray(ws[0].time, float)
+    f = np.zeros((len(t), 3))
+    tau = np.zeros((len(t), 3))
+    for w in ws:
+        if w.time.shape != t.shape or not np.allclose(w.time, t):
+            raise InputError("the loads' forces are on different time bases", loads_xml)
+        fk = np.nan_to_num(np.asarray(w.force, float))
+        pk = np.asarray(w.point, float)
+        loaded = np.any(fk != 0.0, axis=1)
+        pk = np.where(loaded[:, None], np.nan_to_num(pk), 0.0)
+        f += fk
+        tau += np.cross(pk, fk) + np.nan_to_num(np.asarray(w.torque, float))
     try:
-        return EstimatorConfig(support=SupportConfig(flight_force=args.flight_force))
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-
-
-def _check_mu(mu: float):
-    if not (math.isfinite(mu) and mu > 0):
-        raise InputError(f"--mu must be a positive number, got {mu!r}")
-
-
-def cmd_compare(args) -> int:
-    _check_mu(args.mu)
-    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
-    model = _model(args)
-    cmp = run_comparison(model, _motion(model, args), args.measured, methods=args.methods, modes=modes,
-                         combined=args.combined, spec=_spec(args), config=_config(args), mu=args.mu)
-    paths = write_comparison(cmp, args.output, plots=not args.no_plots)
-    if not getattr(args, "quiet", False):
-        print(cmp.markdown())
-        print("wrote:")
-        for p in paths:
-            print(f"  {p}")
-    return 0
-
-
-def cmd_split(args) -> int:
-    import json as _json
-
-    from ..osim.storage import atomic_write_text
-    from ..app.pipeline import measured_at_frames, write_outputs
-
-    _check_mu(args.mu)
-    model = _model(args)
-    run, dist = run_split(model, _motion(model, args), args.combined, args.method, _spec(args), _config(args), args.mu)
-    # its own stem: never overwrite the files of cfmest estimate on the same motion in the same folder
-    run = dataclasses.replace(run, name=f"{run.stem}_split")
-    paths = write_outputs(run, args.output, measured=args.measured, plots=False)
-    out = Path(args.output)
-    if not args.no_plots:
-        from ..app.plots import cfm_figure, save_figure
-
-        meas = measured_at_frames(model, args.measured, run.state.time, q=run.state.q)[0] if args.measured else None
-        p = out / f"{run.stem}_cfm.png"
-        save_figure(cfm_figure(run, meas), p)
-        paths.append(p)
-    ds = dist.state == int(Support.DOUBLE)
-    info = {"method": dist.method, "combined": str(args.combined), "frames": len(dist),
-            "double_support_frames": int(ds.sum()), "flagged_frames": int(dist.flagged.sum()),
-            "max_residual_force_N": float(np.nanmax(np.abs(dist.residual_force))) if len(dist) else None,
-            "max_residual_moment_Nm": float(np.nanmax(np.abs(dist.residual))) if len(dist) else None}
-    p = out / f"{run.stem}.json"
-    atomic_write_text(p, _json.dumps(info, indent=1) + "\n")
-    paths.append(p)
-    if not getattr(args, "quiet", False):
-        print(f"{len(dist)} frames split with {LABELS.get(dist.method, dist.method)} "
-              f"({int(ds.sum())} double support); wrote:")
-        for p in paths:
-            print(f"  {p}")
-        if args.measured:
-            from ..app.pipeline import compare
-
-            print(compare(run, args.measured, "raw").table())
-    return 0
-
-
-def add_compare_parser(subparsers):
-    """Register ``cfmest compare`` on an argparse subparsers object; returns the parser."""
-    methods = ", ".join(available_methods())
-    p = subparsers.add_parser(
-        "compare", help="compare every load-distribution method against measured loads",
-        description="Run the load-distribution methods (DDCS + minimum energy, linear CoM-ankle, smooth transition, "
-                    "full-wrench QP, minimum norm) in both modes — the total wrench from the kinematics, and the "
-                    "measured total split to the feet — and write OUTDIR/comparison.md and comparison.json (RMSE, "
-                    "errors, r and CoP error per method, foot and component) and overlay plots comparison_<mode>.png.")
-    p.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
-    p.add_argument("motion", help="coordinates .mot/.sto")
-    p.add_argument("--measured", required=True, metavar="LOADS.xml", help="measured per-foot loads (ExternalLoads XML)")
-    p.add_argument("--combined", metavar="LOADS.xml",
-                   help="loads whose summed wrench is split in split mode (default: --measured, its plates summed)")
-    p.add_argument("--methods", default="all", help=f"comma-separated methods (default all available: {methods})")
-    p.add_argument("--modes", default="kinematics,split", help="comma-separated modes (default kinematics,split)")
-    p.add_argument("-o", "--output", required=True, help="output folder")
-    p.add_argument("--no-plots", action="store_true", help="do not write the figures")
-    _filter_args(p)
-    p.set_defaults(func=cmd_compare)
-    return p
-
-
-def add_split_parser(subparsers):
-    """Register ``cfmest split`` on an argparse subparsers object; returns the parser."""
-    p = subparsers.add_parser(
-        "split", help="distribute a measured combined ground wrench (one plate under both feet) to the feet",
-        description="Split mode: the combined ground wrench of a loads file (the sum of all its forces; one force for "
-                    "a single plate under both feet) is distributed to the two feet with one method, using the "
-                    "kinematics for everything else. Writes the files of cfmest estimate under the stem <stem>_split "
-                    "(<stem>_split_cfm.mot, _cfm.xml, _id.sto, _states.csv, _summary.json, _cfm.png) and "
-                    "<stem>_split.json, so that they never overwrite cfmest estimate's.")
-    p.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
-    p.add_argument("motion", help="coordinates .mot/.sto")
-    p.add_argument("--combined", required=True, metavar="LOADS.xml", help="loads whose summed wrench is split")
-    p.add_argument("--method", default="ddcs", help="ddcs (default), linear, sta, qp or minnorm")
-    p.add_argument("--measured", metavar="LOADS.xml", help="measured per-foot loads to compare with")
-    p.add_argument("-o", "--output", required=True, help="output folder")
-    p.add_argument("--no-plots", action="store_true", help="do not write the figure")
-    _filter_args(p)
-    p.set_defaults(func=cmd_split)
-    return p
+        return interpolate_measured(t, f, times), interpolate_measured(t, tau, times)
+    except InputError as exc:
+        raise InputError(exc.message, loads_xml) from None

@@ -32,7 +32,6 @@ kernel, from the foot placements the estimate carries (:attr:`Estimate.placement
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import combinations
 
 import numpy as np
 import pinocchio as pin
@@ -131,34 +130,18 @@ def foot_placements(model, q: np.ndarray) -> np.ndarray:
 
 
 def hull_distance(points: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Distance of 2-D points ``s`` (N, 2) outside the convex hulls of ``points`` (N, K, 2); 0 inside.
+    """Distance of 2-D points ``s`` (N, 2) outside the convex hulls of ``points`` (N, K, 2); 0 inside,
+    NaN where ``s`` is not finite. The hulls and distances are the support rule's own
+    (:func:`cfmest.method.kernel.polygon`, :func:`~cfmest.method.kernel.hull_distance`), compiled."""
+    from ..method.kernel import hull_distances
 
-    Exact without building the hulls: a point is inside the hull of a set when it is inside
-    one of the set's triangles (Carathéodory), and outside it the nearest point of the hull
-    lies on one of its edges, which are among the segments between pairs of points — and
-    every such segment lies inside the hull, so the minimum over all pairs is the distance.
-    """
     P = np.asarray(points, float)
     s = np.asarray(s, float)
-    K = P.shape[1]
-    best = np.full(len(s), np.inf)
-    for i, j in combinations(range(K), 2):
-        a, e = P[:, i], P[:, j] - P[:, i]
-        t = np.clip(np.einsum("nk,nk->n", s - a, e) / np.maximum(np.einsum("nk,nk->n", e, e), 1e-24), 0.0, 1.0)
-        best = np.minimum(best, np.linalg.norm(a + t[:, None] * e - s, axis=1))
-    inside = np.zeros(len(s), bool)
-    for i, j, k in combinations(range(K), 3):
-        a, b, c = P[:, i], P[:, j], P[:, k]
-        o = np.sign(_cross(b - a, c - a))  # orientation; 0 for collinear points (no area: never "inside")
-        d1, d2, d3 = _cross(b - a, s - a) * o, _cross(c - b, s - b) * o, _cross(a - c, s - c) * o
-        inside |= (o != 0) & (d1 >= 0) & (d2 >= 0) & (d3 >= 0)
-    best[inside] = 0.0
-    best[~np.isfinite(s).all(axis=1)] = np.nan
-    return best
-
-
-def _cross(u, v):
-    return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    px, py = np.ascontiguousarray(P[..., 0]), np.ascontiguousarray(P[..., 1])
+    out = np.empty(len(s))
+    hull_distances(px, py, np.full(len(s), P.shape[1], np.int64), np.ascontiguousarray(s[:, 0]),
+                   np.ascontiguousarray(s[:, 1]), out)
+    return out
 
 
 def frame_flags(model, estimate, support, placement: np.ndarray | None = None, q=None) -> FrameFlags:

@@ -16,7 +16,8 @@ import numpy as np
 
 from ..method.dynamics import inverse_dynamics
 from ..errors import InputError
-from ..osim.storage import MeasuredWrench, Table, load_measured_wrenches, read_external_loads
+from ..osim.loads import MeasuredWrench, read_external_loads, read_measured_loads
+from ..osim.storage import Table
 from ..motion.kinematics import FilterSpec
 from ..model.model import Model
 from ..motion.motion import MotionState, motion_kinematics
@@ -61,12 +62,17 @@ def coordinate_forces_with_loads(model: Model, state: MotionState,
 
 
 def check_load_bodies(model: Model, loads_xml) -> None:
-    """Raise unless every enabled ExternalForce of an ExternalLoads document acts on a body of the model.
+    """Raise unless every enabled ExternalForce of an ExternalLoads document (its path, or a
+    :class:`~cfmest.osim.loads.MeasuredLoads`) acts on a body of the model.
 
     Raises:
         InputError: naming the document, the line of the force and the body.
     """
-    for force in read_external_loads(loads_xml).forces:
+    document = getattr(loads_xml, "document", None)
+    if document is None:
+        document = read_external_loads(loads_xml)
+    loads_xml = getattr(loads_xml, "path", loads_xml)
+    for force in document.forces:
         if not model.model.existFrame(force.applied_to_body):
             feet = ", ".join(model.feet[s].geometry.body for s in ("left", "right")) if model.feet else "none"
             raise InputError(f"ExternalForce {force.name!r} is applied to body {force.applied_to_body!r}, which the "
@@ -75,12 +81,14 @@ def check_load_bodies(model: Model, loads_xml) -> None:
 
 def run_inverse_dynamics(model: Model, motion, loads_xml: str | Path | None = None,
                          spec: FilterSpec = FilterSpec()) -> Table:
-    """``cfmest id``: inverse dynamics of a motion with the measured loads of an ExternalLoads XML."""
+    """``cfmest id``: inverse dynamics of a motion with the measured loads of an ExternalLoads XML
+    (its path, or a :class:`~cfmest.osim.loads.MeasuredLoads`)."""
     state = motion_kinematics(model, motion, spec)
     loads: dict[str, tuple] = {}
     if loads_xml is not None:
-        check_load_bodies(model, loads_xml)
-        wrenches = load_measured_wrenches(loads_xml)
+        measured = read_measured_loads(loads_xml)  # read once (a MeasuredLoads is passed through)
+        check_load_bodies(model, measured)
+        wrenches, loads_xml = measured.wrenches, measured.path
         t_lo = min((float(w.time[0]) for w in wrenches.values()), default=None)
         t_hi = max((float(w.time[-1]) for w in wrenches.values()), default=None)
         if t_lo is not None and len(state.time) and (state.time[0] < t_lo - 1e-9 or state.time[-1] > t_hi + 1e-9):

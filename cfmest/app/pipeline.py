@@ -7,6 +7,7 @@ atomically, so a failure leaves no partial output.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time as _time
@@ -17,15 +18,15 @@ import numpy as np
 
 from ..errors import InputError
 from ..method.estimator import Estimate, Estimator, EstimatorConfig
-from ..model.feet import side_of
-from ..app.flags import FrameFlags, frame_flags
-from ..app.inverse_dynamics import check_load_bodies, generalized_force_table
-from ..osim.storage import (ExternalForce, ExternalLoads, Table, atomic_write_text, check_output_folder,  # noqa: F401 (re-exported)
-                 load_measured_wrenches, prepare_output_folder, write_external_loads, write_storage)
-from ..motion.kinematics import DEFAULT_FILTER, FilterSpec, lowpass
-from ..model.model import Model
-from ..motion.motion import MotionState, motion_kinematics
 from ..method.support import Support
+from ..model.feet import side_of
+from ..model.model import Model
+from ..motion.kinematics import DEFAULT_FILTER, FilterSpec, lowpass
+from ..motion.motion import MotionState, motion_kinematics
+from ..osim.loads import ExternalForce, ExternalLoads, format_external_loads, read_measured_loads
+from ..osim.storage import Table, atomic_write_text, format_storage, prepare_output_folder
+from .flags import FrameFlags, frame_flags
+from .inverse_dynamics import check_load_bodies, generalized_force_table
 
 SIDES = ("left", "right")
 #: m; the automatic ground is refused beyond this offset from the model's (a unit or axis error)
@@ -47,65 +48,77 @@ class EstimationRun:
     flags: FrameFlags | None = None  #: plausibility flags per frame (:mod:`cfmest.app.flags`)
     ground: dict = field(default_factory=dict)  #: how the ground height was chosen
     name: str = ""  #: stem of the output files (default: the motion's); ``cfmest split`` uses ``<stem>_split``
+    weights: dict = field(default_factory=dict)  #: the energy's weights used (``{coordinate: weight}``)
 
     @property
     def stem(self) -> str:
         return self.name or Path(self.motion_path).stem
 
 
-class _Progress:
+class Progress:
     """A one-line progress bar on stderr, shown only for runs longer than a second and only on a
-    terminal (so that logs and pipes see nothing but warnings and errors)."""
+    terminal (so that logs and pipes see nothing but warnings and errors). Call it as
+    ``progress(done, total)``, as :meth:`~cfmest.method.estimator.Estimator.estimate` does."""
 
-    def __init__(self, total: int, enabled: bool):
+    def __init__(self, enabled: bool, what: str = "frames"):
         try:
             tty = sys.stderr.isatty()
         except (AttributeError, ValueError):
             tty = False
-        self.total, self.enabled = total, enabled and tty
+        self.enabled, self.what = enabled and tty, what
         self.t0 = _time.perf_counter()
         self.last = 0.0
         self.shown = False
+        self.total = 0
 
-    def update(self, i: int):
+    def __call__(self, done: int, total: int):
+        self.total = total
         if not self.enabled:
             return
         now = _time.perf_counter() - self.t0
         if now > 1.0 and now - self.last > 0.2:
             self.last, self.shown = now, True
-            n = int(30 * i / self.total)
-            print(f"\r[{'#' * n}{'.' * (30 - n)}] {i}/{self.total} frames", end="", file=sys.stderr, flush=True)
+            n = int(30 * done / max(total, 1))
+            print(f"\r[{'#' * n}{'.' * (30 - n)}] {done}/{total} {self.what}", end="", file=sys.stderr, flush=True)
 
     def close(self):
         if self.shown:
-            print(f"\r[{'#' * 30}] {self.total}/{self.total} frames", file=sys.stderr)
+            print(f"\r[{'#' * 30}] {self.total}/{self.total} {self.what}", file=sys.stderr)
 
 
 def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
                    spec: FilterSpec = DEFAULT_FILTER, progress: bool = False,
                    ground_height: float | None = None) -> EstimationRun:
-    """Kinematics → estimate over every frame of a motion file, with the plausibility flags.
+    """Kinematics → estimate over every frame of a motion (a file or a :class:`Table`), with the
+    plausibility flags, by the batched path (:meth:`~cfmest.method.estimator.Estimator.estimate`).
 
     Args:
         ground_height: height of the ground plane along the model's up axis (m). ``None``:
             the model's own (0 unless set), unless the feet never come within
             ``max_contact_height`` of it — then the lowest point the soles reach over the
-            motion, with a warning (:func:`choose_ground`).
+            motion, with a warning (:func:`choose_ground`), and the motion is estimated again.
+
+    Returns:
+        The run; its ``timings`` (s): ``reading_s``, ``filtering_s`` (kinematics and their
+        checks), ``compile_s`` (the kernel compiled or loaded from its disk cache, once per
+        process), ``estimation_s``, ``flags_s``, and ``frames_per_s`` (frames / estimation_s).
 
     Warns:
         One line when frames are flagged (:meth:`cfmest.app.flags.FrameFlags.summary_line`).
     """
     import warnings
 
-    from ..app.plausibility import check_model_mass, check_motion_state, check_motion_table
+    from .plausibility import check_model_mass, check_motion_state, check_motion_table
 
-    t0 = _time.perf_counter()
+    clock = _time.perf_counter
+    t0 = clock()
     check_model_mass(model)
     if isinstance(motion, Table):  # an in-memory table: its file, else its name
         motion_path = motion.path or (motion.name.strip().replace("/", "_") or "motion")
     else:
         motion_path = str(motion)
     table = motion if isinstance(motion, Table) else _read(motion)
+    t_read = clock()
     check_motion_table(model, table)
     with np.errstate(over="ignore", invalid="ignore"):
         state = motion_kinematics(model, table, spec)
@@ -114,48 +127,49 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
         if not np.isfinite(ground_height) or abs(ground_height) > 100:
             raise InputError(f"ground height {ground_height!r} m is not a finite height within 100 m")
         model = _with_ground(model, float(ground_height))
-    t1 = _time.perf_counter()
+    t_filter = clock()
     try:
         est = Estimator(model, config)
     except InputError as exc:  # e.g. energy coordinates not found: name the model
         if exc.path is not None:
             raise
         raise type(exc)(exc.message, model.source or None, exc.line) from None
-    estimate = _estimate(est, state, progress)
+    compile_s = est.warm_up()
+    t_est = clock()
+    bar = Progress(progress)
+    estimate = est.estimate(state, progress=bar)
+    t_flags = clock()
     ground = {"height_m": model.ground_height, "chosen": "given" if ground_height is not None else "model"}
     flags = frame_flags(model, estimate, est.config.support)
+    t_done = clock()
+    estimation_s, flags_s = t_flags - t_est, t_done - t_flags
     if ground_height is None:
         h, why = choose_ground(model, flags, est.config.support.max_contact_height)
         if why:
             warnings.warn(f"{motion_path}: {why}", stacklevel=2)
             model = _with_ground(model, h)
-            est = Estimator(model, config)
-            estimate = _estimate(est, state, progress)
+            est = Estimator(model, config)  # the ground is in the kernel's settings
+            t1 = clock()
+            estimate = est.estimate(state, progress=bar)
+            t2 = clock()
             flags = frame_flags(model, estimate, est.config.support)
+            estimation_s, flags_s = estimation_s + (t2 - t1), flags_s + (clock() - t2)
             ground = {"height_m": h, "chosen": "automatic", "reason": why}
-    t2 = _time.perf_counter()
+    bar.close()
     line = flags.summary_line()
     if line:
         warnings.warn(f"{motion_path}: {line}", stacklevel=2)
-    timings = {"kinematics_s": t1 - t0, "estimation_s": t2 - t1,
-               "frames_per_s": len(state) / max(t2 - t1, 1e-12)}
-    return EstimationRun(model, motion_path, state, estimate, est.config, spec, timings, flags, ground)
+    timings = {"reading_s": t_read - t0, "filtering_s": t_filter - t_read, "compile_s": compile_s,
+               "estimation_s": estimation_s, "flags_s": flags_s,
+               "frames_per_s": len(state) / max(estimation_s, 1e-12)}
+    return EstimationRun(model, motion_path, state, estimate, est.config, spec, timings, flags, ground,
+                         weights=dict(est.weights))
 
 
 def _read(path) -> Table:
     from ..osim.storage import read_storage
 
     return read_storage(path)
-
-
-def _estimate(est: Estimator, state, progress: bool) -> Estimate:
-    bar = _Progress(len(state), progress)
-    frames = []
-    for i in range(len(state)):
-        frames.append(est.step(state.q[i], state.v[i], state.a[i], state.c[i], state.time[i]))
-        bar.update(i + 1)
-    bar.close()
-    return Estimate.stack(frames, est.model.output_coordinates)
 
 
 def _with_ground(model: Model, height: float) -> Model:
@@ -196,28 +210,28 @@ def choose_ground(model: Model, flags: FrameFlags, contact_height: float) -> tup
 
 
 # ---------------------------------------------------------------------- measured loads
-def measured_at_frames(model: Model, loads_xml, times: np.ndarray, spec: FilterSpec | None = None, q=None):
+def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec | None = None, q=None):
     """Measured force and CoP per foot at the frame times (``spec``: "matched" filter, else "raw").
 
-    ``loads_xml`` is an ExternalLoads document (several ExternalForces on one foot are summed,
-    :func:`cfmest.osim.grf.combine`) or a plain GRF ``.mot``/``.sto``, whose plates are assigned to
-    the feet stance by stance (:mod:`cfmest.osim.grf`; needs ``q``, the configurations at ``times``,
-    and warns with the assignment).
+    ``loads`` is a :class:`~cfmest.osim.loads.MeasuredLoads` (read once by
+    :func:`~cfmest.osim.loads.read_measured_loads`; a path is read here): an ExternalLoads
+    document (several ExternalForces on one foot are summed, :func:`cfmest.osim.grf.combine`) or a
+    plain GRF ``.mot``/``.sto``, whose plates are assigned to the feet stance by stance
+    (:mod:`cfmest.osim.grf`; needs ``q``, the configurations at ``times``, and warns with the
+    assignment).
 
     Returns:
         ``(force, cop)``: dicts ``side → (N, 3)``.
     """
     import warnings
 
-    from ..osim.grf import assign_plates, combine, is_grf_storage, read_grf_plates
-    from ..app.metrics import interpolate_measured
+    from ..osim.grf import assign_plates, combine
+    from .metrics import interpolate_measured
 
-    grf = is_grf_storage(loads_xml)
-    if grf:
-        wrenches = read_grf_plates(loads_xml)
-    else:
-        check_load_bodies(model, loads_xml)
-        wrenches = load_measured_wrenches(loads_xml)
+    loads = read_measured_loads(loads)
+    loads_xml, grf, wrenches = loads.path, loads.grf, loads.wrenches
+    if not grf:
+        check_load_bodies(model, loads)
     bodies = {model.feet[s].geometry.body: s for s in SIDES}
     filt = None
     if spec is not None and spec.enabled:
@@ -269,12 +283,18 @@ def measured_at_frames(model: Model, loads_xml, times: np.ndarray, spec: FilterS
     return force, cop
 
 
-def compare(run: EstimationRun, loads_xml, comparison: str = "raw", mask=None):
-    """Validation report of a run against measured loads (METHOD.md evaluation conventions)."""
-    from ..app.metrics import validation_report
+def compare(run: EstimationRun, loads, comparison: str = "raw", mask=None, measured=None):
+    """Validation report of a run against measured loads (METHOD.md evaluation conventions).
+
+    Args:
+        loads: a :class:`~cfmest.osim.loads.MeasuredLoads` (or its path).
+        measured: ``measured_at_frames(...)`` for this comparison when already computed.
+    """
+    from .metrics import validation_report
 
     spec = run.spec if comparison == "matched" else None
-    mf, mc = measured_at_frames(run.model, loads_xml, run.state.time, spec, q=run.state.q)
+    mf, mc = measured if measured is not None else measured_at_frames(run.model, loads, run.state.time, spec,
+                                                                      q=run.state.q)
     e = run.estimate
     ef = {s: e.foot(s)[0] for s in SIDES}
     ec = {s: e.foot(s)[1] for s in SIDES}
@@ -350,7 +370,7 @@ def summary(run: EstimationRun, report=None, report_matched=None) -> dict:
     e = run.estimate
     counts = {Support(s).label: int((e.state == s).sum()) for s in Support}
     cfg = asdict(run.config)
-    cfg["weights"] = dict(Estimator(run.model, run.config).weights) if run.config.weights is None else dict(run.config.weights)
+    cfg["weights"] = dict(run.weights or run.config.weights or {})
     out = {
         "model": {"name": run.model.name, "source": run.model.source, "mass_kg": run.model.total_mass,
                   "feet": {s: run.model.feet[s].geometry.body for s in SIDES}},
@@ -439,33 +459,44 @@ def write_all(outdir, writers: dict, figures: dict | None = None) -> list[Path]:
 def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True) -> list[Path]:
     """Write every output of ``cfmest estimate`` (see the CLI help); returns the paths written.
 
-    All of it is computed first, then written all or nothing (:func:`write_all`).
+    All of it is computed and formatted first (the time it takes is ``timings["writing_s"]`` in
+    the summary), then written all or nothing (:func:`write_all`). ``measured``: a
+    :class:`~cfmest.osim.loads.MeasuredLoads` (or its path) to compare with.
     """
+    t0 = _time.perf_counter()
     stem = run.stem
     report = report_m = None
     meas = None
     if measured is not None:
-        report = compare(run, measured, "raw")
+        measured = read_measured_loads(measured)
+        raw = measured_at_frames(run.model, measured, run.state.time, q=run.state.q)
+        report = compare(run, measured, "raw", measured=raw)
         report_m = compare(run, measured, "matched")
-        meas = measured_at_frames(run.model, measured, run.state.time, q=run.state.q)[0]
+        meas = raw[0]
     figs = {}
     if plots:
-        from ..app.plots import cfm_figure, energy_figure
+        from .plots import cfm_figure, energy_figure
 
         figs[f"{stem}_cfm.png"] = cfm_figure(run, meas)
         figs[f"{stem}_energy.png"] = energy_figure(run)
-    cfm = cfm_table(run)
-    loads = external_loads(run, f"{stem}_cfm.mot")
-    writers = {f"{stem}_cfm.mot": lambda p: write_storage(p, cfm),
-               f"{stem}_cfm.xml": lambda p: write_external_loads(p, loads)}
+    texts = {f"{stem}_cfm.mot": _storage_text(cfm_table(run), stem + "_cfm.mot"),
+             f"{stem}_cfm.xml": format_external_loads(external_loads(run, f"{stem}_cfm.mot"))}
     if run.estimate.joint_moments is not None:
-        moments = id_table(run)
-        writers[f"{stem}_id.sto"] = lambda p: write_storage(p, moments)
-    states = states_csv(run)
-    summ = summary_json(summary(run, report, report_m))
-    writers[f"{stem}_states.csv"] = lambda p: atomic_write_text(p, states)
-    writers[f"{stem}_summary.json"] = lambda p: atomic_write_text(p, summ)
+        texts[f"{stem}_id.sto"] = _storage_text(id_table(run), stem + "_id.sto")
+    texts[f"{stem}_states.csv"] = states_csv(run)
+    timings = dict(run.timings, writing_s=_time.perf_counter() - t0)  # formatting; the files follow at once
+    texts[f"{stem}_summary.json"] = summary_json(summary(dataclasses.replace(run, timings=timings), report,
+                                                         report_m))
+    writers = {name: (lambda p, text=text: atomic_write_text(p, text)) for name, text in texts.items()}
     return write_all(outdir, writers, figs)
+
+
+def _storage_text(table: Table, name: str) -> str:
+    """The storage text of ``table`` (non-finite values refused, naming the file)."""
+    if not np.isfinite(table.data).all() or not np.isfinite(table.time).all():
+        r, c = np.argwhere(~np.isfinite(np.column_stack([table.time, table.data])))[0]
+        raise InputError(f"cannot write a non-finite value at row {r}, column {c}", name)
+    return format_storage(table)
 
 
 def summary_json(d: dict) -> str:

@@ -10,7 +10,7 @@ for offline methods, the double-support phase the frame belongs to.
 
 The total wrench comes either from the kinematics (:func:`contexts_from_kinematics`,
 the estimator's §1) or from a measured combined force plate
-(:func:`contexts_from_wrench` with :func:`combined_wrench`; "split mode"),
+(:func:`contexts_from_wrench` with :func:`cfmest.app.compare.combined_wrench`; "split mode"),
 which isolates the distribution error from the kinematics error.
 
 All methods share the support state (docs/method.md §3) and what happens outside
@@ -833,46 +833,6 @@ def mark_phases(contexts: list[Context]) -> list[Context]:
         for k in range(i, j + 1):
             out[k] = replace(contexts[k], phase=ph)
     return out
-
-
-def combined_wrench(loads_xml, times) -> tuple[np.ndarray, np.ndarray]:
-    """The combined ground wrench of every ExternalForce in a loads file, at the frame times.
-
-    ``f = Σ f_k``, ``τ_O = Σ (p_k × f_k + τ_k)`` on the measured time base (a point is
-    ignored while its force is zero), then linearly interpolated to ``times``
-    (:func:`cfmest.app.metrics.interpolate_measured`, no extrapolation). A single-plate file
-    has one force; for a two-plate trial the sum is the signal one plate under both
-    feet would have recorded.
-
-    Returns:
-        ``(force, moment)``, each (N, 3), moment about the world origin.
-
-    Raises:
-        InputError: no force in the file, forces on different time bases, or frames outside the record.
-    """
-    from ..osim.storage import load_measured_wrenches
-    from ..app.metrics import interpolate_measured
-
-    wrenches = load_measured_wrenches(loads_xml)
-    if not wrenches:
-        raise InputError("no ExternalForce in the loads file", loads_xml)
-    ws = list(wrenches.values())
-    t = np.asarray(ws[0].time, float)
-    f = np.zeros((len(t), 3))
-    tau = np.zeros((len(t), 3))
-    for w in ws:
-        if w.time.shape != t.shape or not np.allclose(w.time, t):
-            raise InputError("the loads' forces are on different time bases", loads_xml)
-        fk = np.nan_to_num(np.asarray(w.force, float))
-        pk = np.asarray(w.point, float)
-        loaded = np.any(fk != 0.0, axis=1)
-        pk = np.where(loaded[:, None], np.nan_to_num(pk), 0.0)
-        f += fk
-        tau += np.cross(pk, fk) + np.nan_to_num(np.asarray(w.torque, float))
-    try:
-        return interpolate_measured(t, f, times), interpolate_measured(t, tau, times)
-    except InputError as exc:
-        raise InputError(exc.message, loads_xml) from None
 
 
 # ---------------------------------------------------------------------- running a method

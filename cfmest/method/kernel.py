@@ -733,3 +733,16 @@ def weight_search(x, cfg, W, measured, sq):
             sq[s] += err
         used += 1
     return used
+
+
+@_jit
+def hull_distances(px, py, n, sx, sy, out):
+    """Distance of the 2-D points ``(sx[i], sy[i])`` outside the convex hull of the first ``n[i]``
+    points of ``(px[i], py[i])`` (0 inside, NaN for a non-finite point): the support rule's
+    :func:`polygon` and :func:`hull_distance`, over frames (the plausibility flags)."""
+    for i in range(sx.shape[0]):
+        if not (math.isfinite(sx[i]) and math.isfinite(sy[i])):
+            out[i] = math.nan
+            continue
+        hx, hy, m = polygon(px[i], py[i], n[i])
+        out[i] = hull_distance(hx, hy, m, sx[i], sy[i])
