@@ -352,18 +352,21 @@ def id_table(run: EstimationRun) -> Table:
 
 
 def states_csv(run: EstimationRun) -> str:
+    """Per frame: time, support state, ``a``, ``k``, ``E``, the residual moment, projected, flags
+    (an empty cell where a value is not defined)."""
+    from ..osim.floats import format_rows
+
     e = run.estimate
-    labels = run.flags.labels() if run.flags is not None else [""] * len(e)
+    n = len(e)
+    labels = run.flags.labels() if run.flags is not None else [""] * n
+    state_names = {int(s): s.label for s in Support}
+    if n:
+        times = format_rows(np.asarray(e.time, float)[:, None]).split("\n")
+        values = format_rows(np.column_stack([e.a, e.k, e.energy, e.residual]), ",", blank_nan=True).split("\n")
     lines = ["time,state,a,k,energy,residual_x,residual_y,residual_z,projected,flags"]
-    for i in range(len(e)):
-        r = e.residual[i]
-        lines.append(f"{float(e.time[i])!r},{Support(e.state[i]).label},{_num(e.a[i])},{_num(e.k[i])},"
-                     f"{_num(e.energy[i])},{_num(r[0])},{_num(r[1])},{_num(r[2])},{int(e.projected[i])},{labels[i]}")
+    lines += [f"{times[i]},{state_names[int(e.state[i])]},{values[i]},{int(e.projected[i])},{labels[i]}"
+              for i in range(n)]
     return "\n".join(lines) + "\n"
-
-
-def _num(x: float) -> str:
-    return "" if not np.isfinite(x) else repr(float(x))
 
 
 def summary(run: EstimationRun, report=None, report_matched=None) -> dict:

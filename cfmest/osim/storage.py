@@ -45,6 +45,9 @@ __all__ = [
 
 PathLike = str | os.PathLike
 
+#: tables with at least this many values are formatted by the compiled writer (cfmest.osim.floats)
+COMPILED_FORMAT_MIN = 20_000
+
 #: Header keys that describe the file layout; they are not kept in ``Table.header``
 #: because they would go stale (the writer recomputes them). Compared lower-case.
 _RESERVED_KEYS = frozenset(
@@ -401,6 +404,25 @@ def _bad_cell(cells: list[str], linenos: list[int], labels: list[str], path: str
     raise AssertionError("no bad cell found")  # pragma: no cover
 
 
+def _parse_rows_fast(lines: list[str], start: int, ncols: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The data lines parsed by NumPy's C reader when they are plainly well formed (the same
+    values as :func:`float` cell by cell); None otherwise, for :func:`_parse_rows` to find and name
+    the fault."""
+    data = lines[start:]
+    linenos = [start + i + 1 for i, line in enumerate(data) if line and not line.isspace()]
+    if not linenos or any("_" in line for line in data):
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # e.g. "input contained no data"
+            values = np.loadtxt(data, dtype=np.float64, comments=None, ndmin=2)
+    except (ValueError, UserWarning):
+        return None
+    if values.shape != (len(linenos), ncols) or not np.isfinite(values).all():
+        return None
+    return values, np.asarray(linenos, dtype=np.int64)
+
+
 def _parse_rows(
     lines: list[str], start: int, labels: list[str], path: str
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -411,6 +433,9 @@ def _parse_rows(
         1-based line number of each row.
     """
     ncols = len(labels)
+    fast = _parse_rows_fast(lines, start, ncols)
+    if fast is not None:
+        return fast
     cells: list[str] = []
     linenos: list[int] = []
     suspicious = False
@@ -649,9 +674,14 @@ def format_storage(table: Table, *, version: int = 1) -> str:
     head += [f"{k}={v.strip()}" for k, v in entries.items()]
     head += ["endheader", "\t".join(("time", *table.columns))]
     # repr() of a Python float is the shortest text that parses back to the
-    # same bits, so the round trip is lossless.
-    rows = np.column_stack([table.time, table.data]).tolist()
-    body = ["\t".join(map(repr, row)) for row in rows]
+    # same bits, so the round trip is lossless; large tables go through the
+    # compiled equivalent (cfmest.osim.floats), small ones need no compiler.
+    values = np.column_stack([table.time, table.data])
+    if values.size >= COMPILED_FORMAT_MIN:
+        from .floats import format_rows
+
+        return "\n".join(head) + "\n" + format_rows(values, "\t")
+    body = ["\t".join(map(repr, row)) for row in values.tolist()]
     return "\n".join(head + body) + "\n"
 
 
