@@ -8,7 +8,8 @@ fresh process, with the model already converted (a URDF made by ``cfmest convert
 a user would reuse it). Reports, per run and as medians:
 
 * the wall time of the whole process and the command's own stages from its
-  ``_summary.json`` (reading, filtering, kernel compile/load, estimation, flags, writing);
+  ``_summary.json``: per frame, reading, filtering, estimation, flags, writing; once per
+  run, the model (loaded from the URDF) and the start-up (compiled code loaded, imports);
 * frames/s over the per-frame stages (reading + filtering + estimation + flags + writing);
 * one ``pin.rnea`` per frame on the same model and frames, measured in the same run,
   and the ratio (per-frame cost of the command) / (one RNEA).
@@ -41,7 +42,8 @@ from cfmest.osim.storage import Table, write_storage  # noqa: E402
 
 OSIM = "opensim-gait2354-subject01/subject01_simbody_adjusted.osim"
 RRA = "opensim-gait2354-subject01/subject01_walk1_RRA_full_Kinematics_q.sto"
-STAGES = ("reading_s", "filtering_s", "compile_s", "estimation_s", "flags_s", "writing_s")
+STAGES = ("reading_s", "filtering_s", "estimation_s", "flags_s", "writing_s")
+ONCE = ("setup_s", "startup_s", "compile_s")
 
 
 def long_motion(frames: int) -> Table:
@@ -102,9 +104,9 @@ def main(argv=None) -> int:
         subprocess.run([*cli, "estimate", str(urdf), str(motion), "-o", str(out), "--no-plots", "-q"], check=True)
         wall = time.perf_counter() - t0
         timings = json.loads((out / f"{motion.stem}_summary.json").read_text())["timings"]
-        per_frame = sum(timings[k] for k in STAGES if k != "compile_s")
+        per_frame = sum(timings[k] for k in STAGES)
         rnea = rnea_per_frame(urdf, motion)
-        runs.append({"wall_s": wall, "load_1min": load, **{k: timings.get(k) for k in STAGES},
+        runs.append({"wall_s": wall, "load_1min": load, **{k: timings.get(k) for k in STAGES + ONCE},
                      "per_frame_stages_s": per_frame, "frames_per_s": args.frames / per_frame,
                      "rnea_us": rnea * 1e6, "ratio_to_rnea": per_frame / args.frames / rnea})
         print(f"run {r}: {runs[-1]['frames_per_s']:.0f} frames/s over the per-frame stages "

@@ -237,8 +237,11 @@ def _resolve_weights(model, config):
 
 
 def cmd_estimate(args) -> int:
+    from ..osim.storage import read_storage  # noqa: F401 (imported before the reading is timed)
+
     t0 = time.perf_counter()
     motion = _read_motion(args.motion)
+    t_read = time.perf_counter() - t0
     loads = _read_loads(args.measured)
     _check_output(args.output)
 
@@ -258,14 +261,17 @@ def cmd_estimate(args) -> int:
         measured_at_frames(model, loads, motion.time)
     t_setup = time.perf_counter() - t0
     run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
+    run.timings["reading_s"] += t_read  # the motion was read above, before the model
+    run.timings["setup_s"] = t_setup - t_read  # model loaded or converted, loads read
     t1 = time.perf_counter()
     paths = write_outputs(run, args.output, measured=loads, plots=not args.no_plots)
     if not args.quiet:
         tm = run.timings
-        print(f"{len(run.estimate)} frames: estimation {tm['estimation_s']:.2f} s ({tm['frames_per_s']:.0f} frames/s), "
+        print(f"{len(run.estimate)} frames: estimation {tm['estimation_s']:.2f} s ({tm['frames_per_s']:.0f} frames/s); "
               f"reading {tm['reading_s']:.2f} s, filtering {tm['filtering_s']:.2f} s, flags {tm['flags_s']:.2f} s, "
-              f"writing {time.perf_counter() - t1:.2f} s; model and set-up {t_setup:.2f} s, kernel "
-              f"{'compile/load' if tm['compile_s'] > 0 else 'loaded'} {tm['compile_s']:.2f} s. Wrote:")
+              f"writing {time.perf_counter() - t1:.2f} s; once per run: model {tm['setup_s']:.2f} s, start-up "
+              f"{tm['startup_s']:.2f} s (of which the kernel's {'compile' if tm['compile_s'] > 5 else 'load'} "
+              f"{tm['compile_s']:.2f} s). Wrote:")
         for p in paths:
             print(f"  {p}")
         if loads is not None:

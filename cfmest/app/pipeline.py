@@ -22,6 +22,7 @@ from ..method.support import Support
 from ..model.feet import side_of
 from ..model.model import Model
 from ..motion.kinematics import DEFAULT_FILTER, FilterSpec, lowpass
+from ..motion.kinematics import warm_up as kinematics_warm_up
 from ..motion.motion import MotionState, motion_kinematics
 from ..osim.loads import ExternalForce, ExternalLoads, format_external_loads, read_measured_loads
 from ..osim.storage import Table, atomic_write_text, format_storage, prepare_output_folder
@@ -99,9 +100,10 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
             motion, with a warning (:func:`choose_ground`), and the motion is estimated again.
 
     Returns:
-        The run; its ``timings`` (s): ``reading_s``, ``filtering_s`` (kinematics and their
-        checks), ``compile_s`` (the kernel compiled or loaded from its disk cache, once per
-        process), ``estimation_s``, ``flags_s``, and ``frames_per_s`` (frames / estimation_s).
+        The run; its ``timings`` (s): ``reading_s`` (reading and checking the motion), ``startup_s`` (the estimator built, compiled
+        code loaded and imports done, once per process; of which ``compile_s`` the kernel compiled
+        or loaded from its disk cache), ``filtering_s`` (kinematics and their checks),
+        ``estimation_s``, ``flags_s``, and ``frames_per_s`` (frames / estimation_s).
 
     Warns:
         One line when frames are flagged (:meth:`cfmest.app.flags.FrameFlags.summary_line`).
@@ -118,23 +120,24 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
     else:
         motion_path = str(motion)
     table = motion if isinstance(motion, Table) else _read(motion)
-    t_read = clock()
     check_motion_table(model, table)
-    with np.errstate(over="ignore", invalid="ignore"):
-        state = motion_kinematics(model, table, spec)
-    check_motion_state(model, state, motion_path)
+    t_read = clock()
     if ground_height is not None:
         if not np.isfinite(ground_height) or abs(ground_height) > 100:
             raise InputError(f"ground height {ground_height!r} m is not a finite height within 100 m")
         model = _with_ground(model, float(ground_height))
-    t_filter = clock()
     try:
         est = Estimator(model, config)
     except InputError as exc:  # e.g. energy coordinates not found: name the model
         if exc.path is not None:
             raise
         raise type(exc)(exc.message, model.source or None, exc.line) from None
-    compile_s = est.warm_up()
+    compile_s = est.warm_up()  # compiled code and imports: once per process, not per frame
+    kinematics_warm_up()
+    t_start = clock()
+    with np.errstate(over="ignore", invalid="ignore"):
+        state = motion_kinematics(model, table, spec)
+    check_motion_state(model, state, motion_path)
     t_est = clock()
     bar = Progress(progress)
     estimate = est.estimate(state, progress=bar)
@@ -159,7 +162,8 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
     line = flags.summary_line()
     if line:
         warnings.warn(f"{motion_path}: {line}", stacklevel=2)
-    timings = {"reading_s": t_read - t0, "filtering_s": t_filter - t_read, "compile_s": compile_s,
+    timings = {"reading_s": t_read - t0, "startup_s": t_start - t_read, "compile_s": compile_s,
+               "filtering_s": t_est - t_start,
                "estimation_s": estimation_s, "flags_s": flags_s,
                "frames_per_s": len(state) / max(estimation_s, 1e-12)}
     return EstimationRun(model, motion_path, state, estimate, est.config, spec, timings, flags, ground,
@@ -482,11 +486,16 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
 
         figs[f"{stem}_cfm.png"] = cfm_figure(run, meas)
         figs[f"{stem}_energy.png"] = energy_figure(run)
-    texts = {f"{stem}_cfm.mot": _storage_text(cfm_table(run), stem + "_cfm.mot"),
-             f"{stem}_cfm.xml": format_external_loads(external_loads(run, f"{stem}_cfm.mot"))}
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = {f"{stem}_cfm.mot": lambda: _storage_text(cfm_table(run), stem + "_cfm.mot"),
+            f"{stem}_cfm.xml": lambda: format_external_loads(external_loads(run, f"{stem}_cfm.mot")),
+            f"{stem}_states.csv": lambda: states_csv(run)}
     if run.estimate.joint_moments is not None:
-        texts[f"{stem}_id.sto"] = _storage_text(id_table(run), stem + "_id.sto")
-    texts[f"{stem}_states.csv"] = states_csv(run)
+        jobs[f"{stem}_id.sto"] = lambda: _storage_text(id_table(run), stem + "_id.sto")
+    with ThreadPoolExecutor(max_workers=2) as pool:  # the number formatting is compiled and releases the GIL
+        futures = {name: pool.submit(job) for name, job in jobs.items()}
+        texts = {name: f.result() for name, f in futures.items()}
     timings = dict(run.timings, writing_s=_time.perf_counter() - t0)  # formatting; the files follow at once
     texts[f"{stem}_summary.json"] = summary_json(summary(dataclasses.replace(run, timings=timings), report,
                                                          report_m))

@@ -236,6 +236,7 @@ class Estimator:
         weights = check_weights(self.config.weights) if self.config.weights else default_weights(model.coordinates)
         self.weights = dict(weights)
         self._data = model.model.createData()  # its own: estimators on one model run in parallel threads
+        self._oMi, self._forces = self._data.oMi, self._data.f  # views into it, fetched once
         self._lock = threading.RLock()  # one estimator shared by threads: one call at a time
         self._feet = [model.feet["left"], model.feet["right"]]
         self._joint_ids = tuple(foot.joint_id for foot in self._feet)
@@ -338,19 +339,18 @@ class Estimator:
         """The Pinocchio calls of one frame into row ``j`` of ``b``: one RNEA (its root joints'
         force is the total ground wrench, eq. 1: ``ḣ − m g`` mapped to the world origin) and one
         pass of the joint Jacobians (with the placements)."""
-        model, data = self.model.model, self._data
-        pin.rnea(model, data, q, v, a)
-        b.tau0[j] = data.tau
+        model, data, oMi, forces, roots = self.model.model, self._data, self._oMi, self._forces, self._roots
+        b.tau0[j] = pin.rnea(model, data, q, v, a)
         pin.computeJointJacobians(model, data, q)  # RNEA leaves data.oMi alone
-        oMi, forces, roots = data.oMi, data.f, self._roots
         wrench = oMi[roots[0]].act(forces[roots[0]])
         for r in roots[1:]:
             wrench = wrench + oMi[r].act(forces[r])
         b.wrench[j] = wrench.vector
-        placement, jacobian = b.placement[j], b.jacobian[j]
-        for k, jid in enumerate(self._joint_ids):
-            placement[k] = oMi[jid].np
-            jacobian[k] = pin.getJointJacobian(model, data, jid, self._lwa)
+        (left, right), lwa = self._joint_ids, self._lwa
+        b.placement[j, 0] = oMi[left].np
+        b.placement[j, 1] = oMi[right].np
+        b.jacobian[j, 0] = pin.getJointJacobian(model, data, left, lwa)
+        b.jacobian[j, 1] = pin.getJointJacobian(model, data, right, lwa)
 
     def frame_inputs(self, q, v, a, c=None) -> FrameInputs:
         """The kernel's per-frame inputs of frames ``q, v, a`` (n, nq/nv) (and coordinates ``c``
@@ -489,14 +489,20 @@ class Estimator:
         buffers = [_Buffers(self, size) for _ in range(min(len(blocks), 2))]
         done = [n - len(valid)]
 
-        def collect(job):  # wait for a block's kernel, then copy its rows out
-            future, idx, b = job
+        jm = out.joint_moments if out.joint_moments is not None else np.empty((n, 0))
+        rows = Outputs(*(jm if name == "joint_moments" else getattr(out, name) for name in Outputs._fields))
+
+        def collect(job):  # wait for a block's kernel, then copy its rows out (unless written in place)
+            future, idx, b, direct = job
             future.result()
-            for name in Outputs._fields:
-                dst = getattr(out, name)
-                if dst is not None:
-                    dst[idx] = getattr(b.out, name)[:len(idx)]
-            out.placement[idx] = b.placement[:len(idx)]
+            if direct:
+                out.placement[idx[0]:idx[-1] + 1] = b.placement[:len(idx)]
+            else:
+                for name in Outputs._fields:
+                    dst = getattr(out, name)
+                    if dst is not None:
+                        dst[idx] = getattr(b.out, name)[:len(idx)]
+                out.placement[idx] = b.placement[:len(idx)]
             done[0] += len(idx)
             if progress is not None:
                 progress(done[0], n)
@@ -512,15 +518,17 @@ class Estimator:
                 b.velocity[:len(idx)] = V[idx]
                 if C is not None:
                     b.slopes[:len(idx)] = m.cmap.own_derivatives(C[idx])
-                jobs.append((worker.submit(self._run, b, len(idx)), idx, b))
+                direct = idx[-1] - idx[0] == len(idx) - 1  # consecutive frames: the kernel writes their rows
+                target = Outputs(*(x[idx[0]:idx[-1] + 1] for x in rows)) if direct else None
+                jobs.append((worker.submit(self._run, b, len(idx), target), idx, b, direct))
             for job in jobs:
                 collect(job)
         return out
 
-    def _run(self, b: "_Buffers", n: int):
-        """The kernel on the first ``n`` rows of ``b``."""
+    def _run(self, b: "_Buffers", n: int, target: Outputs | None = None):
+        """The kernel on the first ``n`` rows of ``b``, into ``target`` (default: ``b``'s outputs)."""
         kernel.solve_frames(FrameInputs(*(x[:n] for x in b.inputs)), self.settings,
-                            Outputs(*(x[:n] for x in b.out)))
+                            Outputs(*(x[:n] for x in b.out)) if target is None else target)
 
     def _invalid_estimate(self, time) -> "Estimate":
         n = len(time)

@@ -42,7 +42,7 @@ Two filters are offered (:class:`FilterSpec`):
     forward, over the reversed result, and reversed back
     (``Signal::LowpassIIR``), with OpenSim's start-up rule: in each pass the
     first ``order`` outputs are copies of the inputs and the recursion starts
-    after them. Finally the padding is removed. OpenSim's own filter is of
+    after them (:mod:`cfmest.motion.iir`). Finally the padding is removed. OpenSim's own filter is of
     order 3 (bilinear transform with pre-warping, the same design as
     ``scipy.signal.butter(3, fc, fs=fs)``); set ``FilterSpec(order=3,
     method="opensim")`` to reproduce it. Unlike OpenSim, which clamps a
@@ -164,6 +164,16 @@ class FilterSpec:
             sos = _signal().butter(self.order, 0.25, output="sos")
             return _sosfiltfilt_padlen(sos) + 1
         return self.order + 1
+
+
+def warm_up() -> None:
+    """Load what the default scheme runs on, once per process (SciPy's interpolation and the
+    compiled IIR pass), so that a timing of the filtering is of the filtering."""
+    from scipy import interpolate  # noqa: F401
+
+    from .iir import opensim_pass
+
+    opensim_pass(np.array([1.0, 0.0]), np.array([1.0, 0.0]), np.zeros((2, 1)))
 
 
 #: The filter cfmest uses unless told otherwise, in Python as on the command line: OpenSim's own
@@ -331,28 +341,6 @@ def _check_nyquist(cutoff: float, dt: float) -> float:
     return fs
 
 
-def _opensim_pass(b: np.ndarray, a: np.ndarray, x: FloatArray) -> FloatArray:
-    """One causal pass with OpenSim's start-up: y[:p] = x[:p], recursion after.
-
-    For :math:`i \\ge p` (``p`` the order),
-    :math:`y_i = \\sum_{k=0}^{p} b_k x_{i-k} - \\sum_{k=1}^{p} a_k y_{i-k}`.
-    The recursion is run by :func:`scipy.signal.lfilter` from sample ``p``
-    with the direct-form-II-transposed state that those first ``p`` inputs and
-    outputs imply,
-    :math:`z_m = \\sum_{k=m+1}^{p} (b_k x_{p+m-k} - a_k y_{p+m-k})`.
-    """
-    p = len(a) - 1
-    y = np.empty_like(x)
-    y[:p] = x[:p]
-    if x.shape[0] > p:
-        zi = np.zeros((p,) + x.shape[1:])
-        for m in range(p):  # loops over the filter order, not over frames
-            for k in range(m + 1, p + 1):
-                zi[m] += b[k] * x[p + m - k] - a[k] * y[p + m - k]
-        y[p:], _ = _signal().lfilter(b, a, x[p:], axis=0, zi=zi)
-    return y
-
-
 def _opensim_filtfilt(Y: FloatArray, fs: float, cutoff: float, order: int) -> FloatArray:
     """OpenSim's pad(N/2) + forward-backward IIR + unpad, column-wise."""
     n = Y.shape[0]
@@ -360,9 +348,11 @@ def _opensim_filtfilt(Y: FloatArray, fs: float, cutoff: float, order: int) -> Fl
     before = 2.0 * Y[0] - Y[np.arange(pad, 0, -1)]
     after = 2.0 * Y[-1] - Y[np.arange(n - 2, n - 2 - pad, -1)]
     x = np.concatenate([before, Y, after], axis=0)
-    b, a = _signal().butter(order, cutoff, fs=fs)
-    y = _opensim_pass(b, a, x)
-    y = _opensim_pass(b, a, y[::-1])[::-1]
+    from .iir import butter_ba, opensim_pass  # no scipy.signal: ~1 s to import
+
+    b, a = butter_ba(order, cutoff, fs)
+    y = opensim_pass(b, a, x)
+    y = opensim_pass(b, a, y[::-1])[::-1]
     return np.ascontiguousarray(y[pad : pad + n])
 
 
