@@ -387,9 +387,9 @@ def cmd_calibrate(args) -> int:
 
 
 def _surface_figure(cal):
-    from ..app.plots import _plt
+    from ..app.plots import pyplot
 
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 5))
     im = ax.pcolormesh(cal.q2, cal.q1, cal.rmse, shading="nearest", cmap="viridis")
     ax.plot([cal.best[2]], [cal.best[1]], "r*", ms=12)

@@ -313,16 +313,16 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
 # ---------------------------------------------------------------------- output
 def overlay_figure(cmp: Comparison, mode: str, window=None):
     """Per foot and component: measured (black) and every method's force; double support shaded."""
-    from ..app.plots import _plt, _shade
+    from ..app.plots import pyplot, shade_support
 
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(14, 6.8), sharex=True)
     t = cmp.state.time
     st = cmp.results[(mode, cmp.methods[0])].distribution.state
     for r, side in enumerate(SIDES):
         for c, (name, k) in enumerate((("AP", 0), ("vertical", 1), ("ML", 2))):
             ax = axes[r, c]
-            _shade(ax, t, st)
+            shade_support(ax, t, st)
             ax.plot(t, cmp.measured_force[side][:, k], color="k", lw=1.8, label="measured")
             for method in cmp.methods:
                 f = cmp.results[(mode, method)].distribution.foot(side)[0]

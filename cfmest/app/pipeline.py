@@ -450,10 +450,10 @@ def write_all(outdir, writers: dict, figures: dict | None = None) -> list[Path]:
                 raise InputError(f"cannot write file: {exc.strerror or exc}", outdir / name) from None
     except BaseException:
         if figures:
-            from ..app.plots import _plt
+            from ..app.plots import pyplot
 
             for fig in figures.values():
-                _plt().close(fig)
+                pyplot().close(fig)
         if created:
             shutil.rmtree(outdir, ignore_errors=True)
         raise

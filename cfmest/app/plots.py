@@ -12,7 +12,8 @@ from ..method.support import Support
 COMPONENTS = (("AP", 0), ("vertical", 1), ("ML", 2))
 
 
-def _plt():
+def pyplot():
+    """``matplotlib.pyplot`` on the non-interactive Agg backend, imported on first use."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -21,7 +22,8 @@ def _plt():
     return plt
 
 
-def _shade(ax, t, state):
+def shade_support(ax, t, state):
+    """Shade double support (grey) and flight (blue) behind a time plot."""
     for value, color in ((Support.DOUBLE, "0.85"), (Support.FLIGHT, "#dbe9f6")):
         on = state == value
         if not on.any():
@@ -33,14 +35,14 @@ def _shade(ax, t, state):
 
 def cfm_figure(run, measured: dict | None = None):
     """Per foot and component, estimated (and measured) force over time; double support shaded grey."""
-    plt = _plt()
+    plt = pyplot()
     e = run.estimate
     fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
     for r, side in enumerate(("left", "right")):
         f = e.foot(side)[0]
         for c, (name, k) in enumerate(COMPONENTS):
             ax = axes[r, c]
-            _shade(ax, e.time, e.state)
+            shade_support(ax, e.time, e.state)
             if measured is not None:
                 ax.plot(e.time, measured[side][:, k], color="k", lw=1.2, label="measured")
             ax.plot(e.time, f[:, k], color="tab:red", lw=1.2, label="cfmest")
@@ -59,7 +61,7 @@ def energy_figure(run, n_frames: int = 4):
     """E*(a) for a few double-support frames, the chosen a marked."""
     from ..method.estimator import Estimator
 
-    plt = _plt()
+    plt = pyplot()
     e = run.estimate
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     ds = np.flatnonzero(e.state == Support.DOUBLE)
@@ -93,4 +95,4 @@ def save_figure(fig, path: Path) -> None:
     finally:
         if tmp.exists():
             tmp.unlink()
-        _plt().close(fig)
+        pyplot().close(fig)

@@ -568,7 +568,7 @@ class QPDistributor(_Method):
     def __init__(self, mu: float = 0.8, pyramid: int = 8, eps: float = 1e-10, max_iter: int = 2000,
                  regularisation: float = 1e-9, slack_weight: float = 1e6):
         if not qp_available():
-            raise InputError("the 'qp' method needs the QP solver proxsuite: pip install proxsuite")
+            raise InputError("the 'qp' method needs the QP solver proxsuite: pip install 'cfmest[qp]'")
         if mu <= 0 or pyramid < 3:
             raise InputError(f"friction coefficient must be positive and the pyramid have >= 3 sides (mu={mu}, pyramid={pyramid})")
         self.mu, self.pyramid, self.eps, self.max_iter = float(mu), int(pyramid), float(eps), int(max_iter)
@@ -677,7 +677,7 @@ def parse_methods(text: str | None) -> tuple[str, ...]:
         if m not in METHODS:
             raise InputError(f"unknown method {m!r} (methods: {', '.join(METHODS)})")
         if m == "qp" and not qp_available():
-            raise InputError("the 'qp' method needs the QP solver proxsuite: pip install proxsuite")
+            raise InputError("the 'qp' method needs the QP solver proxsuite: pip install 'cfmest[qp]'")
         if m not in out:
             out.append(m)
     return tuple(out)

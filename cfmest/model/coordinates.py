@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..osim.functions import Composite, Constant, Function, Linear, Multiplier, _PiecewiseCubic
+from ..osim.functions import Composite, Constant, Function, Linear, Multiplier, PiecewiseCubic
 
 
 def scalar_kernel(fn: Function):
@@ -53,7 +53,7 @@ def scalar_kernel(fn: Function):
             f, df, ddf = outer(g)
             return f, df * dg, ddf * dg * dg + df * ddg
         return composite
-    if isinstance(fn, _PiecewiseCubic):
+    if isinstance(fn, PiecewiseCubic):
         xs, ys = fn.x.tolist(), fn.y.tolist()
         b, c, e = fn.b.tolist(), fn.c.tolist(), fn.e.tolist()
         last = len(xs) - 2

@@ -52,7 +52,7 @@ def _human_urdf() -> Path:
     try:
         files = metadata.files("example-robot-data") or []
     except metadata.PackageNotFoundError:
-        raise ModelError("example-robot-data is not installed (pip install example-robot-data)") from None
+        raise ModelError("the generic human needs the example-robot-data package: pip install 'cfmest[human]'") from None
     for f in files:
         if str(f).endswith("human_description/robots/human.urdf"):
             return Path(f.locate())

@@ -103,7 +103,7 @@ class Multiplier:
         return {"type": "Multiplier", "scale": self.scale, "function": self.function.to_dict()}
 
 
-class _PiecewiseCubic:
+class PiecewiseCubic:
     """Cubic pieces ``y_i + b_i d + c_i d^2 + e_i d^3`` with ``d = x - x_i``,
     extended linearly with the end slopes outside ``[x_0, x_n]`` (OpenSim's rule)."""
 
@@ -152,7 +152,7 @@ class _PiecewiseCubic:
         return f"{type(self).__name__}(x={self.x.tolist()}, y={self.y.tolist()})"
 
 
-class SimmSpline(_PiecewiseCubic):
+class SimmSpline(PiecewiseCubic):
     """OpenSim's ``SimmSpline``: the Forsythe–Malcolm–Moler interpolating cubic.
 
     End conditions: the third derivative at each end equals that of the cubic
@@ -201,7 +201,7 @@ class SimmSpline(_PiecewiseCubic):
         return b, c, e
 
 
-class NaturalCubicSpline(_PiecewiseCubic):
+class NaturalCubicSpline(PiecewiseCubic):
     """OpenSim's ``NaturalCubicSpline``: zero second derivative at both ends,
     continued linearly with the end slopes outside the knots."""
 
@@ -222,7 +222,7 @@ class NaturalCubicSpline(_PiecewiseCubic):
         return b, c, e
 
 
-class PiecewiseLinear(_PiecewiseCubic):
+class PiecewiseLinear(PiecewiseCubic):
     """OpenSim's ``PiecewiseLinearFunction`` (linear between knots and beyond)."""
 
     kind = "PiecewiseLinear"
