@@ -3,7 +3,7 @@
 Every number in docs/comparison.md comes from this script (data through
 cfmest.data). Three trials — subject01 walk1 with RRA kinematics and with IK
 kinematics, and the Hamner run — each with every load-distribution method of
-:mod:`cfmest.baselines.distributors` in both modes of :mod:`cfmest.app.compare`. About half a
+:mod:`cfmest.baselines` in both modes of :mod:`cfmest.app.compare`. About half a
 minute on a 2-core machine.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cfmest.baselines import distributors as D
+from cfmest import baselines as D
 from cfmest.app.compare import MODES, overlay_figure, pooled_rmse, run_comparison
 from cfmest.data import data_path
 from cfmest.osim.loads import load_measured_wrenches
@@ -93,7 +93,7 @@ def main():
     say()
     say("## Methods and modes")
     say()
-    say("Every method is a *distributor* (`cfmest.baselines.distributors`): the total ground wrench and the model state in, one "
+    say("Every method is a *distributor* (`cfmest.baselines`): the total ground wrench and the model state in, one "
         "wrench per foot out. All of them share the support state (docs/method.md §3: kinematic planted-feet gating, "
         "then the subpoint of the total wrench) and the rule outside double support (single support: the whole "
         "wrench on the stance foot at its centre of pressure; flight: nothing), so they differ only in double "

@@ -11,7 +11,7 @@ import pytest
 from conftest import GAIT, need
 from cfmest.app import cli
 from cfmest.app import compare as C
-from cfmest.baselines import distributors as D
+from cfmest import baselines as D
 from cfmest.errors import InputError
 from cfmest.motion.kinematics import FilterSpec
 from cfmest.method.support import Support

@@ -1,4 +1,4 @@
-"""Load distributors (cfmest.baselines.distributors): known answers on synthetic stances, balance and the QP's
+"""Load distributors (cfmest.baselines): known answers on synthetic stances, balance and the QP's
 constraints, and the methods on subject01 walk1 in both modes."""
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 
 from conftest import GAIT, need
 from cfmest.app.compare import combined_wrench
-from cfmest.baselines import distributors as D
+from cfmest import baselines as D
 from reference.central_axis import ground_basis
 from cfmest.errors import InputError
 from cfmest.method.support import Support

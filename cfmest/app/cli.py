@@ -518,7 +518,7 @@ def cmd_split(args) -> int:
 
     from ..app.compare import run_split
     from ..app.pipeline import measured_at_frames, write_outputs
-    from ..baselines.distributors import LABELS
+    from ..baselines import LABELS
     from ..method.support import Support
     from ..osim.storage import atomic_write_text
 

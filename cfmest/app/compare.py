@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..baselines.distributors import LABELS, SIDES, Distribution, contexts_from_kinematics, contexts_from_wrench, \
+from ..baselines import LABELS, SIDES, Distribution, contexts_from_kinematics, contexts_from_wrench, \
     distribute, make_distributor, parse_methods
 from ..errors import InputError
 from ..method.estimator import Estimator, EstimatorConfig
@@ -257,7 +257,7 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
         model, motion: the model and the motion file (or Table).
         measured: the per-foot measurements (the reference): a :class:`~cfmest.osim.loads.MeasuredLoads`
             or the path of an ExternalLoads XML.
-        methods: names (default: every available one, :data:`cfmest.baselines.distributors.METHODS`).
+        methods: names (default: every available one, :data:`cfmest.baselines.METHODS`).
         modes: ``"kinematics"`` and/or ``"split"``.
         combined: loads whose summed wrench is split in split mode (default: ``measured``).
         spec: kinematics filter (default :data:`cfmest.app.pipeline.DEFAULT_FILTER`).
