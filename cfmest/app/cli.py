@@ -401,16 +401,6 @@ def _surface_figure(cal):
     return fig
 
 
-def _grid_points(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if n < 3:
-        raise argparse.ArgumentTypeError(f"{n} is too few (at least 3)")
-    return n
-
-
 #: highest --filter-order (cfmest.motion.kinematics.MAX_ORDER, not imported here to keep --help fast)
 MAX_FILTER_ORDER = 8
 
@@ -644,7 +634,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--weights", help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
                                      "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
                                      "calibrate (default: the paper's 1,2.1,0.1)")
-    e.add_argument("--grid", type=_grid_points, default=200, help="grid points on the left sole for a (default 200)")
+    e.add_argument("--grid", type=_whole(3, 100_000), default=200,
+                   help="grid points on the left sole for a, 3 to 100000 (default 200)")
     e.add_argument("--flight-force", type=_number(0.0), default=20.0,
                    help="flight below this vertical force (N, >= 0, default 20)")
     e.add_argument("--ground-height", type=_finite, default=None, metavar="M",
@@ -658,7 +649,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     k = sub.add_parser("calibrate", help="fit the joint factors (q1 knee, q2 ankle) to measured loads",
                        description="Fit the energy's joint factors on double-support frames against measured loads, "
-                                   "by the linear-in-weights trick (one matrix product per frame for the whole grid). "
+                                   "by the estimate's own search under every weight set of the grid (the DDCS and the torque terms of "
+                                   "the grid candidates made once per frame, the minimum and its refinement per weight set). "
                                    "Writes <stem>_calibration.json (usable as --weights) and an error-surface figure.")
     k.add_argument("model")
     k.add_argument("motion")
@@ -667,7 +659,7 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--q1", default="0.1:5.0:0.1", help="knee factor grid START:STOP:STEP (default 0.1:5.0:0.1)")
     k.add_argument("--q2", default="0.1:5.0:0.1", help="ankle factor grid (default 0.1:5.0:0.1)")
     k.add_argument("--train", metavar="T0:T1", help="fit on frames in this time window only and report the rest out of sample")
-    k.add_argument("--grid", type=_grid_points, default=200, help="grid points for a (default 200)")
+    k.add_argument("--grid", type=_whole(3, 100_000), default=200, help="grid points for a, 3 to 100000 (default 200)")
     k.add_argument("--flight-force", type=_number(0.0), default=20.0, help="flight threshold (N, >= 0)")
     k.add_argument("-o", "--output", default=".", help="output folder")
     _add_filter_args(k)

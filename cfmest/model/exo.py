@@ -79,6 +79,19 @@ def _vec(d: dict, key: str, n: int, where: str, default=None) -> np.ndarray:
     return a
 
 
+
+def _check_table(entry, where: str, allowed: set, required: tuple, src) -> None:
+    """Raise unless a spec entry is a table with only ``allowed`` keys and every ``required`` one."""
+    if not isinstance(entry, dict):
+        raise InputError(f"{where}: must be a table", src)
+    bad = set(entry) - allowed
+    if bad:
+        raise InputError(f"{where}: unknown keys {', '.join(sorted(bad))}", src)
+    for key in required:
+        if key not in entry:
+            raise InputError(f"{where}: missing {key!r}", src)
+
+
 def _rpy(rpy) -> np.ndarray:
     return pin.rpy.rpyToMatrix(*np.asarray(rpy, float))
 
@@ -148,15 +161,8 @@ class ExoSpec:
             raise InputError("an exoskeleton spec needs at least one [[link]]", src)
         links = []
         for i, L in enumerate(raw_links):
-            where = f"link {i + 1}"
-            if not isinstance(L, dict):
-                raise InputError(f"{where}: must be a table", src)
-            bad = set(L) - {"name", "body", "mass", "com", "inertia", "rpy"}
-            if bad:
-                raise InputError(f"{where}: unknown keys {', '.join(sorted(bad))}", src)
-            for key in ("name", "body", "mass"):
-                if key not in L:
-                    raise InputError(f"{where}: missing {key!r}", src)
+            _check_table(L, f"link {i + 1}", {"name", "body", "mass", "com", "inertia", "rpy"},
+                         ("name", "body", "mass"), src)
             where = f"link {L['name']!r}"
             try:
                 mass = float(L["mass"])
@@ -186,15 +192,8 @@ class ExoSpec:
             raise InputError(f"device link names must be unique: {names}", src)
         joints = []
         for i, J in enumerate(raw_joints):
-            where = f"joint {i + 1}"
-            if not isinstance(J, dict):
-                raise InputError(f"{where}: must be a table", src)
-            bad = set(J) - {"name", "parent", "child", "origin", "axis", "type"}
-            if bad:
-                raise InputError(f"{where}: unknown keys {', '.join(sorted(bad))}", src)
-            for key in ("name", "parent", "child", "axis"):
-                if key not in J:
-                    raise InputError(f"{where}: missing {key!r}", src)
+            _check_table(J, f"joint {i + 1}", {"name", "parent", "child", "origin", "axis", "type"},
+                         ("name", "parent", "child", "axis"), src)
             where = f"joint {J['name']!r}"
             if J.get("type", "revolute") != "revolute":
                 raise InputError(f"{where}: only revolute device joints are supported", src)
