@@ -484,10 +484,14 @@ def cmd_compare(args) -> int:
     measured, combined = _read_loads(args.measured), _read_loads(args.combined)
 
     from ..app.compare import run_comparison, write_comparison
+    from ..app.pipeline import Progress
 
     model = _feet_model(args)
+    bar = Progress(not getattr(args, "quiet", False), "method runs")
     cmp = run_comparison(model, _motion(model, args), measured, methods=args.methods, modes=modes,
-                         combined=combined, spec=_filter_spec(args), config=_compare_config(args), mu=args.mu)
+                         combined=combined, spec=_filter_spec(args), config=_compare_config(args), mu=args.mu,
+                         progress=bar)
+    bar.close()
     paths = write_comparison(cmp, args.output, plots=not args.no_plots)
     if not getattr(args, "quiet", False):
         print(cmp.markdown())

@@ -250,7 +250,7 @@ def _motion_path(motion) -> str:
 
 def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, combined=None,
                    spec: FilterSpec | None = None, config: EstimatorConfig | None = None, mu: float = 0.8,
-                   window=None, title: str | None = None) -> Comparison:
+                   window=None, title: str | None = None, progress=None) -> Comparison:
     """Every method in every mode on one trial, with the metrics against the measured loads.
 
     Args:
@@ -264,6 +264,7 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
         config: estimator settings (support thresholds, energy weights, DDCS grid).
         mu: friction coefficient of the QP.
         window: ``(t0, t1)`` s: compare these frames only (kinematics computed on the whole record).
+        progress: called as ``progress(done, total)`` (method runs) after each method in each mode.
 
     Raises:
         InputError: unknown method or mode, unreadable inputs, frames outside the measured record.
@@ -287,6 +288,7 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
     cmp = Comparison(title or Path(_motion_path(motion)).stem, model, _motion_path(motion), measured.path,
                      None if combined is None else combined.path, spec, state, methods, modes,
                      measured_force=mf, measured_cop=mc)
+    runs_done = 0
     for mode in modes:
         t0 = _time.perf_counter()
         if mode == "kinematics":
@@ -301,6 +303,9 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
             t0 = _time.perf_counter()
             dist = distribute(dist_obj, ctxs)
             seconds = _time.perf_counter() - t0
+            runs_done += 1
+            if progress is not None:
+                progress(runs_done, len(modes) * len(methods))
             ef = {s: dist.foot(s)[0] for s in SIDES}
             ec = {s: dist.foot(s)[1] for s in SIDES}
             rep = validation_report(ef, ec, mf, mc, model.total_mass)
