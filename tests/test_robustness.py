@@ -389,7 +389,7 @@ def test_failure_saving_a_figure_leaves_nothing(tmp_path, monkeypatch, capsys):
     from cfmest.app.cli import main
 
     def broken(fig, path):
-        plots._plt().close(fig)
+        plots.pyplot().close(fig)
         raise OSError(28, "No space left on device", str(path))
 
     monkeypatch.setattr(plots, "save_figure", broken)
