@@ -112,7 +112,7 @@ def sole_points(model, placement: np.ndarray) -> np.ndarray:
     K = max(len(p) for p in local)
     local = np.stack([np.vstack([p, np.repeat(p[-1:], K - len(p), 0)]) for p in local])  # (2, K, 3)
     R, t = placement[..., :3, :3], placement[..., :3, 3]
-    return np.einsum("nsij,skj->nski", R, local) + t[:, :, None, :]
+    return np.swapaxes(R @ np.swapaxes(local, 1, 2), -1, -2) + t[:, :, None, :]  # R p + t
 
 
 def foot_placements(model, q: np.ndarray) -> np.ndarray:

@@ -41,16 +41,21 @@ def butter_ba(order: int, cutoff: float, fs: float) -> tuple[np.ndarray, np.ndar
 def _passes(b, a, x, y):
     p = a.shape[0] - 1
     n, m = x.shape
-    for j in range(m):
-        for i in range(min(p, n)):
+    for i in range(min(p, n)):
+        for j in range(m):
             y[i, j] = x[i, j]
-        for i in range(p, n):
-            acc = 0.0
-            for k in range(p + 1):
-                acc += b[k] * x[i - k, j]
-            for k in range(1, p + 1):
-                acc -= a[k] * y[i - k, j]
-            y[i, j] = acc
+    acc = np.empty(m)
+    for i in range(p, n):  # row by row (the columns are contiguous), each column's sum in the same order
+        for j in range(m):
+            acc[j] = 0.0
+        for k in range(p + 1):
+            for j in range(m):
+                acc[j] += b[k] * x[i - k, j]
+        for k in range(1, p + 1):
+            for j in range(m):
+                acc[j] -= a[k] * y[i - k, j]
+        for j in range(m):
+            y[i, j] = acc[j]
 
 
 def opensim_pass(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:

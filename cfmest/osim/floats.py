@@ -240,10 +240,26 @@ def _format_rows(values, sep, blank_nan, HI, LO, B, P10):
     return buf[:pos]
 
 
+#: rows formatted per thread (the compiled formatter releases the GIL)
+CHUNK_ROWS = 4096
+
+
 def format_rows(values, sep: str = "\t", blank_nan: bool = False) -> str:
     """Rows of doubles as text: each value as ``repr`` writes it, ``sep`` between values, a
-    newline after each row (``blank_nan``: NaN as an empty cell)."""
+    newline after each row (``blank_nan``: NaN as an empty cell). Large tables are formatted in
+    chunks of :data:`CHUNK_ROWS` rows by two threads."""
     values = np.ascontiguousarray(np.atleast_2d(np.asarray(values, np.float64)))
     if values.size == 0:
         return "\n" * values.shape[0]
-    return _format_rows(values, ord(sep), blank_nan, _HI, _LO, _B, _P10).tobytes().decode("ascii")
+
+    def chunk(rows):
+        return _format_rows(rows, ord(sep), blank_nan, _HI, _LO, _B, _P10).tobytes()
+
+    n = values.shape[0]
+    if n <= CHUNK_ROWS:
+        return chunk(values).decode("ascii")
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        parts = list(pool.map(chunk, [values[s:s + CHUNK_ROWS] for s in range(0, n, CHUNK_ROWS)]))
+    return b"".join(parts).decode("ascii")
