@@ -21,7 +21,8 @@ from cfmest.osim.storage import read_storage
 from cfmest.motion.kinematics import FilterSpec
 from cfmest.app.metrics import PAPER_LI2023, validation_report
 from cfmest.model.model import Model
-from cfmest.app.pipeline import DEFAULT_FILTER, EstimationRun, compare, id_table, measured_at_frames, run_estimation
+from cfmest.app.outputs import id_table
+from cfmest.app.pipeline import DEFAULT_FILTER, EstimationRun, compare, measured_at_frames, run_estimation
 from cfmest.app.plots import cfm_figure, save_figure
 from cfmest.method.support import Support
 from cfmest.method.weights import factors_to_weights

@@ -136,7 +136,7 @@ def test_feet_above_the_ground_plane(biped):
 
 
 def test_flags_in_outputs_and_strict_json(biped, tmp_path):
-    from cfmest.app.pipeline import write_outputs
+    from cfmest.app.outputs import write_outputs
 
     run, _ = _run(biped, sit_to_stand(biped))
     write_outputs(run, tmp_path, plots=False)

@@ -245,7 +245,8 @@ def cmd_estimate(args) -> int:
     loads = _read_loads(args.measured)
     _check_output(args.output)
 
-    from ..app.pipeline import compare, measured_at_frames, run_estimation, write_outputs
+    from ..app.outputs import write_outputs
+    from ..app.pipeline import compare, measured_at_frames, run_estimation
 
     spec = _filter_spec(args)
     config = _estimator_config(args)
@@ -312,7 +313,8 @@ def cmd_calibrate(args) -> int:
     loads = _read_loads(args.measured)
     _check_output(args.output)
 
-    from ..app.pipeline import Progress, measured_at_frames, write_all
+    from ..app.outputs import write_all
+    from ..app.pipeline import Progress, measured_at_frames
     from ..errors import InputError
     from ..method.calibrate import calibrate
     from ..method.estimator import Estimator
@@ -369,7 +371,7 @@ def cmd_calibrate(args) -> int:
             result["out_of_sample"] = {"frames": 0, "rmse_N_calibrated": None, "rmse_N_paper_factors": None}
             warnings.warn(f"{args.motion}: no double-support frame outside --train {args.train}: no out-of-sample "
                           "error (the fit is judged on its own training frames only)", stacklevel=1)
-    from ..app.pipeline import summary_json
+    from ..app.outputs import summary_json
 
     text = summary_json(result)
     write_all(outdir, {f"{stem}_calibration.json": lambda p: atomic_write_text(p, text)},
@@ -511,7 +513,8 @@ def cmd_split(args) -> int:
     combined, measured = _read_loads(args.combined), _read_loads(args.measured)
 
     from ..app.compare import run_split
-    from ..app.pipeline import measured_at_frames, write_outputs
+    from ..app.outputs import write_outputs
+    from ..app.pipeline import measured_at_frames
     from ..baselines import LABELS
     from ..method.support import Support
     from ..osim.storage import atomic_write_text

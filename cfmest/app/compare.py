@@ -378,7 +378,7 @@ def run_split(model: Model, motion, combined, method: str = "ddcs", spec: Filter
 
     Returns:
         ``(run, distribution)``: an :class:`~cfmest.pipeline.EstimationRun` whose estimate holds the
-        split loads (for :func:`cfmest.app.pipeline.write_outputs`), and the :class:`Distribution`.
+        split loads (for :func:`cfmest.app.outputs.write_outputs`), and the :class:`Distribution`.
     """
     from ..app.pipeline import DEFAULT_FILTER, EstimationRun
 

@@ -18,7 +18,8 @@ from ..method.estimator import EstimatorConfig
 from ..motion.kinematics import FilterSpec
 from ..app.metrics import PAPER_LI2023
 from ..model.model import Model
-from ..app.pipeline import compare, run_estimation, write_outputs
+from ..app.outputs import write_outputs
+from ..app.pipeline import compare, run_estimation
 
 TRIAL = "opensim-gait2354-subject01"
 

@@ -1,33 +1,29 @@
 """The end-to-end job behind ``cfmest estimate`` and ``cfmest demo``: files in, estimates and reports out.
 
-:func:`run_estimation` (model + motion → :class:`EstimationRun`), :func:`compare`
-(against measured loads, :mod:`cfmest.app.metrics`), and :func:`write_outputs`, which
-writes everything at once after all of it has been computed, each file
-atomically, so a failure leaves no partial output.
+:func:`run_estimation` (model + motion → :class:`EstimationRun`, by the batched path with
+progress), :func:`measured_at_frames` and :func:`compare` (against measured loads,
+:mod:`cfmest.app.metrics`); the outputs are written by :mod:`cfmest.app.outputs`.
 """
 from __future__ import annotations
 
-import dataclasses
-import json
 import sys
 import time as _time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
 from ..method.estimator import Estimate, Estimator, EstimatorConfig
-from ..method.support import Support
 from ..model.feet import side_of
 from ..model.model import Model
 from ..motion.kinematics import DEFAULT_FILTER, FilterSpec, lowpass
 from ..motion.kinematics import warm_up as kinematics_warm_up
 from ..motion.motion import MotionState, motion_kinematics
-from ..osim.loads import ExternalForce, ExternalLoads, format_external_loads, read_measured_loads
-from ..osim.storage import Table, atomic_write_text, format_storage, prepare_output_folder
+from ..osim.loads import read_measured_loads
+from ..osim.storage import Table
 from .flags import FrameFlags, frame_flags
-from .inverse_dynamics import check_load_bodies, generalized_force_table
+from .inverse_dynamics import check_load_bodies
 
 SIDES = ("left", "right")
 #: m; the automatic ground is refused beyond this offset from the model's (a unit or axis error)
@@ -303,236 +299,3 @@ def compare(run: EstimationRun, loads, comparison: str = "raw", mask=None, measu
     ef = {s: e.foot(s)[0] for s in SIDES}
     ec = {s: e.foot(s)[1] for s in SIDES}
     return validation_report(ef, ec, mf, mc, run.model.total_mass, mask=mask, comparison=comparison)
-
-
-# ---------------------------------------------------------------------- output tables
-def cfm_table(run: EstimationRun) -> Table:
-    """The estimate as an OpenSim motion of ground reaction forces (``ground_force_{r,l}_v*`` ...).
-
-    A foot in the air has zero force and torque and its CoP held at its last value
-    (before its first contact: its first value).
-    """
-    e = run.estimate
-    cols, data = [], []
-    for side in ("right", "left"):
-        s = SHORT[side]
-        f, p, t = e.foot(side)
-        p = _hold(p)
-        for name, arr in ((f"ground_force_{s}_v", f), (f"ground_force_{s}_p", p), (f"ground_torque_{s}_", t)):
-            for k, ax in enumerate("xyz"):
-                cols.append(f"{name}{ax}")
-                data.append(arr[:, k])
-    return Table(time=e.time, columns=tuple(cols), data=np.stack(data, 1), name=f"{run.stem}_cfm", in_degrees=False)
-
-
-def _hold(p: np.ndarray) -> np.ndarray:
-    """Fill NaN rows with the last finite row (leading NaNs with the first finite one, else 0)."""
-    p = p.copy()
-    ok = np.all(np.isfinite(p), axis=1)
-    if not ok.any():
-        return np.zeros_like(p)
-    idx = np.where(ok, np.arange(len(p)), 0)
-    np.maximum.accumulate(idx, out=idx)
-    first = int(np.argmax(ok))
-    idx[: first] = first
-    return p[idx]
-
-
-def external_loads(run: EstimationRun, datafile: str) -> ExternalLoads:
-    """ExternalLoads applying the ``_cfm.mot`` columns to the model's foot bodies (ground frame)."""
-    forces = tuple(
-        ExternalForce(name=f"cfm_{side}", applied_to_body=run.model.feet[side].geometry.body,
-                      force_identifier=f"ground_force_{SHORT[side]}_v", point_identifier=f"ground_force_{SHORT[side]}_p",
-                      torque_identifier=f"ground_torque_{SHORT[side]}_")
-        for side in ("right", "left"))
-    return ExternalLoads(forces=forces, datafile=datafile, name=f"{run.stem}_cfm")
-
-
-def id_table(run: EstimationRun) -> Table:
-    """Joint moments with the estimated loads, OpenSim's column names."""
-    e = run.estimate
-    return generalized_force_table(run.model, e.time, e.joint_moments,
-                                   "Inverse Dynamics Generalized Forces (cfmest estimated loads)")
-
-
-def states_csv(run: EstimationRun) -> str:
-    """Per frame: time, support state, ``a``, ``k``, ``E``, the residual moment, projected, flags
-    (an empty cell where a value is not defined)."""
-    from ..osim.floats import format_rows
-
-    e = run.estimate
-    n = len(e)
-    labels = run.flags.labels() if run.flags is not None else [""] * n
-    state_names = {int(s): s.label for s in Support}
-    if n:
-        times = format_rows(np.asarray(e.time, float)[:, None]).split("\n")
-        values = format_rows(np.column_stack([e.a, e.k, e.energy, e.residual]), ",", blank_nan=True).split("\n")
-    lines = ["time,state,a,k,energy,residual_x,residual_y,residual_z,projected,flags"]
-    lines += [f"{times[i]},{state_names[int(e.state[i])]},{values[i]},{int(e.projected[i])},{labels[i]}"
-              for i in range(n)]
-    return "\n".join(lines) + "\n"
-
-
-def summary(run: EstimationRun, report=None, report_matched=None) -> dict:
-    e = run.estimate
-    counts = {Support(s).label: int((e.state == s).sum()) for s in Support}
-    cfg = asdict(run.config)
-    cfg["weights"] = dict(run.weights or run.config.weights or {})
-    out = {
-        "model": {"name": run.model.name, "source": run.model.source, "mass_kg": run.model.total_mass,
-                  "feet": {s: run.model.feet[s].geometry.body for s in SIDES}},
-        "motion": run.motion_path,
-        "frames": len(e),
-        "time_range_s": [float(e.time[0]), float(e.time[-1])] if len(e) else None,
-        "filter": asdict(run.spec),
-        "estimator": cfg,
-        "support_frames": counts,
-        "projected_frames": int(e.projected.sum()),
-        "flags": run.flags.counts() if run.flags is not None else {},
-        "ground": run.ground,
-        "timings": run.timings,
-    }
-    if report is not None:
-        out["validation_raw"] = report.to_dict()
-    if report_matched is not None:
-        out["validation_matched"] = report_matched.to_dict()
-    return out
-
-
-def write_all(outdir, writers: dict, figures: dict | None = None) -> list[Path]:
-    """Write several files into ``outdir`` all or nothing.
-
-    Each ``writers[name](path)`` writes one file; each ``figures[name]`` is a matplotlib
-    figure (saved, then closed). Everything is written into a hidden staging folder
-    inside ``outdir`` and then renamed into place, so a failure before the renames
-    leaves ``outdir`` as it was (and removes it when this call created it); the
-    figures are closed in any case.
-
-    Raises:
-        InputError: When ``outdir`` or a file cannot be written.
-    """
-    import shutil
-    import tempfile
-
-    figures = dict(figures or {})
-    staging = None
-    created = False
-    names: list[str] = []
-    try:
-        outdir, created = prepare_output_folder(outdir)
-        try:
-            staging = Path(tempfile.mkdtemp(prefix=".cfmest-", suffix=".partial", dir=outdir))
-        except OSError as exc:
-            raise InputError(f"cannot write in the output folder: {exc.strerror or exc}", outdir) from None
-        for name, write in writers.items():
-            try:
-                write(staging / name)
-            except OSError as exc:
-                raise InputError(f"cannot write file: {exc.strerror or exc}", outdir / name) from None
-            except InputError as exc:  # name the destination, not the staging file
-                if exc.path is not None and exc.path.startswith(str(staging)):
-                    raise InputError(exc.message, outdir / name, exc.line) from None
-                raise
-            names.append(name)
-        if figures:
-            from ..app.plots import save_figure
-
-            for name in list(figures):
-                try:
-                    save_figure(figures.pop(name), staging / name)
-                except OSError as exc:
-                    raise InputError(f"cannot write file: {exc.strerror or exc}", outdir / name) from None
-                names.append(name)
-        for name in names:
-            try:
-                (staging / name).replace(outdir / name)
-            except OSError as exc:
-                raise InputError(f"cannot write file: {exc.strerror or exc}", outdir / name) from None
-    except BaseException:
-        if figures:
-            from ..app.plots import pyplot
-
-            for fig in figures.values():
-                pyplot().close(fig)
-        if created:
-            shutil.rmtree(outdir, ignore_errors=True)
-        raise
-    finally:
-        if staging is not None:
-            shutil.rmtree(staging, ignore_errors=True)
-    return [Path(outdir) / name for name in names]
-
-
-def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True) -> list[Path]:
-    """Write every output of ``cfmest estimate`` (see the CLI help); returns the paths written.
-
-    All of it is computed and formatted first (the time it takes is ``timings["writing_s"]`` in
-    the summary), then written all or nothing (:func:`write_all`). ``measured``: a
-    :class:`~cfmest.osim.loads.MeasuredLoads` (or its path) to compare with.
-    """
-    t0 = _time.perf_counter()
-    stem = run.stem
-    report = report_m = None
-    meas = None
-    if measured is not None:
-        measured = read_measured_loads(measured)
-        raw = measured_at_frames(run.model, measured, run.state.time, q=run.state.q)
-        report = compare(run, measured, "raw", measured=raw)
-        report_m = compare(run, measured, "matched")
-        meas = raw[0]
-    figs = {}
-    if plots:
-        from .plots import cfm_figure, energy_figure
-
-        figs[f"{stem}_cfm.png"] = cfm_figure(run, meas)
-        figs[f"{stem}_energy.png"] = energy_figure(run)
-    from concurrent.futures import ThreadPoolExecutor
-
-    jobs = {f"{stem}_cfm.mot": lambda: _storage_text(cfm_table(run), stem + "_cfm.mot"),
-            f"{stem}_cfm.xml": lambda: format_external_loads(external_loads(run, f"{stem}_cfm.mot")),
-            f"{stem}_states.csv": lambda: states_csv(run)}
-    if run.estimate.joint_moments is not None:
-        jobs[f"{stem}_id.sto"] = lambda: _storage_text(id_table(run), stem + "_id.sto")
-    with ThreadPoolExecutor(max_workers=2) as pool:  # the number formatting is compiled and releases the GIL
-        futures = {name: pool.submit(job) for name, job in jobs.items()}
-        texts = {name: f.result() for name, f in futures.items()}
-    timings = dict(run.timings, writing_s=_time.perf_counter() - t0)  # formatting; the files follow at once
-    texts[f"{stem}_summary.json"] = summary_json(summary(dataclasses.replace(run, timings=timings), report,
-                                                         report_m))
-    writers = {name: (lambda p, text=text: atomic_write_text(p, text)) for name, text in texts.items()}
-    return write_all(outdir, writers, figs)
-
-
-def _storage_text(table: Table, name: str) -> str:
-    """The storage text of ``table`` (non-finite values refused, naming the file)."""
-    if not np.isfinite(table.data).all() or not np.isfinite(table.time).all():
-        r, c = np.argwhere(~np.isfinite(np.column_stack([table.time, table.data])))[0]
-        raise InputError(f"cannot write a non-finite value at row {r}, column {c}", name)
-    return format_storage(table)
-
-
-def summary_json(d: dict) -> str:
-    """Strict JSON (RFC 8259: no NaN or Infinity tokens): non-finite numbers become ``null``."""
-    return json.dumps(_finite_json(d), indent=1, default=_json_default, allow_nan=False) + "\n"
-
-
-def _finite_json(o):
-    if isinstance(o, dict):
-        return {str(k): _finite_json(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_finite_json(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _finite_json(o.tolist())
-    if isinstance(o, (np.floating, np.integer)):
-        o = o.item()
-    if isinstance(o, float) and not np.isfinite(o):
-        return None
-    return o
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
