@@ -6,7 +6,7 @@ nothing is copied), and runs it with ``--no-plots``:
 
 * serially (in this process) and with ``-j 2`` (processes); optionally on a Dask LocalCluster;
 * from ``OUT/timings.csv``: per trial its wall time in the worker, the frames' own cost
-  (``kinematics_s + estimation_s`` of :func:`cfmest.pipeline.run_estimation`) and the rest,
+  (``kinematics_s + estimation_s`` of :func:`cfmest.app.pipeline.run_estimation`) and the rest,
   the **per-trial overhead** (reading the motion, model from the worker's cache, settings,
   comparison with the measured loads, writing the files and the record, publishing);
 * the batch's wall time against the sum of trial times (scheduling, conversion, start-up);
@@ -71,7 +71,7 @@ def _f(x):
 
 
 def analyse(out: Path, wall: float, label: str) -> dict:
-    from cfmest.batch import read_table
+    from cfmest.app.batch import read_table
 
     trials = {r["name"]: r for r in read_table(out / "trials.csv")}
     t = read_table(out / "timings.csv")
@@ -122,7 +122,7 @@ def analyse(out: Path, wall: float, label: str) -> dict:
 
 
 def run(manifest: Path, out: Path, **kw) -> float:
-    from cfmest.batch import run_batch
+    from cfmest.app.batch import run_batch
 
     t = time.perf_counter()
     run_batch(manifest, out, options={"no_plots": True}, **kw)
@@ -169,7 +169,7 @@ def main(argv=None) -> int:
         if args.dask:
             res["dask"] = analyse(tmp / "dask", run(manifest, tmp / "dask", jobs=args.jobs, local_cluster=True),
                                   f"Dask LocalCluster {args.jobs}")
-        from cfmest.batch import read_table
+        from cfmest.app.batch import read_table
 
         a = read_table(tmp / "serial" / "trials.csv")
         b = read_table(tmp / f"j{args.jobs}" / "trials.csv")

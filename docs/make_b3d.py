@@ -13,15 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-from cfmest.b3d import MAX_PLATE_DISTANCE, PLATE_THRESHOLD, model_of, read_trial, trial_names
+from cfmest.backends.b3d import MAX_PLATE_DISTANCE, PLATE_THRESHOLD, model_of, read_trial, trial_names
 from cfmest.data import data_path
-from cfmest.dynamics import total_wrench
-from cfmest.estimator import Estimator
-from cfmest.feet import SIDES
-from cfmest.io import Table
-from cfmest.metrics import validation_report
+from cfmest.method.dynamics import total_wrench
+from cfmest.method.estimator import Estimator
+from cfmest.model.feet import SIDES
+from cfmest.osim.storage import Table
+from cfmest.app.metrics import validation_report
 from cfmest.motion import motion_kinematics
-from cfmest.pipeline import DEFAULT_FILTER
+from cfmest.app.pipeline import DEFAULT_FILTER
 
 HERE = Path(__file__).parent
 REL = "addbiomechanics-b3d/results.b3d"

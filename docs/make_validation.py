@@ -13,21 +13,21 @@ from pathlib import Path
 
 import numpy as np
 
-from cfmest.calibrate import calibrate
+from cfmest.method.calibrate import calibrate
 from cfmest.data import data_path
-from cfmest.estimator import Estimator, EstimatorConfig
-from cfmest.inverse_dynamics import run_inverse_dynamics
-from cfmest.io import read_storage
-from cfmest.kinematics import FilterSpec
-from cfmest.metrics import PAPER_LI2023, validation_report
-from cfmest.model import Model
-from cfmest.motion import motion_kinematics
-from cfmest.phases import ContinuityConfig
-from cfmest.pipeline import DEFAULT_FILTER, EstimationRun, compare, id_table, measured_at_frames, run_estimation
-from cfmest.plots import cfm_figure, save_figure
-from cfmest.support import Support
-from cfmest.weights import factors_to_weights
-from cfmest.smoothness import assess
+from cfmest.method.estimator import Estimator, EstimatorConfig
+from cfmest.app.inverse_dynamics import run_inverse_dynamics
+from cfmest.osim.storage import read_storage
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.app.metrics import PAPER_LI2023, validation_report
+from cfmest.model.model import Model
+from cfmest.app.outputs import id_table
+from cfmest.app.pipeline import DEFAULT_FILTER, EstimationRun, compare, measured_at_frames, run_estimation
+from cfmest.app.plots import cfm_figure, save_figure
+from cfmest.method.support import Support
+from cfmest.method.weights import factors_to_weights
+from cfmest.method.phases import ContinuityConfig
+from cfmest.motion.smoothness import assess
 
 GAIT = "opensim-gait2354-subject01"
 HAMNER = "opensim-hamner-subject02-run"
@@ -228,7 +228,7 @@ def contact_section():
     say()
     say("### Input smoothness (the default filter)")
     say()
-    say("Without `--cutoff`, `cfmest estimate`/`id`/`calibrate` check the motion first (cfmest.smoothness) and skip the "
+    say("Without `--cutoff`, `cfmest estimate`/`id`/`calibrate` check the motion first (cfmest.motion.smoothness) and skip the "
         "6 Hz filter, with a one-line warning, for a motion that is already smooth:")
     say()
     say("| motion | verdict | acceleration power above 12 Hz (records ≥ 1 s) |")

@@ -1,4 +1,4 @@
-"""AddBiomechanics .b3d files (cfmest.b3d, ``cfmest estimate SUBJECT.b3d``).
+"""AddBiomechanics .b3d files (cfmest.backends.b3d, ``cfmest estimate SUBJECT.b3d``).
 
 The sample's two trials through the file's own model and coordinates; cfmest's
 dynamics against the file's own centre-of-mass accelerations; the command line;
@@ -19,7 +19,7 @@ B3D = "addbiomechanics-b3d/results.b3d"
 def test_without_nimblephysics_one_line_hint(tmp_path):
     path = need(B3D)
     code = ("import sys; sys.modules['nimblephysics'] = None\n"
-            "from cfmest.cli import main\n"
+            "from cfmest.app.cli import main\n"
             f"sys.exit(main(['estimate', {str(path)!r}, '-o', {str(tmp_path / 'out')!r}]))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 2
@@ -33,14 +33,14 @@ nimble = pytest.importorskip("nimblephysics", reason="the b3d extra (nimblephysi
 
 @pytest.fixture(scope="module")
 def b3d_model():
-    from cfmest.b3d import model_of
+    from cfmest.backends.b3d import model_of
 
     return model_of(need(B3D))
 
 
 def test_trials_and_dynamics_agree_with_the_file(b3d_model):
-    from cfmest.b3d import read_trial, trial_names
-    from cfmest.dynamics import total_wrench
+    from cfmest.backends.b3d import read_trial, trial_names
+    from cfmest.method.dynamics import total_wrench
 
     path = need(B3D)
     names = trial_names(path)
@@ -57,7 +57,7 @@ def test_trials_and_dynamics_agree_with_the_file(b3d_model):
         # the file's own centre-of-mass acceleration, to 2 % of its range (the models differ slightly in mass)
         assert np.abs(acom - tr.com_acc).max() < 0.02 * np.abs(tr.com_acc).max()
         # every loaded plate went to a foot: the feet's loads sum to the loaded plates'
-        from cfmest.b3d import PLATE_THRESHOLD
+        from cfmest.backends.b3d import PLATE_THRESHOLD
 
         loaded = (tr.plate_force[:, :, 1] >= PLATE_THRESHOLD)[:, :, None]
         np.testing.assert_allclose(tr.force["left"] + tr.force["right"], (tr.plate_force * loaded).sum(axis=1),
@@ -65,7 +65,7 @@ def test_trials_and_dynamics_agree_with_the_file(b3d_model):
 
 
 def test_cli_estimate_b3d(tmp_path):
-    from cfmest.cli import main
+    from cfmest.app.cli import main
 
     path = need(B3D)
     out = tmp_path / "out"

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from conftest import GAIT, TENDOF, need
 
-from cfmest.batch import RECORD, WORK, discover, read_manifest, read_table, run_batch
+from cfmest.app.batch import RECORD, WORK, discover, read_manifest, read_table, run_batch
 from cfmest.errors import InputError
 
 ROWS = [  # name, model, motion, measured, grid (a per-row option)
@@ -83,7 +83,7 @@ def test_serial_reports_the_broken_trial_and_does_the_others(serial):
 
 
 def test_batch_trial_equals_cfmest_estimate(serial, tmp_path):
-    from cfmest.cli import main
+    from cfmest.app.cli import main
 
     out, _ = serial
     _, model, motion, measured, _ = ROWS[0]
@@ -135,7 +135,7 @@ def test_rerun_skips_everything_and_a_changed_input_reruns_its_trial(manifest, t
 
 
 def test_interrupt_leaves_no_half_written_trial(manifest, tmp_path, monkeypatch):
-    import cfmest.pipeline as pipeline
+    import cfmest.app.outputs as pipeline
 
     m = tmp_path / "m.csv"
     m.write_text(f"model,motion,name\n{need(ROWS[0][1])},{need(ROWS[0][2])},a\n{need(ROWS[0][1])},{need(ROWS[0][2])},b\n")
@@ -162,7 +162,7 @@ def test_interrupt_leaves_no_half_written_trial(manifest, tmp_path, monkeypatch)
 
 
 def test_cli_batch_exit_status_and_dataset_figure(manifest, tmp_path, capsys):
-    from cfmest.cli import main
+    from cfmest.app.cli import main
 
     m = tmp_path / "m.csv"
     m.write_text(f"model,motion\n{need(ROWS[0][1])},{need(ROWS[0][2])}\n")

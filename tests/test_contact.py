@@ -10,18 +10,18 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cfmest.contact import contact_region
-from cfmest.convert import convert, to_urdf_string
-from cfmest.estimator import Estimator, EstimatorConfig
-from cfmest.io import read_storage
-from cfmest.kinematics import FilterSpec
-from cfmest.metrics import PAPER_LI2023, validation_report
+from cfmest.method.contact import contact_region
+from cfmest.model.convert import convert, to_urdf_string
+from cfmest.method.estimator import Estimator, EstimatorConfig
+from cfmest.osim.storage import read_storage
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.app.metrics import PAPER_LI2023, validation_report
 from cfmest.model import Model
 from cfmest.motion import motion_kinematics
-from cfmest.phases import ContinuityConfig, phase_targets, smooth_shares
-from cfmest.pipeline import measured_at_frames
-from cfmest.smoothness import assess
-from cfmest.support import Support
+from cfmest.method.phases import ContinuityConfig, phase_targets, smooth_shares
+from cfmest.app.pipeline import measured_at_frames
+from cfmest.motion.smoothness import assess
+from cfmest.method.support import Support
 from conftest import GAIT, HAMNER, TENDOF, need
 
 RRA = f"{GAIT}/subject01_walk1_RRA_full_Kinematics_q.sto"
@@ -241,7 +241,7 @@ def test_rra_measured_smooth_without_its_name(tmp_path):
 
 def test_cli_does_not_filter_rra_twice(tmp_path):
     model = need(f"{GAIT}/subject01_simbody_adjusted.osim")
-    r = subprocess.run([sys.executable, "-m", "cfmest.cli", "estimate", str(model), str(need(RRA)), "-o",
+    r = subprocess.run([sys.executable, "-m", "cfmest.app.cli", "estimate", str(model), str(need(RRA)), "-o",
                         str(tmp_path / "out"), "--no-plots"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "already smooth; not low-passed again" in r.stderr
@@ -257,7 +257,7 @@ def test_a_foot_never_flat_falls_back_to_the_paper_with_a_warning(gait_adjusted,
     method, saying so; on the full cycle both feet are flat at mid-stance and nothing is said."""
     import warnings
 
-    from cfmest.contact import flat_stance, rest_heights
+    from cfmest.method.contact import flat_stance, rest_heights
 
     short = motion_kinematics(gait_adjusted, need(f"{GAIT}/subject01_walk1_RRA_Kinematics_q.sto"), FilterSpec(None))
     assert flat_stance(gait_adjusted, short.q, rest_heights(gait_adjusted, short.q), 0.010).tolist() == [False, True]

@@ -1,4 +1,4 @@
-"""MJCF export (``cfmest convert --mjcf``) and the MuJoCo standing simulations (cfmest.mjsim).
+"""MJCF export (``cfmest convert --mjcf``) and the MuJoCo standing simulations (cfmest.backends.mjsim).
 
 Independent truth: MuJoCo's own inverse dynamics (``mj_inverse``) on the exported
 XML against Pinocchio's RNEA of the same conversion; and, in simulation, MuJoCo's
@@ -13,9 +13,9 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from cfmest.dynamics import inverse_dynamics  # noqa: E402
-from cfmest.feet import SIDES  # noqa: E402
-from cfmest.mjcf import HAVE_MUJOCO, MjcfModel, build_mjcf  # noqa: E402
+from cfmest.method.dynamics import inverse_dynamics# noqa: E402
+from cfmest.model.feet import SIDES# noqa: E402
+from cfmest.backends.mjcf import HAVE_MUJOCO, MjcfModel, build_mjcf# noqa: E402
 from conftest import GAIT, need  # noqa: E402
 
 if not HAVE_MUJOCO:
@@ -104,7 +104,7 @@ def test_feet_and_floor(gait_export, gait_mj, gait_adjusted):
     mujoco.mj_kinematics(m, d)
     np.testing.assert_allclose(d.geom_xmat[floor].reshape(3, 3)[:, 2], up, atol=1e-12)  # plane normal = up
     # default pose: every sole sphere's bottom on one horizontal plane (both feet flat on one floor)
-    from cfmest.mjsim import stance_qpos
+    from cfmest.backends.mjsim import stance_qpos
 
     d.qpos[:] = stance_qpos(gait_mj, penetration=0.0)
     mujoco.mj_kinematics(m, d)
@@ -115,8 +115,8 @@ def test_feet_and_floor(gait_export, gait_mj, gait_adjusted):
 
 def test_simulation_total_wrench_identity(gait_mj, gait_adjusted):
     """Exact kinematics: cfmest's total ground wrench from the recorded q, v, a = MuJoCo's contact wrenches."""
-    from cfmest.estimator import Estimator
-    from cfmest.mjsim import Tracking, squat, simulate
+    from cfmest.method.estimator import Estimator
+    from cfmest.backends.mjsim import Tracking, squat, simulate
 
     rec = simulate(gait_mj, squat(0.15, 0.0, 0.6), 0.6, tracking=Tracking(settle=0.2))
     assert len(rec) == 600
@@ -134,7 +134,7 @@ def test_simulation_total_wrench_identity(gait_mj, gait_adjusted):
 
 
 def test_cli_convert_mjcf(tmp_path):
-    from cfmest.cli import main
+    from cfmest.app.cli import main
 
     osim = need(f"{GAIT}/subject01_simbody_adjusted.osim")
     out = tmp_path / "g.xml"
@@ -151,7 +151,7 @@ def test_cli_convert_mjcf(tmp_path):
 def test_missing_mujoco_one_line_hint(tmp_path):
     osim = need(f"{GAIT}/subject01_simbody_adjusted.osim")
     code = ("import sys; sys.modules['mujoco'] = None\n"
-            "from cfmest.cli import main\n"
+            "from cfmest.app.cli import main\n"
             f"sys.exit(main(['convert', {str(osim)!r}, '-o', {str(tmp_path / 'g.urdf')!r}, "
             f"'--mjcf', {str(tmp_path / 'g.xml')!r}]))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -4,15 +4,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cfmest.calibrate import calibrate
-from cfmest.cli import main
-from cfmest.estimator import Estimator, EstimatorConfig
-from cfmest.io import read_external_loads, read_storage
-from cfmest.kinematics import FilterSpec
-from cfmest.motion import motion_kinematics
-from cfmest.pipeline import measured_at_frames
-from cfmest.support import Support
-from cfmest.weights import factors_to_weights
+from cfmest.method.calibrate import calibrate
+from cfmest.app.cli import main
+from cfmest.method.estimator import Estimator, EstimatorConfig
+from cfmest.osim.loads import read_external_loads
+from cfmest.osim.storage import read_storage
+from cfmest.motion.kinematics import FilterSpec
+from cfmest.motion.motion import motion_kinematics
+from cfmest.app.pipeline import measured_at_frames
+from cfmest.method.support import Support
+from cfmest.method.weights import factors_to_weights
 from conftest import GAIT, need
 from opensim_ref import HAVE_OPENSIM, inverse_dynamics, requires_opensim
 
@@ -78,22 +79,24 @@ def test_opensim_inverse_dynamics_consumes_our_loads(estimated, tmp_path):
     assert worst <= 1.0, worst
 
 
-def test_calibration_trick_equals_rerunning_the_estimator(gait_adjusted):
-    """e0, e1, e2 from one matrix product per frame give the same choice as the estimator per weight set."""
+@pytest.mark.parametrize("refine", [False, True])
+def test_calibration_trick_equals_rerunning_the_estimator(gait_adjusted, refine):
+    """Calibration's loads per weight set (the kernel's search on a weight-independent grid table) are
+    the estimator's, re-run with those weights: without and with the refinement rounds."""
     m = gait_adjusted
     state = motion_kinematics(m, need(RRA), FilterSpec(None))
     mf, _ = measured_at_frames(m, need(f"{GAIT}/subject01_walk1_grf.xml"), state.time)
     frames = np.zeros(len(state.time), bool)
     frames[190:260:7] = True
     frames[1240 - 420:1400 - 420:9] = True
-    cfg = EstimatorConfig(refine=False, joint_moments=False)
+    cfg = EstimatorConfig(refine=refine, joint_moments=False)
     est = Estimator(m, cfg)
     q1, q2 = np.array([0.5, 2.1, 4.0]), np.array([0.1, 1.0, 3.0])
     cal = calibrate(est, state, mf, frames, q1=q1, q2=q2)
     assert cal.frames > 10
     for a, x1 in enumerate(q1):
         for b, x2 in enumerate(q2):
-            e = Estimator(m, EstimatorConfig(weights=factors_to_weights(m.coordinates, 1.0, x1, x2), refine=False,
+            e = Estimator(m, EstimatorConfig(weights=factors_to_weights(m.coordinates, 1.0, x1, x2), refine=refine,
                                              joint_moments=False))
             sq, n = 0.0, 0
             for i in np.flatnonzero(frames):
@@ -181,7 +184,7 @@ def test_cli_split_and_exo(tmp_path):
     assert main(["--quiet", "split", model, str(need(RRA)), "--combined", loads, "-o", str(tmp_path / "s"),
                  "--cutoff", "0", "--no-plots"]) == 0
     est = read_storage(tmp_path / "s" / f"{STEM}_split_cfm.mot")
-    mf, _ = measured_at_frames(__import__("cfmest.model", fromlist=["Model"]).Model.from_osim(model), loads, est.time)
+    mf, _ = measured_at_frames(__import__("cfmest.model.model", fromlist=["Model"]).Model.from_osim(model), loads, est.time)
     total = est.vec3("ground_force_r_v", ("x", "y", "z")) + est.vec3("ground_force_l_v", ("x", "y", "z"))
     np.testing.assert_allclose(total, mf["left"] + mf["right"], atol=1e-6)
     spec = Path(__file__).parents[1] / "examples" / "exo_example.toml"
@@ -189,7 +192,7 @@ def test_cli_split_and_exo(tmp_path):
     assert main(["--quiet", "estimate", model, str(need(f"{GAIT}/subject01_walk1_ik.mot")), "-o", str(out),
                  "--no-plots", "--exo", str(spec)]) == 0
     summary = json.loads((out / "subject01_walk1_ik_summary.json").read_text())
-    from cfmest.exo import load_exo_spec
+    from cfmest.model.exo import load_exo_spec
 
     m_exo = sum(link.mass for link in load_exo_spec(spec).links)
     assert summary["model"]["mass_kg"] == pytest.approx(72.6 + m_exo, rel=1e-12)

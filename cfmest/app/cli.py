@@ -1,0 +1,805 @@
+"""The ``cfmest`` command line.
+
+Every command reports bad input as one line, ``cfmest: error: <file>:<line>: <problem>``,
+exits with status 2, prints no traceback and leaves no partial output (every
+output is computed first, written to temporary files and renamed into place).
+Warnings are one line each, ``cfmest: warning: <file>: <what>``. An unexpected
+failure (a bug) is one line ``cfmest: internal error: ...`` and exit status 3
+(``CFMEST_DEBUG=1`` shows its traceback).
+
+This module is argparse only: the numerical stack (NumPy, Pinocchio, Numba) is imported
+inside the commands, so ``cfmest --help`` and ``cfmest --version`` stay fast. ``-q`` goes
+before or after the command.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+from .. import __version__
+from ..errors import CfmestError
+
+
+def _one_line_warnings():
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"cfmest: warning: {_one_line(message)}", file=sys.stderr)
+
+    warnings.showwarning = show
+
+
+def filter_spec(args, motion=None):
+    from ..motion.kinematics import FilterSpec
+
+    if args.cutoff is None:  # not given: 6 Hz unless the motion is already smooth (cfmest.motion.smoothness)
+        from ..motion.smoothness import assess
+
+        verdict = assess(motion, args.motion) if motion is not None else None
+        if verdict is not None and verdict.smooth:
+            warnings.warn(f"{args.motion}: {verdict.reason}; not low-passed again (--cutoff HZ to filter)")
+            return FilterSpec(None, order=args.filter_order, method=args.filter)
+        return FilterSpec(6.0, order=args.filter_order, method=args.filter)
+    cutoff = None if args.cutoff == 0 else args.cutoff
+    return FilterSpec(cutoff, order=args.filter_order, method=args.filter)
+
+
+def _add_filter_args(p):
+    p.add_argument("--cutoff", type=_number(0.0), default=None, metavar="HZ",
+                   help="low-pass cut-off for the coordinates before differentiation (Hz; 0 = none; default 6, "
+                        "or none for a motion that is already smooth, e.g. RRA/CMC output, with a warning)")
+    p.add_argument("--filter", choices=("opensim", "butter"), default="opensim",
+                   help="'opensim': OpenSim's scheme (reflective padding, Butterworth IIR forward-backward; default); "
+                        "'butter': scipy sosfiltfilt")
+    p.add_argument("--filter-order", type=_whole(1, MAX_FILTER_ORDER), default=3,
+                   help=f"Butterworth order of one pass, 1 to {MAX_FILTER_ORDER} (default 3, OpenSim's)")
+
+
+def _add_model_args(p, motion: bool = True):
+    p.add_argument("--feet", metavar="LEFT,RIGHT",
+                   help="the model's left and right foot bodies (e.g. calcn_l,calcn_r; default: found by name)")
+    if motion:
+        p.add_argument("--allow-missing-coordinates", action="store_true",
+                       help="hold coordinates of the model that the motion lacks at their defaults (default: an error)")
+
+
+def _load_model(args):
+    """The model of ``args.model``, with the feet of ``--feet`` when given."""
+    from ..errors import InputError
+    from ..model.model import Model
+
+    feet = getattr(args, "feet", None)
+    if feet and Path(args.model).suffix.lower() != ".osim":
+        raise InputError("--feet applies to .osim models; for a URDF, convert the .osim again with --feet", args.model)
+    return Model.load(args.model, feet=feet) if feet else Model.load(args.model)
+
+
+def _complete_motion(model, motion, args):
+    """The motion table, with missing coordinates held at their defaults when ``--allow-missing-coordinates``."""
+    if getattr(args, "allow_missing_coordinates", False):
+        from ..motion.motion import with_defaults
+
+        return with_defaults(model, motion)
+    return motion
+
+
+def _read_motion(path):
+    """The motion table, read before the (slower) model so that a bad file fails fast."""
+    from ..osim.storage import read_storage
+
+    return read_storage(path)
+
+
+def _read_loads(path, grf_ok: bool = True):
+    """Read an ExternalLoads document and its data (or a plain GRF file, when ``grf_ok``) once,
+    early, so that a bad file fails fast: the :class:`~cfmest.osim.loads.MeasuredLoads` that the
+    command passes on (None without a path)."""
+    if not path:
+        return None
+    from ..errors import InputError
+    from ..osim.grf import is_grf_storage
+    from ..osim.loads import read_measured_loads
+
+    if not grf_ok and is_grf_storage(path):
+        raise InputError("a plain GRF file does not say which body each plate acts on; cfmest id needs an "
+                         "ExternalLoads XML (estimate and calibrate --measured accept a GRF file)", path)
+    return read_measured_loads(path)
+
+
+def _check_output(folder) -> None:
+    from ..osim.storage import check_output_folder
+
+    check_output_folder(folder)
+
+
+def cmd_convert(args) -> int:
+    from ..model.convert import sidecar_path, write_urdf
+    from ..errors import InputError
+
+    out = Path(args.output) if args.output else Path(args.model).with_suffix(".urdf")
+    if out.is_dir():
+        raise InputError("the output URDF path is an existing folder", out)
+    spec = None
+    if args.exo:  # read the spec before writing anything
+        from ..model.exo import load_exo_spec
+
+        spec = load_exo_spec(args.exo)
+    existed = {p: p.exists() for p in (out, sidecar_path(out))}
+    culprit = args.model
+    mjcf = _build_mjcf(args) if getattr(args, "mjcf", None) else None  # issue 16: before writing anything
+    try:
+        conv = write_urdf(args.model, out, feet=args.feet)
+        mass = conv.model.total_mass
+        culprit = args.exo
+        if spec is not None:
+            from ..model.exo import write_urdf_with_exo
+
+            write_urdf_with_exo(out, spec)
+            mass += sum(link.mass for link in spec.links)
+    except BaseException as exc:
+        for p, was in existed.items():  # no partial output: a human-only URDF is not what was asked for
+            if not was:
+                p.unlink(missing_ok=True)
+        if isinstance(exc, InputError) and exc.path is None:
+            raise type(exc)(exc.message, culprit, exc.line) from None
+        raise
+    if not args.quiet:
+        with_exo = f" with {spec.name}" if spec is not None else ""
+        print(f"wrote {out} ({len(conv.moving_joints)} joints for {len(conv.model.coordinates)} coordinates, "
+              f"{mass:.3f} kg{with_exo}) and {sidecar_path(out)}")
+    if mjcf is not None:
+        _write_mjcf(args, mjcf)
+    if conv.feet_note:
+        warnings.warn(f"{args.model}: no feet, so the model serves inverse dynamics but not estimation: "
+                      f"{conv.feet_note}", stacklevel=1)
+    return 0
+
+
+def _build_mjcf(args):
+    """The MJCF export of ``cfmest convert --mjcf`` (:mod:`cfmest.backends.mjcf`), built in memory."""
+    from ..errors import InputError
+    from ..backends.mjcf import build_mjcf
+
+    if Path(args.model).suffix.lower() != ".osim":
+        raise InputError("--mjcf converts an OpenSim .osim model", args.model)
+    if Path(args.mjcf).is_dir():
+        raise InputError("the output MJCF path is an existing folder", args.mjcf)
+    return build_mjcf(args.model, feet=args.feet)
+
+
+def _write_mjcf(args, export) -> None:
+    from ..osim.storage import atomic_write_text
+
+    atomic_write_text(Path(args.mjcf), export.xml)
+    if not args.quiet:
+        worst = max((c.max_error for c in export.couplings), default=0.0)
+        soles = (f"sole spheres on {', '.join(export.foot_bodies.values())}" if export.foot_bodies
+                 else "no feet, so no sole geometry")
+        print(f"wrote {args.mjcf} (MuJoCo: {len(export.joints)} joints, {soles}, floor; "
+              f"{len(export.couplings)} joint equalities, largest quartic deviation {worst:.1e})")
+
+
+def cmd_id(args) -> int:
+    t0 = time.perf_counter()
+    motion = _read_motion(args.motion)
+    loads = _read_loads(args.loads, grf_ok=False)
+    _check_output(args.output)
+
+    from ..app.inverse_dynamics import run_inverse_dynamics
+    from ..osim.storage import prepare_output_folder, write_storage
+
+    spec = filter_spec(args, motion)
+    model = _load_model(args)
+    table = run_inverse_dynamics(model, _complete_motion(model, motion, args), loads, spec)
+    outdir, _ = prepare_output_folder(args.output)
+    # its own stem: never overwrite the _id.sto (estimated loads) of cfmest estimate in the same folder
+    out = outdir / f"{Path(args.motion).stem}_inverse_dynamics.sto"
+    write_storage(out, table)
+    if not args.quiet:
+        print(f"wrote {out} ({len(table.time)} frames, {time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def estimator_config(args):
+    from ..method.estimator import EstimatorConfig
+    from ..method.support import SupportConfig
+
+    weights = None
+    if getattr(args, "weights", None):
+        weights = _parse_weights(args.weights)
+    return EstimatorConfig(weights=weights, grid_points=args.grid,
+                           support=SupportConfig(flight_force=args.flight_force),
+                           mode=getattr(args, "mode", "paper"))
+
+
+def _parse_weights(text: str) -> dict:
+    """``name=w,name=w``, ``q0,q1,q2`` (the paper's factors), a JSON object ``{"name": w, ...}``, or a
+    JSON file from ``cfmest calibrate``; every weight finite and > 0."""
+    import json
+    import math
+
+    from ..errors import InputError
+    from ..method.weights import check_weights
+
+    p = Path(text)
+    if p.suffix == ".json":
+        if not p.is_file():
+            raise InputError("--weights: no such file", p)
+        try:
+            d = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"not valid JSON ({exc})", p) from None
+        if not isinstance(d, dict) or "weights" not in d:
+            raise InputError("no 'weights' entry (expected a file written by cfmest calibrate)", p)
+        try:
+            return check_weights(d["weights"], "'weights' entry")
+        except InputError as exc:
+            raise InputError(exc.message, p) from None
+    if text.lstrip().startswith("{"):
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"--weights: {text!r} is not a valid JSON object ({exc})") from None
+        return check_weights(d, "--weights")
+    if "=" in text:
+        out = {}
+        for item in text.split(","):
+            name, _, val = item.partition("=")
+            try:
+                out[name.strip()] = float(val)
+            except ValueError:
+                raise InputError(f"--weights: {item!r} is not name=number") from None
+        return check_weights(out, "--weights")
+    try:
+        q0, q1, q2 = (float(x) for x in text.split(","))
+    except ValueError:
+        raise InputError(f"--weights: {text!r} is neither 'q0,q1,q2', 'name=w,...', a JSON object "
+                         "nor a calibration .json") from None
+    for name, x in (("q0", q0), ("q1", q1), ("q2", q2)):
+        if not math.isfinite(x) or x <= 0:
+            raise InputError(f"--weights: factor {name} = {x:g}; factors must be finite and > 0")
+    return {"__factors__": (q0, q1, q2)}
+
+
+def resolve_weights(model, config):
+    from dataclasses import replace
+
+    from ..method.weights import factors_to_weights
+
+    if config.weights and "__factors__" in config.weights:
+        q0, q1, q2 = config.weights["__factors__"]
+        return replace(config, weights=factors_to_weights(model.coordinates, q0, q1, q2))
+    return config
+
+
+def cmd_estimate(args) -> int:
+    if Path(args.model).suffix.lower() == ".b3d":  # issue 16: AddBiomechanics subject file
+        return _estimate_b3d(args)
+    if args.motion is None:
+        from ..errors import InputError
+
+        raise InputError("a motion file is needed (only a .b3d file holds its own motion)", args.model)
+    if getattr(args, "trial", None):
+        from ..errors import InputError
+
+        raise InputError("--trial applies to .b3d files", args.model)
+    from ..osim.storage import read_storage  # noqa: F401 (imported before the reading is timed)
+
+    t0 = time.perf_counter()
+    motion = _read_motion(args.motion)
+    t_read = time.perf_counter() - t0
+    loads = _read_loads(args.measured)
+    _check_output(args.output)
+
+    from ..app.outputs import write_outputs
+    from ..app.pipeline import compare, measured_at_frames, run_estimation
+
+    spec = filter_spec(args, motion)
+    config = estimator_config(args)
+    model = _load_model(args)
+    model.require_feet()
+    motion = _complete_motion(model, motion, args)
+    if args.exo:
+        from ..model.exo import apply_exo
+
+        model = apply_exo(model, args.exo)
+    config = resolve_weights(model, config)
+    if loads is not None and not loads.grf:  # check bodies, columns, time range before the long part
+        measured_at_frames(model, loads, motion.time)
+    t_setup = time.perf_counter() - t0
+    run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
+    run.timings["reading_s"] += t_read  # the motion was read above, before the model
+    run.timings["setup_s"] = t_setup - t_read  # model loaded or converted, loads read
+    t1 = time.perf_counter()
+    paths = write_outputs(run, args.output, measured=loads, plots=not args.no_plots)
+    if not args.quiet:
+        tm = run.timings
+        print(f"{len(run.estimate)} frames: estimation {tm['estimation_s']:.2f} s ({tm['frames_per_s']:.0f} frames/s); "
+              f"reading {tm['reading_s']:.2f} s, filtering {tm['filtering_s']:.2f} s, flags {tm['flags_s']:.2f} s, "
+              f"writing {time.perf_counter() - t1:.2f} s; once per run: model {tm['setup_s']:.2f} s, start-up "
+              f"{tm['startup_s']:.2f} s (of which the kernel's {'compile' if tm['compile_s'] > 5 else 'load'} "
+              f"{tm['compile_s']:.2f} s). Wrote:")
+        for p in paths:
+            print(f"  {p}")
+        if loads is not None:
+            print(compare(run, loads, "raw").table())
+    return 0
+
+
+def _estimate_b3d(args) -> int:
+    """``cfmest estimate SUBJECT.b3d -o OUT [--trial NAME]`` (:mod:`cfmest.backends.b3d`)."""
+    from ..backends.b3d import estimate_file
+    from ..errors import InputError
+
+    if args.motion is not None:
+        raise InputError("a .b3d file holds its own motion: give no motion file (choose a trial with --trial)",
+                         args.motion)
+    for opt in ("measured", "exo"):
+        if getattr(args, opt, None):
+            raise InputError(f"--{opt} does not apply to a .b3d file (its own ground forces are compared)", args.model)
+    _check_output(args.output)
+    config = estimator_config(args)
+    results = estimate_file(args.model, args.output, trial=args.trial, config=config, plots=not args.no_plots,
+                            feet=args.feet)
+    if not args.quiet:
+        for name, report, paths in results:
+            print(f"trial {name}: {report.n_frames} frames compared with the file's ground forces; wrote:")
+            for p in paths:
+                print(f"  {p}")
+            print(report.table())
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from ..app.demo import run_demo
+
+    return run_demo(args)
+
+
+def _grid(text: str, name: str):
+    import numpy as np
+
+    from ..errors import InputError
+
+    try:
+        lo, hi, step = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise InputError(f"{name}: {text!r} is not START:STOP:STEP") from None
+    if not all(np.isfinite((lo, hi, step))):
+        raise InputError(f"{name}: {text!r} has a non-finite number")
+    if step <= 0 or hi < lo:
+        raise InputError(f"{name}: empty grid {text!r}")
+    if lo <= 0:
+        raise InputError(f"{name}: {text!r} starts at {lo:g}; energy factors must be > 0")
+    if (hi - lo) / step > 10000:
+        raise InputError(f"{name}: {text!r} has more than 10000 points")
+    return np.round(np.arange(lo, hi + step / 2, step), 10)
+
+
+def cmd_calibrate(args) -> int:
+    import numpy as np
+
+    motion = _read_motion(args.motion)
+    loads = _read_loads(args.measured)
+    _check_output(args.output)
+
+    from ..app.outputs import write_all
+    from ..app.pipeline import Progress, measured_at_frames
+    from ..errors import InputError
+    from ..method.calibrate import calibrate
+    from ..method.estimator import Estimator
+    from ..motion.motion import motion_kinematics
+    from ..osim.storage import atomic_write_text
+
+    spec = filter_spec(args, motion)
+    model = _load_model(args)
+    model.require_feet()
+    state = motion_kinematics(model, _complete_motion(model, motion, args), spec)
+    meas, _ = measured_at_frames(model, loads, state.time, q=state.q)
+    mask = None
+    if args.train:
+        try:
+            t0, t1 = (float(x) for x in args.train.split(":"))
+        except ValueError:
+            raise InputError(f"--train: {args.train!r} is not T0:T1") from None
+        mask = (state.time >= t0) & (state.time <= t1)
+        if not mask.any():
+            raise InputError(f"--train {args.train}: no frame of the motion in that window")
+    import warnings
+
+    est = Estimator(model, estimator_config(args))
+    est.warm_up()
+    bar = Progress(not args.quiet)
+    estimate = est.estimate(state, progress=bar)  # the support states, once for both calls below
+    bar.close()
+    cal = calibrate(est, state, meas, mask, q0=args.q0, q1=_grid(args.q1, "--q1"), q2=_grid(args.q2, "--q2"),
+                    estimate=estimate)
+    if cal.frames == 0:
+        raise InputError(f"no double-support frame{' in --train ' + args.train if args.train else ''}: nothing to "
+                         "calibrate the energy's factors on", args.motion)
+    edges = [f"{n}={v:g} is the {'lower' if v == g[0] else 'upper'} end of --{n}"
+             for n, v, g in (("q1", cal.best[1], cal.q1), ("q2", cal.best[2], cal.q2))
+             if len(g) > 1 and v in (g[0], g[-1])]
+    if edges:
+        warnings.warn(f"{args.motion}: the best factors lie on the edge of the grid ({'; '.join(edges)}): the "
+                      "minimum may lie outside it; widen the grid", stacklevel=1)
+    outdir = Path(args.output)
+    stem = Path(args.motion).stem
+    result = {"factors": {"q0": cal.best[0], "q1": cal.best[1], "q2": cal.best[2]}, "weights": cal.weights,
+              "rmse_N": float(cal.rmse.min()), "frames": cal.frames, "seconds": cal.seconds,
+              "train": args.train, "motion": str(args.motion), "model": str(args.model),
+              "grid": {"q1": cal.q1.tolist(), "q2": cal.q2.tolist()}}
+    if mask is not None:
+        test = None
+        if (~mask).any():
+            test = calibrate(est, state, meas, ~mask, q0=args.q0, q1=np.array([cal.best[1], 2.1]),
+                             q2=np.array([cal.best[2], 0.1]), estimate=estimate)
+        if test is not None and test.frames > 0:
+            result["out_of_sample"] = {"frames": test.frames, "rmse_N_calibrated": float(test.rmse[0, 0]),
+                                       "rmse_N_paper_factors": float(test.rmse[1, 1])}
+        else:  # no score rather than a perfect-looking 0.00 N
+            result["out_of_sample"] = {"frames": 0, "rmse_N_calibrated": None, "rmse_N_paper_factors": None}
+            warnings.warn(f"{args.motion}: no double-support frame outside --train {args.train}: no out-of-sample "
+                          "error (the fit is judged on its own training frames only)", stacklevel=1)
+    from ..app.outputs import summary_json
+
+    text = summary_json(result)
+    write_all(outdir, {f"{stem}_calibration.json": lambda p: atomic_write_text(p, text)},
+              {f"{stem}_calibration.png": _surface_figure(cal)})
+    if not args.quiet:
+        print(f"best factors q0={cal.best[0]:g} q1={cal.best[1]:g} q2={cal.best[2]:g}: RMS force error "
+              f"{cal.rmse.min():.2f} N over {cal.frames} double-support frames; "
+              f"{cal.rmse.size} weight sets in {cal.seconds:.2f} s")
+        if result.get("out_of_sample", {}).get("frames"):
+            o = result["out_of_sample"]
+            print(f"out of sample ({o['frames']} frames outside --train): {o['rmse_N_calibrated']:.2f} N calibrated, "
+                  f"{o['rmse_N_paper_factors']:.2f} N with the paper's factors")
+        print(f"wrote {outdir / (stem + '_calibration.json')} and {outdir / (stem + '_calibration.png')}")
+    return 0
+
+
+def _surface_figure(cal):
+    from ..app.plots import pyplot
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6, 5))
+    im = ax.pcolormesh(cal.q2, cal.q1, cal.rmse, shading="nearest", cmap="viridis")
+    ax.plot([cal.best[2]], [cal.best[1]], "r*", ms=12)
+    ax.set_xlabel("q2 (ankle factor)")
+    ax.set_ylabel("q1 (knee factor)")
+    ax.set_title(f"RMS force error (N), q0 = {cal.q0:g}")
+    fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    return fig
+
+
+#: highest --filter-order (cfmest.motion.kinematics.MAX_ORDER, not imported here to keep --help fast)
+MAX_FILTER_ORDER = 8
+
+
+def _whole(lo: int, hi: int):
+    """argparse type: a whole number in ``[lo, hi]``."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"{n} is outside {lo} to {hi}")
+        return n
+    return parse
+
+
+def _number(lo: float, positive: bool = False):
+    """argparse type: a finite number ``>= lo`` (``> lo`` when ``positive``)."""
+    def parse(text: str) -> float:
+        x = _finite(text)
+        if x < lo or (positive and x == lo):
+            raise argparse.ArgumentTypeError(f"{text!r} must be {'>' if positive else '>='} {lo:g}")
+        return x
+    return parse
+
+
+def _finite(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if x != x or x in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return x
+
+
+# ---------------------------------------------------------------------- compare and split (cfmest.app.compare)
+def _compare_args(p):
+    """The filter and model options of ``cfmest estimate``, plus the flight force and μ."""
+    _add_filter_args(p)
+    _add_model_args(p)
+    p.add_argument("--flight-force", type=_number(0.0), default=20.0,
+                   help="flight below this vertical force (N, >= 0, default 20)")
+    p.add_argument("--mu", type=_finite, default=0.8, help="friction coefficient of the qp method (> 0, default 0.8)")
+
+
+def _feet_model(args):
+    model = _load_model(args)
+    model.require_feet()
+    return model
+
+
+def _motion(model, args):
+    return _complete_motion(model, _read_motion(args.motion), args)
+
+
+def _compare_config(args):
+    from ..errors import InputError
+    from ..method.estimator import EstimatorConfig
+    from ..method.support import SupportConfig
+
+    try:
+        return EstimatorConfig(support=SupportConfig(flight_force=args.flight_force))
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _check_mu(mu: float):
+    import math
+
+    from ..errors import InputError
+
+    if not (math.isfinite(mu) and mu > 0):
+        raise InputError(f"--mu must be a positive number, got {mu!r}")
+
+
+def cmd_compare(args) -> int:
+    _check_mu(args.mu)
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    measured, combined = _read_loads(args.measured), _read_loads(args.combined)
+
+    from ..app.compare import run_comparison, write_comparison
+    from ..app.pipeline import Progress
+
+    model = _feet_model(args)
+    bar = Progress(not getattr(args, "quiet", False), "method runs")
+    cmp = run_comparison(model, _motion(model, args), measured, methods=args.methods, modes=modes,
+                         combined=combined, spec=filter_spec(args), config=_compare_config(args), mu=args.mu,
+                         progress=bar)
+    bar.close()
+    paths = write_comparison(cmp, args.output, plots=not args.no_plots)
+    if not getattr(args, "quiet", False):
+        print(cmp.markdown())
+        print("wrote:")
+        for p in paths:
+            print(f"  {p}")
+    return 0
+
+
+def cmd_split(args) -> int:
+    import dataclasses
+    import json as _json
+
+    import numpy as np
+
+    _check_mu(args.mu)
+    combined, measured = _read_loads(args.combined), _read_loads(args.measured)
+
+    from ..app.compare import run_split
+    from ..app.outputs import write_outputs
+    from ..app.pipeline import measured_at_frames
+    from ..baselines import LABELS
+    from ..method.support import Support
+    from ..osim.storage import atomic_write_text
+
+    model = _feet_model(args)
+    run, dist = run_split(model, _motion(model, args), combined, args.method, filter_spec(args),
+                          _compare_config(args), args.mu)
+    # its own stem: never overwrite the files of cfmest estimate on the same motion in the same folder
+    run = dataclasses.replace(run, name=f"{run.stem}_split")
+    paths = write_outputs(run, args.output, measured=measured, plots=False)
+    out = Path(args.output)
+    if not args.no_plots:
+        from ..app.plots import cfm_figure, save_figure
+
+        meas = measured_at_frames(model, measured, run.state.time, q=run.state.q)[0] if measured else None
+        p = out / f"{run.stem}_cfm.png"
+        save_figure(cfm_figure(run, meas), p)
+        paths.append(p)
+    ds = dist.state == int(Support.DOUBLE)
+    info = {"method": dist.method, "combined": str(args.combined), "frames": len(dist),
+            "double_support_frames": int(ds.sum()), "flagged_frames": int(dist.flagged.sum()),
+            "max_residual_force_N": float(np.nanmax(np.abs(dist.residual_force))) if len(dist) else None,
+            "max_residual_moment_Nm": float(np.nanmax(np.abs(dist.residual))) if len(dist) else None}
+    p = out / f"{run.stem}.json"
+    atomic_write_text(p, _json.dumps(info, indent=1) + "\n")
+    paths.append(p)
+    if not getattr(args, "quiet", False):
+        print(f"{len(dist)} frames split with {LABELS.get(dist.method, dist.method)} "
+              f"({int(ds.sum())} double support); wrote:")
+        for p in paths:
+            print(f"  {p}")
+        if measured is not None:
+            from ..app.pipeline import compare
+
+            print(compare(run, measured, "raw").table())
+    return 0
+
+
+def add_compare_parser(subparsers):
+    """Register ``cfmest compare`` on an argparse subparsers object; returns the parser."""
+    methods = "ddcs, linear, sta, qp (needs proxsuite), minnorm"
+    p = subparsers.add_parser(
+        "compare", help="compare every load-distribution method against measured loads",
+        description="Run the load-distribution methods (DDCS + minimum energy, linear CoM-ankle, smooth transition, "
+                    "full-wrench QP, minimum norm) in both modes — the total wrench from the kinematics, and the "
+                    "measured total split to the feet — and write OUTDIR/comparison.md and comparison.json (RMSE, "
+                    "errors, r and CoP error per method, foot and component) and overlay plots comparison_<mode>.png.")
+    p.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
+    p.add_argument("motion", help="coordinates .mot/.sto")
+    p.add_argument("--measured", required=True, metavar="LOADS.xml", help="measured per-foot loads (ExternalLoads XML)")
+    p.add_argument("--combined", metavar="LOADS.xml",
+                   help="loads whose summed wrench is split in split mode (default: --measured, its plates summed)")
+    p.add_argument("--methods", default="all", help=f"comma-separated methods (default all available: {methods})")
+    p.add_argument("--modes", default="kinematics,split", help="comma-separated modes (default kinematics,split)")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--no-plots", action="store_true", help="do not write the figures")
+    _compare_args(p)
+    p.set_defaults(func=cmd_compare)
+    return p
+
+
+def add_split_parser(subparsers):
+    """Register ``cfmest split`` on an argparse subparsers object; returns the parser."""
+    p = subparsers.add_parser(
+        "split", help="distribute a measured combined ground wrench (one plate under both feet) to the feet",
+        description="Split mode: the combined ground wrench of a loads file (the sum of all its forces; one force for "
+                    "a single plate under both feet) is distributed to the two feet with one method, using the "
+                    "kinematics for everything else. Writes the files of cfmest estimate under the stem <stem>_split "
+                    "(<stem>_split_cfm.mot, _cfm.xml, _id.sto, _states.csv, _summary.json, _cfm.png) and "
+                    "<stem>_split.json, so that they never overwrite cfmest estimate's.")
+    p.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
+    p.add_argument("motion", help="coordinates .mot/.sto")
+    p.add_argument("--combined", required=True, metavar="LOADS.xml", help="loads whose summed wrench is split")
+    p.add_argument("--method", default="ddcs", help="ddcs (default), linear, sta, qp or minnorm")
+    p.add_argument("--measured", metavar="LOADS.xml", help="measured per-foot loads to compare with")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--no-plots", action="store_true", help="do not write the figure")
+    _compare_args(p)
+    p.set_defaults(func=cmd_split)
+    return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cfmest", description="Ground contact forces and moments from kinematics "
+                                "(DDCS + minimum energy, Li et al. 2023).")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    p.add_argument("--version", action="version", version=f"cfmest {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("convert", help="convert an OpenSim model to URDF (+ .cfmest.json sidecar)",
+                       description="Convert an OpenSim .osim model (4.x, or 3.x upgraded on reading) to a URDF and its sidecar "
+                                   "(coordinate map, feet, up axis). A model without identifiable feet converts "
+                                   "without feet (inverse dynamics only); --feet names them.")
+    c.add_argument("model", help="OpenSim .osim model")
+    c.add_argument("-o", "--output", help="output URDF (default: MODEL with .urdf)")
+    c.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml, see docs/exoskeleton.md) merged into the URDF")
+    c.add_argument("--mjcf", metavar="OUT.xml", help="also write a MuJoCo model (same dynamics, sole contact spheres, "
+                                                    "floor; needs the mujoco extra)")
+    _add_model_args(c, motion=False)
+    c.set_defaults(func=cmd_convert)
+
+    i = sub.add_parser("id", help="inverse dynamics with measured loads",
+                       description="Inverse dynamics of a motion with the loads of an ExternalLoads XML; "
+                                   "writes OUTDIR/<motion stem>_inverse_dynamics.sto with OpenSim's column names "
+                                   "(cfmest estimate's <stem>_id.sto holds the moments with the estimated loads).")
+    i.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
+    i.add_argument("motion", help="coordinates .mot/.sto")
+    i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it)")
+    i.add_argument("-o", "--output", default=".", help="output folder (default: .)")
+    _add_filter_args(i)
+    _add_model_args(i)
+    i.set_defaults(func=cmd_id)
+
+    e = sub.add_parser("estimate", help="estimate foot loads and joint moments from kinematics",
+                       description="Estimate each foot's ground reaction force, centre of pressure and free moment, "
+                                   "and the joint moments, from a motion alone. Writes to OUTDIR: <stem>_cfm.mot "
+                                   "(OpenSim GRF columns), <stem>_cfm.xml (ExternalLoads for OpenSim's inverse dynamics), "
+                                   "<stem>_id.sto (joint moments), <stem>_states.csv (support state, a, k, E, residual "
+                                   "per frame), <stem>_summary.json, and the figures <stem>_cfm.png and <stem>_energy.png.")
+    e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, or an AddBiomechanics .b3d")
+    e.add_argument("motion", nargs="?", help="coordinates .mot/.sto (OpenSim IK or RRA output); none for a .b3d")
+    e.add_argument("--trial", metavar="NAME", help="AddBiomechanics .b3d model: the trial to estimate (default: all; "
+                                                   "needs the b3d extra)")
+    e.add_argument("-o", "--output", required=True, help="output folder")
+    e.add_argument("--measured", metavar="LOADS", help="measured loads to compare with: an ExternalLoads XML (several "
+                   "forces on one foot are summed) or a plain GRF .mot (each plate's stances go to the foot under "
+                   "its centre of pressure; the assignment is printed)")
+    e.add_argument("--weights", help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
+                                     "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
+                                     "calibrate (default: the paper's 1,2.1,0.1)")
+    e.add_argument("--grid", type=_whole(3, 100_000), default=200,
+                   help="grid points on the left sole for a, 3 to 100000 (default 200)")
+    e.add_argument("--flight-force", type=_number(0.0), default=20.0,
+                   help="flight below this vertical force (N, >= 0, default 20)")
+    e.add_argument("--ground-height", type=_finite, default=None, metavar="M",
+                   help="height of the ground plane along the model's up axis (m; default: the model's, 0, unless "
+                        "the feet never come within 0.1 m of it: then the lowest point the soles reach, with a warning)")
+    e.add_argument("--mode", choices=("contact", "paper"), default="contact",
+                   help="'contact' (default): each foot's contact region from its kinematics and continuous load "
+                        "transfer through double support (docs/method.md §8-9); 'paper': Li et al. 2023 as published")
+    e.add_argument("--no-plots", action="store_true", help="do not write the figures")
+    e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the dynamics)")
+    _add_filter_args(e)
+    _add_model_args(e)
+    e.set_defaults(func=cmd_estimate)
+
+    k = sub.add_parser("calibrate", help="fit the joint factors (q1 knee, q2 ankle) to measured loads",
+                       description="Fit the energy's joint factors on double-support frames against measured loads, "
+                                   "by the estimate's own search under every weight set of the grid (the DDCS and the torque terms of "
+                                   "the grid candidates made once per frame, the minimum and its refinement per weight set). "
+                                   "Writes <stem>_calibration.json (usable as --weights) and an error-surface figure.")
+    k.add_argument("model")
+    k.add_argument("motion")
+    k.add_argument("--measured", required=True, metavar="LOADS.xml", help="measured loads (ExternalLoads XML)")
+    k.add_argument("--q0", type=_number(0.0, positive=True), default=1.0, help="hip-adduction factor, fixed, > 0 (default 1)")
+    k.add_argument("--q1", default="0.1:5.0:0.1", help="knee factor grid START:STOP:STEP (default 0.1:5.0:0.1)")
+    k.add_argument("--q2", default="0.1:5.0:0.1", help="ankle factor grid (default 0.1:5.0:0.1)")
+    k.add_argument("--train", metavar="T0:T1", help="fit on frames in this time window only and report the rest out of sample")
+    k.add_argument("--grid", type=_whole(3, 100_000), default=200, help="grid points for a, 3 to 100000 (default 200)")
+    k.add_argument("--flight-force", type=_number(0.0), default=20.0, help="flight threshold (N, >= 0)")
+    k.add_argument("-o", "--output", default=".", help="output folder")
+    _add_filter_args(k)
+    _add_model_args(k)
+    k.set_defaults(func=cmd_calibrate)
+
+    add_compare_parser(sub)
+    add_split_parser(sub)
+    from .batch import add_batch_parser  # issue 15: many trials
+
+    add_batch_parser(sub)
+
+    d = sub.add_parser("demo", help="run the whole pipeline on subject01 walk1 and print the validation table")
+    d.add_argument("-o", "--output", default=None, help="output folder (default: a temporary folder)")
+    d.set_defaults(func=cmd_demo)
+    for command in sub.choices.values():  # -q after the command too (SUPPRESS keeps one given before it)
+        command.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
+                             help="print nothing but errors")
+    return p
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status (0 ok, 2 bad input, 3 internal error, 130 interrupted).
+
+    Set the environment variable ``CFMEST_DEBUG=1`` to get the traceback of an
+    internal error instead of its one-line report.
+    """
+    import os
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _one_line_warnings()
+    try:
+        return args.func(args)
+    except CfmestError as exc:
+        print(f"cfmest: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"cfmest: error: {_one_line(where + str(exc.strerror or exc))}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("cfmest: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: report it in one line, the traceback on request
+        if os.environ.get("CFMEST_DEBUG"):
+            raise
+        print(f"cfmest: internal error: {type(exc).__name__}: {_one_line(exc)} (this is a bug in cfmest; "
+              "set CFMEST_DEBUG=1 for the traceback)", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

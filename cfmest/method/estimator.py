@@ -1,0 +1,689 @@
+"""The estimator: Algorithm 1 of Li et al. 2023 on Pinocchio, streaming and batch.
+
+One frame (docs/method.md):
+
+1. total ground wrench (§1): ``ḣ − m g``, read as the force RNEA's root joint
+   transmits (the same wrench as from the centroidal momentum rate, to rounding);
+2. central axis, pitch moment and subpoint (§2);
+3. support state (§3);
+4. single support: the foot carries the whole wrench, reported at its centre of
+   pressure with a free moment (exact); flight: nothing;
+5. double support: DDCS over a grid of ``a`` (§4), closed-form ``k*`` and the
+   minimum of ``E*(a)`` (§5), refined in the best cell;
+6. joint moments with the estimated loads (§6).
+
+The estimator makes the Pinocchio calls of each frame (:meth:`Estimator.frame_inputs`:
+one RNEA, whose root joint force is the total ground wrench, and one pass of the joint
+Jacobians) and hands them, with its constant :attr:`Estimator.settings`, to the compiled
+kernel (:func:`cfmest.method.kernel.solve_frames`), which does steps 2–6: the one
+implementation of the method. :meth:`Estimator.step` does one frame (a controller's call:
+no look-ahead, buffers allocated once); :meth:`Estimator.estimate` does a whole motion in
+blocks (the kernel of one block runs in a worker thread while the next block's Pinocchio
+calls run) and returns, frame for frame, exactly what ``step`` returns.
+:meth:`Estimator.solve` runs the kernel on given inputs (e.g. another total wrench, as the
+split mode of :mod:`cfmest.app.compare` does); calibration (:mod:`cfmest.method.calibrate`)
+and :meth:`Estimator.energy_profile` run the kernel's own search too.
+
+Frames with no feasible ``a`` (the subpoint outside the quadrilateral of the two
+sole segments — real feet are wider than segments) are solved after moving the
+central axis parallel to itself so that its subpoint is the nearest point of
+that quadrilateral (2 mm inside): the least change of the moment that makes the
+DDCS feasible. That change is reported in the residual moment and flagged.
+
+Threads: an Estimator has its own Pinocchio ``Data`` and buffers, so several
+Estimators on one :class:`~cfmest.model.model.Model` run in parallel threads; one
+Estimator shared by threads is safe too (its calls take a lock, so they run one at a
+time). Results do not depend on either.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time as _time
+import warnings
+from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import InputError, ModelError
+from ..model.model import Model
+from ..osim.functions import Linear
+from . import kernel
+from .contact import ContactConfig, flat_stance, rest_heights
+from .kernel import FrameInputs, Outputs, Settings
+from .phases import ContinuityConfig, causal_gain, phase_targets
+from .support import Support, SupportConfig, ground_basis
+from .weights import check_weights, default_weights
+
+#: foot index of each side in the (2, ...) arrays of the estimates
+FOOT_INDEX = {"left": 0, "right": 1}
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Settings of the estimator.
+
+    Attributes:
+        weights: ``{coordinate: weight}`` of the energy (default: the paper's factors).
+        grid_points: candidate ``a`` values on the left sole segment.
+        refine: refine the minimum inside the best grid cell by ``refine_rounds`` successive
+            local grids of ``refine_points`` each (every round shrinks the bracket by
+            ``(refine_points − 1)/2``; 6 rounds reach ~1e-10 m).
+        refine_points: points of each refinement grid.
+        refine_rounds: number of refinement rounds.
+        support: support-state thresholds.
+        infeasible: "project" (move the subpoint into the soles' quadrilateral, see module
+            docstring) or "skip" (leave such frames unsolved, flagged, loads on the nearer foot).
+        shrink: how far inside the quadrilateral the moved subpoint goes (m).
+        joint_moments: also compute joint moments with the estimated loads.
+        mode: "paper" (the method of Li et al. 2023 as METHOD.md states it) or "contact" (each
+            foot's sole segment shortened to its part on the ground and the support state from the
+            feet's contact, :mod:`cfmest.method.contact`; docs/method.md §8).
+        contact: thresholds of mode "contact".
+        continuity: mode "contact": continuity of the shares through double support
+            (:mod:`cfmest.method.phases`; docs/method.md §9).
+    """
+
+    weights: Mapping[str, float] | None = None
+    grid_points: int = 200
+    refine: bool = True
+    refine_points: int = 21
+    refine_rounds: int = 2
+    support: SupportConfig = field(default_factory=SupportConfig)
+    infeasible: str = "project"
+    shrink: float = 0.002
+    joint_moments: bool = True
+    mode: str = "paper"
+    contact: ContactConfig = field(default_factory=ContactConfig)
+    continuity: ContinuityConfig = field(default_factory=ContinuityConfig)
+
+    def __post_init__(self):
+        for name in ("grid_points", "refine_points", "refine_rounds"):
+            n = getattr(self, name)
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+                raise InputError(f"EstimatorConfig.{name} must be a whole number, got {n!r}")
+        if not 3 <= self.grid_points <= 100_000 or not 3 <= self.refine_points <= 10_000:
+            raise InputError(f"grid_points must be 3 to 100000 and refine_points 3 to 10000, "
+                             f"got {self.grid_points} and {self.refine_points}")
+        if not 0 <= self.refine_rounds <= 20:
+            raise InputError(f"refine_rounds must be 0 to 20, got {self.refine_rounds}")
+        if self.mode not in ("paper", "contact"):
+            raise InputError(f"EstimatorConfig.mode must be 'paper' or 'contact', got {self.mode!r}")
+        if self.infeasible not in ("project", "skip"):
+            raise InputError(f"infeasible must be 'project' or 'skip', got {self.infeasible!r}")
+        if not (isinstance(self.shrink, (int, float)) and 0 <= self.shrink < 0.05):
+            raise InputError(f"shrink must be a number in [0, 0.05) m, got {self.shrink!r}")
+        if not isinstance(self.support, SupportConfig):
+            raise InputError(f"support must be a SupportConfig, got {type(self.support).__name__}")
+        if self.weights:  # None or {}: the paper's factors
+            check_weights(self.weights)
+
+
+@dataclass(frozen=True)
+class FrameEstimate:
+    """Estimate for one frame. World frame, SI units; index 0 = left foot, 1 = right.
+
+    Attributes:
+        time: s (NaN when not given).
+        state: support state.
+        force: (2, 3) N, ground on each foot.
+        cop: (2, 3) m, centre of pressure on the ground plane (NaN for an unloaded foot).
+        free_moment: (2, 3) N·m about the up axis through the CoP.
+        a: m from the left heel along the left sole segment (NaN unless double support).
+        k: share of the force along MN carried by the left foot (NaN unless double support).
+        energy: E at the optimum, (N·m)² weighted (NaN unless double support).
+        residual: (3,) N·m, total moment minus the feet's moments (T_X X plus any subpoint shift).
+        total_force: (3,) N. total_moment: (3,) N·m about the world origin.
+        projected: the subpoint had to be moved into the soles' quadrilateral.
+        shift: (3,) m, how far the central axis was moved (zero unless projected); the residual
+            is then ``T_X X − shift × f``.
+        joint_moments: (nc,) generalised forces on the model's coordinates (None if not computed).
+        placement: (2, 4, 4) world placements of the left and right foot joints (NaN for an
+            invalid frame), for the plausibility flags (:mod:`cfmest.app.flags`).
+    """
+
+    time: float
+    state: Support
+    force: np.ndarray
+    cop: np.ndarray
+    free_moment: np.ndarray
+    a: float
+    k: float
+    energy: float
+    residual: np.ndarray
+    total_force: np.ndarray
+    total_moment: np.ndarray
+    projected: bool = False
+    shift: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    joint_moments: np.ndarray | None = None
+    placement: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Estimates over frames (arrays with a leading frame axis; see :class:`FrameEstimate`)."""
+
+    time: np.ndarray
+    state: np.ndarray  #: (N,) int, :class:`Support` values
+    force: np.ndarray  #: (N, 2, 3)
+    cop: np.ndarray
+    free_moment: np.ndarray
+    a: np.ndarray
+    k: np.ndarray
+    energy: np.ndarray
+    residual: np.ndarray  #: (N, 3)
+    total_force: np.ndarray
+    total_moment: np.ndarray
+    projected: np.ndarray
+    shift: np.ndarray  #: (N, 3)
+    joint_moments: np.ndarray | None
+    coordinates: tuple[str, ...] = ()
+    placement: np.ndarray | None = None  #: (N, 2, 4, 4) foot joint placements (None if not kept)
+
+    @classmethod
+    def stack(cls, frames: list[FrameEstimate], coordinates=()) -> "Estimate":
+        def arr(name):
+            return np.array([getattr(f, name) for f in frames])
+
+        jm = None if not frames or frames[0].joint_moments is None else arr("joint_moments")
+        pl = arr("placement") if frames and all(f.placement is not None for f in frames) else None
+        return cls(arr("time"), np.array([int(f.state) for f in frames], int), arr("force"), arr("cop"),
+                   arr("free_moment"), arr("a"), arr("k"), arr("energy"), arr("residual"), arr("total_force"),
+                   arr("total_moment"), arr("projected"), arr("shift"), jm, tuple(coordinates), pl)
+
+    def __len__(self):
+        return self.time.shape[0]
+
+    def foot(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(force, cop, free_moment)`` of one foot, each (N, 3)."""
+        i = FOOT_INDEX[side]
+        return self.force[:, i], self.cop[:, i], self.free_moment[:, i]
+
+
+
+def _as_float(x, name: str, where: str) -> np.ndarray:
+    """``x`` as a float array, or an :class:`InputError` in our words (None, strings, ragged lists)."""
+    if x is None:
+        raise InputError(f"{where}: {name} is None; give an array of numbers")
+    try:
+        return np.asarray(x, float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}: {name} is not an array of numbers ({exc})") from None
+
+
+def _finite(x: np.ndarray) -> bool:
+    """All entries finite (one BLAS call: ``0 · x`` sums to NaN exactly when an entry is inf or NaN)."""
+    return not math.isnan(x @ np.zeros(x.shape[-1])) if x.ndim == 1 else bool(np.isfinite(x).all())
+
+
+
+class Estimator:
+    """Ground contact forces and moments from kinematics (Li et al. 2023), on a :class:`Model`.
+
+    Example:
+        >>> est = Estimator(Model.from_osim("subject01.osim"))
+        >>> frame = est.step(q, v, a)              # one frame, e.g. in a control loop
+        >>> result = est.estimate(state)           # a whole motion (cfmest.MotionState)
+
+    Attributes:
+        model: the model (shared, read only: the estimator has its own Pinocchio ``Data``).
+        config: the :class:`EstimatorConfig`.
+        weights: ``{coordinate: weight}`` of the energy.
+        settings: the kernel's constant inputs (:data:`cfmest.method.kernel.Settings`).
+    """
+
+    #: frames whose Pinocchio results :meth:`estimate` buffers before each kernel call (two buffers)
+    block_frames = 256
+
+    def __init__(self, model: Model, config: EstimatorConfig | None = None):
+        model.require_feet()
+        from ..app.plausibility import check_model_mass
+
+        check_model_mass(model, warn=False)
+        self.model = model
+        self.config = config or EstimatorConfig()
+        if not isinstance(self.config, EstimatorConfig):
+            raise InputError(f"config must be an EstimatorConfig, got {type(self.config).__name__}")
+        weights = check_weights(self.config.weights) if self.config.weights else default_weights(model.coordinates)
+        self.weights = dict(weights)
+        self._data = model.model.createData()  # its own: estimators on one model run in parallel threads
+        self._oMi, self._forces = self._data.oMi, self._data.f  # views into it, fetched once
+        self._lock = threading.RLock()  # one estimator shared by threads: one call at a time
+        self._feet = [model.feet["left"], model.feet["right"]]
+        self._joint_ids = tuple(foot.joint_id for foot in self._feet)
+        self._roots = [j for j in range(1, model.model.njoints) if model.model.parents[j] == 0]
+        self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self._setup_coordinates()
+        self.settings = self._settings(weights)
+        self._nc = len(model.output_coordinates) if model.cmap is not None else model.nv  # free flyer: forces on v
+        self._one = _Buffers(self, 1)
+
+    # ------------------------------------------------------------------ set-up
+    def _settings(self, weights: Mapping[str, float]) -> Settings:
+        """The kernel's constant inputs: feet, ground, thresholds, energy selection, grids."""
+        cfg, m = self.config, self.model
+        names = list(weights)
+        for n in names:
+            if n not in m.output_coordinates:
+                raise ModelError(f"energy coordinate {n!r} is not a coordinate of the model "
+                                 f"(coordinates: {', '.join(m.output_coordinates)})", m.source)
+        rows, cols, joints = [], [], []
+        for r, n in enumerate(names):
+            if m.cmap is not None:
+                for j in m.cmap.own_joints_of(n):
+                    rows.append(r)
+                    cols.append(m.model.joints[j + 1].idx_v)
+                    joints.append(j)
+            else:
+                rows.append(r)
+                cols.append(m.velocity_index(n))
+                joints.append(-1)
+        # heel, toe and sole points of each foot in its joint's frame, (2 + K, 3); unequal soles padded
+        pts = [np.vstack([ft.geometry.heel, ft.geometry.toe, ft.geometry.sole]) @ ft.placement.rotation.T
+               + ft.placement.translation for ft in self._feet]
+        K = max(len(p) for p in pts)
+        local = np.zeros((2, K, 3))
+        for k, p in enumerate(pts):
+            local[k, :len(p)] = p
+            local[k, len(p):] = p[-1]
+        up = np.asarray(m.up, float)
+        e1, e2 = ground_basis(up)
+        weight = m.total_mass * float(np.linalg.norm(m.model.gravity.linear))
+        source = np.asarray(m.cmap.own_source, np.int64) if m.cmap is not None else np.zeros(0, np.int64)
+
+        def t3(x):
+            return tuple(float(v) for v in x)
+
+        return Settings(local=local, n_local=np.array([len(p) for p in pts], np.int64), up=t3(up),
+                        h=float(m.ground_height), e1=t3(e1), e2=t3(e2),
+                        flight=float(max(cfg.support.flight_force, cfg.support.flight_fraction * weight)),
+                        max_height=float(cfg.support.max_contact_height),
+                        max_speed=float(cfg.support.max_relative_speed), shrink=float(cfg.shrink),
+                        rounds=int(cfg.refine_rounds if cfg.refine else 0), project=cfg.infeasible == "project",
+                        joint_moments=bool(cfg.joint_moments), weights=np.array([weights[n] for n in names], float),
+                        G_rows=np.array(rows, np.int64), G_cols=np.array(cols, np.int64),
+                        G_joints=np.array(joints, np.int64), source=source,
+                        unit_grid=np.linspace(0.0, 1.0, cfg.grid_points),
+                        unit_refine=np.linspace(-1.0, 1.0, cfg.refine_points),
+                        **self._setup_contact(K))
+
+    def _setup_coordinates(self):
+        m = self.model
+        self._ident_index = None
+        if m.cmap is not None:  # coordinates recoverable from q: those with an identity joint
+            ident = {}
+            for j, (k, fn) in enumerate(zip(m.cmap.source, m.cmap.functions)):
+                if isinstance(fn, Linear) and fn.is_identity and k not in ident:
+                    ident[int(k)] = j
+            self._ident = ident
+            if len(ident) == m.cmap.nc:
+                self._ident_index = np.array([ident[k] for k in range(m.cmap.nc)])
+
+    @property
+    def energy_coordinates(self) -> tuple[str, ...]:
+        """The coordinates of the energy, in the order of :attr:`settings` ``.weights``."""
+        return tuple(self.weights)
+
+    @property
+    def ground_axes(self) -> np.ndarray:
+        """(2, 3) the ground plane's axes ``e1, e2`` (:func:`~cfmest.method.support.ground_basis`)."""
+        return np.array([self.settings.e1, self.settings.e2])
+
+    def coordinates_from_q(self, q) -> np.ndarray:
+        """The model's coordinates ``c`` from Pinocchio ``q`` (..., nq), where every coordinate has an
+        identity joint; else a :class:`ModelError` naming those that do not (pass ``c`` then)."""
+        cm = self.model.cmap
+        if self._ident_index is None:
+            missing = [cm.coordinates[k] for k in range(cm.nc) if k not in self._ident]
+            raise ModelError(f"coordinates {', '.join(missing)} cannot be read from q: pass c")
+        return np.asarray(q)[..., self._ident_index]
+
+    def selection(self, slopes: np.ndarray) -> np.ndarray:
+        """``G`` (n, nsel, nv): the energy's rows of ``Φ'ᵀ`` for frames with coordinate-map slopes
+        ``slopes`` (n, nq) (:attr:`FrameInputs.slopes`; ones for a free-flyer model)."""
+        s = self.settings
+        G = np.zeros((len(slopes), len(s.weights), self.model.nv))
+        G[:, s.G_rows, s.G_cols] = 1.0 if self.model.cmap is None else slopes[:, s.G_joints]
+        return G
+
+    # ------------------------------------------------------------------ the Pinocchio calls
+    def _dynamics(self, q, v, a, b: "_Buffers", j: int):
+        """The Pinocchio calls of one frame into row ``j`` of ``b``: one RNEA (its root joints'
+        force is the total ground wrench, eq. 1: ``ḣ − m g`` mapped to the world origin) and one
+        pass of the joint Jacobians (with the placements)."""
+        model, data, oMi, forces, roots = self.model.model, self._data, self._oMi, self._forces, self._roots
+        b.tau0[j] = pin.rnea(model, data, q, v, a)
+        pin.computeJointJacobians(model, data, q)  # RNEA leaves data.oMi alone
+        wrench = oMi[roots[0]].act(forces[roots[0]])
+        for r in roots[1:]:
+            wrench = wrench + oMi[r].act(forces[r])
+        b.wrench[j] = wrench.vector
+        (left, right), lwa = self._joint_ids, self._lwa
+        b.placement[j, 0] = oMi[left].np
+        b.placement[j, 1] = oMi[right].np
+        b.jacobian[j, 0] = pin.getJointJacobian(model, data, left, lwa)
+        b.jacobian[j, 1] = pin.getJointJacobian(model, data, right, lwa)
+
+    def frame_inputs(self, q, v, a, c=None) -> FrameInputs:
+        """The kernel's per-frame inputs of frames ``q, v, a`` (n, nq/nv) (and coordinates ``c``
+        (n, nc) when not recoverable from ``q``): the Pinocchio calls of every frame."""
+        m = self.model
+        Q, V, A = (np.atleast_2d(np.asarray(x, float)) for x in (q, v, a))
+        b = _Buffers(self, len(Q))
+        with self._lock:
+            for j in range(len(Q)):
+                self._dynamics(Q[j], V[j], A[j], b, j)
+        b.velocity[:] = V
+        if m.cmap is not None:
+            C = self.coordinates_from_q(Q) if c is None else np.atleast_2d(np.asarray(c, float))
+            b.slopes[:] = m.cmap.own_derivatives(C)
+        return b.inputs
+
+    # ------------------------------------------------------------------ the kernel
+    def solve(self, inputs: FrameInputs) -> Outputs:
+        """The kernel (:func:`cfmest.method.kernel.solve_frames`) on per-frame inputs: fresh
+        :data:`~cfmest.method.kernel.Outputs` arrays, one row per frame."""
+        out = _outputs(len(inputs.wrench), self._nc, self.config.joint_moments)
+        kernel.solve_frames(inputs, self.settings, out)
+        return out
+
+    _compile_seconds: float | None = None  # per process: the kernel is compiled or loaded once
+
+    def warm_up(self) -> float:
+        """Compile the kernel, or load it from the disk cache, now rather than on the first frame;
+        returns the seconds that took in this process (0 once done)."""
+        if Estimator._compile_seconds is not None:
+            return 0.0
+        t0 = _time.perf_counter()
+        b = _Buffers(self, 1)
+        x = FrameInputs(*(np.zeros_like(arr) for arr in b.inputs))
+        # the same compiled signature without mode "contact" (its rest heights and shares are not touched)
+        kernel.solve_frames(x, self.settings._replace(contact_options=np.zeros(5)), b.out)
+        Estimator._compile_seconds = _time.perf_counter() - t0
+        return Estimator._compile_seconds
+
+    # ------------------------------------------------------------------ the two entry points
+    def step(self, q, v, a, c=None, time: float = float("nan")) -> FrameEstimate:
+        """Estimate one frame from Pinocchio ``q, v, a`` (and coordinates ``c`` when the model's
+        coordinate map is not recoverable from ``q``)."""
+        m = self.model
+        q, v, a = self._arrays(q, v, a)
+        if not (_finite(q) and _finite(v) and _finite(a)):  # a NaN sensor reading: flagged, not raised
+            return self._invalid(time)
+        with self._lock:
+            b = self._one
+            self._dynamics(q, v, a, b, 0)
+            b.velocity[0] = v
+            if m.cmap is not None:
+                b.slopes[0] = m.cmap.own_derivatives(self.coordinates_from_q(q) if c is None else np.asarray(c, float))
+            if self._contact_options[4] != 0.0:  # mode "contact": streaming continuity (cfmest.method.phases)
+                b.continuity[0] = causal_gain(time - self._last_time, self.config.continuity.time_constant)
+                self._last_time = time
+            o = _outputs(1, self._nc, self.config.joint_moments)  # fresh arrays: the result owns them
+            kernel.solve_frames(b.inputs, self.settings, o)
+            placement = b.placement[0].copy()
+        return FrameEstimate(float(time), Support(int(o.state[0])), o.force[0], o.cop[0], o.free_moment[0],
+                             float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
+                             o.total_moment[0], bool(o.projected[0]), o.shift[0],
+                             o.joint_moments[0] if self.config.joint_moments else None, placement)
+
+    def step_coordinates(self, c, cd, cdd, time: float = float("nan")) -> FrameEstimate:
+        """:meth:`step` from the model's own (OpenSim) coordinates, in :attr:`Model.coordinates` order,
+        SI units (rad, m): ``c``, their velocities ``cd`` and accelerations ``cdd`` (each ``(nc,)``).
+        Pinocchio's ``q`` is ``model.state(c, cd, cdd)[0]``: one entry per joint of the converted
+        model, which is not one per coordinate (a coupled knee has several)."""
+        m = self.model
+        nc = len(m.coordinates)
+        arrs = []
+        for name, x in (("c", c), ("cd", cd), ("cdd", cdd)):
+            arr = _as_float(x, name, "Estimator.step_coordinates")
+            if arr.shape != (nc,):
+                raise InputError(f"Estimator.step_coordinates: {name} has shape {arr.shape}, expected ({nc},): one value "
+                                 f"per coordinate of the model, in this order: {', '.join(m.coordinates)}")
+            arrs.append(arr)
+        if m.cmap is None:
+            return self.step(*arrs, time=time)
+        q, v, a = m.state(*arrs)
+        return self.step(q, v, a, arrs[0], time)
+
+    def _arrays(self, q, v, a):
+        """``q, v, a`` as float arrays of the model's sizes, or an :class:`InputError` that says what q is."""
+        out = [_as_float(x, name, "Estimator.step") for name, x in (("q", q), ("v", v), ("a", a))]
+        m = self.model
+        want = (m.nq, m.nv, m.nv)
+        for name, arr, n in zip(("q", "v", "a"), out, want):
+            if arr.shape != (n,):
+                raise InputError(f"Estimator.step: {name} has shape {arr.shape}, expected ({n},); {self._what_q()}")
+        return out
+
+    def _what_q(self) -> str:
+        m = self.model
+        joints = list(m.model.names[1:])
+        text = (f"this model has nq = {m.nq}, nv = {m.nv}: one entry per Pinocchio joint ({', '.join(joints)})")
+        if m.cmap is not None:
+            text += (f"; it has {len(m.coordinates)} OpenSim coordinates, which are not q: pass them to "
+                     "Estimator.step_coordinates(c, cd, cdd), or map them with q, v, a = model.state(c, cd, cdd)")
+        text += "; for a whole motion (2-D arrays) use Estimator.estimate(state)"
+        return text
+
+    def estimate(self, state, progress: Callable[[int, int], None] | None = None) -> Estimate:
+        """Estimate every frame of a motion (a :class:`~cfmest.motion.motion.MotionState` or anything
+        with ``time, q, v, a`` and optionally ``c``): frame for frame what :meth:`step` returns.
+
+        Frames go in blocks of :attr:`block_frames`: the Pinocchio calls of a block run frame by
+        frame, then the kernel runs once over the block, in a worker thread (it releases the GIL)
+        while the next block's Pinocchio calls run, in two alternating buffers.
+
+        Args:
+            progress: called as ``progress(done, total)`` (frames) after each block.
+        """
+        m = self.model
+        c_all = getattr(state, "c", None)
+        try:
+            Q, V, A = (_as_float(getattr(state, n), n, "Estimator.estimate") for n in ("q", "v", "a"))
+            time = _as_float(state.time, "time", "Estimator.estimate")
+        except AttributeError as exc:
+            raise InputError(f"Estimator.estimate needs a state with time, q, v, a (a cfmest.MotionState): "
+                             f"{exc}") from None
+        n = time.shape[0] if time.ndim == 1 else -1
+        for name, arr, k in (("q", Q, m.nq), ("v", V, m.nv), ("a", A, m.nv)):
+            if time.ndim != 1 or arr.shape != (n, k):
+                raise InputError(f"Estimator.estimate: state.{name} has shape {arr.shape}, expected (frames, {k}) with "
+                                 f"{n} frames (time {time.shape}); {self._what_q()}")
+        if c_all is not None and m.cmap is not None:
+            c_all = _as_float(c_all, "c", "Estimator.estimate")
+            if c_all.shape != (n, len(m.coordinates)):
+                raise InputError(f"Estimator.estimate: state.c has shape {c_all.shape}, expected ({n}, "
+                                 f"{len(m.coordinates)}): the coordinates {', '.join(m.coordinates)}")
+        if self.config.mode == "contact":  # cfmest.method.contact, cfmest.method.phases
+            with self._lock:
+                return self._estimate_contact(state, time, Q, V, A, c_all, progress)
+        return self._estimate(time, Q, V, A, c_all, progress=progress)
+
+    def _estimate(self, time, Q, V, A, c_all, continuity=None, progress=None) -> Estimate:
+        """:meth:`estimate` of checked arrays in one pass; ``continuity``: the kernel's per-frame
+        continuity input (mode "contact")."""
+        m = self.model
+        n = len(time)
+        out = self._invalid_estimate(time)
+        valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
+        C = None
+        if m.cmap is not None:
+            C = self.coordinates_from_q(Q) if c_all is None else np.asarray(c_all, float)
+        blocks = [valid[s:s + self.block_frames] for s in range(0, len(valid), self.block_frames)]
+        size = min(self.block_frames, max(len(valid), 1))
+        buffers = [_Buffers(self, size) for _ in range(min(len(blocks), 2))]
+        done = [n - len(valid)]
+
+        jm = out.joint_moments if out.joint_moments is not None else np.empty((n, 0))
+        rows = Outputs(*(jm if name == "joint_moments" else getattr(out, name) for name in Outputs._fields))
+
+        def collect(job):  # wait for a block's kernel, then copy its rows out (unless written in place)
+            future, idx, b, direct = job
+            future.result()
+            if direct:
+                out.placement[idx[0]:idx[-1] + 1] = b.placement[:len(idx)]
+            else:
+                for name in Outputs._fields:
+                    dst = getattr(out, name)
+                    if dst is not None:
+                        dst[idx] = getattr(b.out, name)[:len(idx)]
+                out.placement[idx] = b.placement[:len(idx)]
+            done[0] += len(idx)
+            if progress is not None:
+                progress(done[0], n)
+
+        with self._lock, ThreadPoolExecutor(max_workers=1) as worker:
+            jobs = []
+            for k, idx in enumerate(blocks):
+                b = buffers[k % 2]
+                if len(jobs) == 2:  # this buffer's previous block must be done
+                    collect(jobs.pop(0))
+                for j, i in enumerate(idx):
+                    self._dynamics(Q[i], V[i], A[i], b, j)
+                b.velocity[:len(idx)] = V[idx]
+                b.continuity[:len(idx)] = np.nan if continuity is None else continuity[idx]
+                if C is not None:
+                    b.slopes[:len(idx)] = m.cmap.own_derivatives(C[idx])
+                direct = idx[-1] - idx[0] == len(idx) - 1  # consecutive frames: the kernel writes their rows
+                target = Outputs(*(x[idx[0]:idx[-1] + 1] for x in rows)) if direct else None
+                jobs.append((worker.submit(self._run, b, len(idx), target), idx, b, direct))
+            for job in jobs:
+                collect(job)
+        return out
+
+    # ------------------------------------------------------------------ mode "contact" (cfmest.method.contact, .phases)
+    def _setup_contact(self, K: int) -> dict:
+        """The kernel's contact inputs: rest heights (lowered frame by frame until :meth:`prime`),
+        ``(on, update, clearance, min_length, continuity kind)`` and the previous frame's share."""
+        cc, kind = self.config.contact, self.config.continuity.kind
+        self._rest = np.full((2, K), np.inf)
+        on = self.config.mode == "contact"
+        self._contact_options = np.array([on, 1.0, cc.clearance, cc.min_length,
+                                          {"none": 0.0, "causal": 1.0, "phase": 1.0}[kind] if on else 0.0], float)
+        self._contact_state = np.full(2, np.nan)
+        self._primed = False
+        self._last_time = math.nan
+        return {"contact_rest": self._rest, "contact_options": self._contact_options,
+                "contact_state": self._contact_state}
+
+    def _estimate_contact(self, state, time, Q, V, A, c_all, progress) -> Estimate:
+        """Mode "contact" over a motion: rest heights from it (``contact.rest = "motion"``), then
+        continuity "none"/"causal": one pass, frame for frame what :meth:`step` returns;
+        "phase": the per-frame shares, then again with the whole-phase targets
+        (:func:`cfmest.method.phases.phase_targets`)."""
+        cont = self.config.continuity
+        if self.config.contact.rest == "motion" and not self._primed:
+            self.prime(Q)
+            flat = flat_stance(self.model, Q, self._rest, self.config.contact.clearance)
+            if not flat.all():
+                return self._estimate_without_flat_stance(state, flat, progress)
+        self._contact_state[:] = np.nan
+        if cont.kind == "none":
+            return self._estimate(time, Q, V, A, c_all, progress=progress)
+        gains = np.array([causal_gain(dt, cont.time_constant) for dt in np.diff(time, prepend=np.nan)])
+        if cont.kind == "causal":
+            return self._estimate(time, Q, V, A, c_all, gains, progress)
+        saved = self._contact_options[4]
+        try:
+            self._contact_options[4] = 0.0
+            first = self._estimate(time, Q, V, A, c_all)
+        finally:
+            self._contact_options[4] = saved
+        fu = first.total_force @ self.model.up
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = (first.force[:, 0] @ self.model.up) / fu
+        self._contact_options[4] = 2.0
+        try:
+            return self._estimate(time, Q, V, A, c_all, phase_targets(time, first.state, share, cont.time_constant),
+                                  progress)
+        finally:
+            self._contact_options[4] = saved
+
+    def _estimate_without_flat_stance(self, state, flat, progress) -> Estimate:
+        """Mode "contact" on a motion where a foot is never flat (:func:`cfmest.method.contact.flat_stance`):
+        its rest heights are not the ground's, so where the modes differ (double support) the paper's
+        method is used, with a warning; without double support the two modes are the same."""
+        self._primed = False
+        paper = Estimator(self.model, replace(self.config, mode="paper")).estimate(state, progress)
+        if (paper.state == int(Support.DOUBLE)).any():
+            feet = " and ".join(s for s, ok in zip(("left", "right"), flat) if not ok)
+            warnings.warn(f"mode 'contact': the {feet} foot is never flat on the ground in this motion (heel and toe "
+                          f"within {1000 * self.config.contact.clearance:g} mm of their lowest together), so its "
+                          "contact region cannot be told; the paper's method is used (the motion needs one flat "
+                          "stance of each foot)", stacklevel=3)
+        return paper
+
+    def prime(self, q) -> None:
+        """Mode "contact": fix the feet's rest heights to their lowest over the frames ``q`` (N, nq)
+        (:func:`cfmest.method.contact.rest_heights`; offline). Until then :meth:`step` uses the lowest
+        height seen so far (causal)."""
+        with self._lock:
+            self._rest[:] = rest_heights(self.model, q)
+            self._contact_options[1] = 0.0
+            self._primed = True
+
+    def _run(self, b: "_Buffers", n: int, target: Outputs | None = None):
+        """The kernel on the first ``n`` rows of ``b``, into ``target`` (default: ``b``'s outputs)."""
+        kernel.solve_frames(FrameInputs(*(x[:n] for x in b.inputs)), self.settings,
+                            Outputs(*(x[:n] for x in b.out)) if target is None else target)
+
+    def _invalid_estimate(self, time) -> "Estimate":
+        n = len(time)
+        return Estimate(np.array(time, float), np.full(n, int(Support.INVALID)), np.zeros((n, 2, 3)),
+                        np.full((n, 2, 3), np.nan), np.zeros((n, 2, 3)), np.full(n, np.nan), np.full(n, np.nan),
+                        np.full(n, np.nan), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, bool),
+                        np.zeros((n, 3)), np.zeros((n, self._nc)) if self.config.joint_moments else None,
+                        tuple(self.model.output_coordinates), np.full((n, 2, 4, 4), np.nan))
+
+    def _invalid(self, time) -> FrameEstimate:
+        z = np.zeros((2, 3))
+        return FrameEstimate(float(time), Support.INVALID, z, np.full((2, 3), np.nan), z.copy(), np.nan, np.nan, np.nan,
+                             np.zeros(3), np.zeros(3), np.zeros(3), False, np.zeros(3),
+                             np.zeros(self._nc) if self.config.joint_moments else None, np.full((2, 4, 4), np.nan))
+
+    # ------------------------------------------------------------------ analysis
+    def energy_profile(self, q, v, a, c=None):
+        """``E*(a)`` for one frame treated as double support (Figure 7c), on the candidates the
+        kernel's search starts from (:func:`cfmest.method.kernel.energy_profile`).
+
+        Returns:
+            ``(a, E)`` sorted by ``a``, ``E = inf`` where infeasible; ``(None, None)`` if no candidate is feasible.
+        """
+        q, v, a = (np.asarray(x, float) for x in (q, v, a))
+        x = self.frame_inputs(q[None], v[None], a[None], None if c is None else np.asarray(c, float)[None])
+        n = len(self.settings.unit_grid) + 2
+        grid, E = np.empty(n), np.empty(n)
+        if not kernel.energy_profile(x, self.settings, grid, E):
+            return None, None
+        keep = np.isfinite(grid)
+        grid, E = grid[keep], E[keep]
+        order = np.argsort(grid, kind="stable")
+        return grid[order], E[order]
+
+
+def _outputs(n: int, nc: int, joint_moments: bool) -> Outputs:
+    """Output arrays of the kernel for ``n`` frames (the fields of :class:`Estimate`)."""
+    return Outputs(state=np.empty(n, np.int64), force=np.empty((n, 2, 3)), cop=np.empty((n, 2, 3)),
+                   free_moment=np.empty((n, 2, 3)), a=np.empty(n), k=np.empty(n), energy=np.empty(n),
+                   projected=np.empty(n, np.bool_), shift=np.empty((n, 3)), residual=np.empty((n, 3)),
+                   total_force=np.empty((n, 3)), total_moment=np.empty((n, 3)),
+                   joint_moments=np.empty((n, nc) if joint_moments else (n, 0)))
+
+
+class _Buffers:
+    """The kernel's per-frame inputs and outputs for up to ``n`` frames, allocated once."""
+
+    def __init__(self, est: Estimator, n: int):
+        m = est.model
+        nv = m.nv
+        self.inputs = FrameInputs(wrench=np.empty((n, 6)), placement=np.empty((n, 2, 4, 4)),
+                                  jacobian=np.empty((n, 2, 6, nv)), velocity=np.empty((n, nv)), tau0=np.empty((n, nv)),
+                                  slopes=np.empty((n, m.cmap.nq if m.cmap is not None else 0)),
+                                  continuity=np.full(n, np.nan))  # mode "contact": target share or gain per frame
+        (self.wrench, self.placement, self.jacobian, self.velocity, self.tau0, self.slopes,
+         self.continuity) = self.inputs
+        self.out = _outputs(n, est._nc, est.config.joint_moments)
