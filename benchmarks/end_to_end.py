@@ -87,6 +87,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=20_000)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--out", default=str(Path(__file__).with_name("end_to_end.json")))
+    ap.add_argument("--mode", choices=("contact", "paper"), default="contact",
+                    help="the estimator's mode (cfmest estimate --mode; default contact, the CLI's default)")
     args = ap.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="cfmest-e2e-"))
     motion = work / f"walk1_x{args.frames}.mot"
@@ -94,14 +96,16 @@ def main(argv=None) -> int:
     urdf = work / "subject01.urdf"
     cli = [sys.executable, "-m", "cfmest.app.cli"]
     subprocess.run([*cli, "convert", str(data_path(OSIM)), "-o", str(urdf), "-q"], check=True)
-    subprocess.run([*cli, "estimate", str(urdf), str(motion), "-o", str(work / "warm"), "--no-plots", "-q"],
+    subprocess.run([*cli, "estimate", str(urdf), str(motion), "-o", str(work / "warm"), "--no-plots", "-q",
+                    "--mode", args.mode],
                    check=True)  # the kernel's compile goes to the disk cache here, not into the runs
     runs = []
     for r in range(args.runs):
         out = work / f"run{r}"
         load = os.getloadavg()[0]
         t0 = time.perf_counter()
-        subprocess.run([*cli, "estimate", str(urdf), str(motion), "-o", str(out), "--no-plots", "-q"], check=True)
+        subprocess.run([*cli, "estimate", str(urdf), str(motion), "-o", str(out), "--no-plots", "-q", "--mode", args.mode],
+                       check=True)
         wall = time.perf_counter() - t0
         timings = json.loads((out / f"{motion.stem}_summary.json").read_text())["timings"]
         per_frame = sum(timings[k] for k in STAGES)

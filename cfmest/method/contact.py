@@ -97,55 +97,65 @@ def local_points(model) -> list[np.ndarray]:
     return out
 
 
-def rest_heights(model, q: np.ndarray) -> np.ndarray:
-    """Rest height of every point of both feet: its lowest height above the ground plane over the
-    frames ``q`` (N, nq) (non-finite frames skipped). Returns (2, 2 + K) in the kernel's row order,
-    unequal soles padded with their last point."""
+def _padded_points(model) -> np.ndarray:
+    """:func:`local_points` of both feet in one (2, 2 + K, 3) array, unequal soles padded with their last point."""
     pts = local_points(model)
     K2 = max(len(p) for p in pts)
     local = np.zeros((2, K2, 3))
     for k, p in enumerate(pts):
         local[k, :len(p)] = p
         local[k, len(p):] = p[-1]
-    up, h = model.up, model.ground_height
+    return local
+
+
+def point_heights(model, placement: np.ndarray) -> np.ndarray:
+    """Height above the ground plane of every point of both feet, (N, 2, 2 + K), from the feet's joint
+    placements ``placement`` (N, 2, 4, 4) (what the estimator's Pinocchio calls give; NaN rows stay NaN)."""
+    local = _padded_points(model)
+    up = np.asarray(model.up, float)
+    # u·(R p + t) = (Rᵀ u)·p + u·t for every point p of the foot
+    Ru = np.einsum("nkij,i->nkj", placement[:, :, :3, :3], up)
+    return np.matmul(Ru[:, :, None, :], local.transpose(0, 2, 1)[None])[:, :, 0, :] \
+        + (placement[:, :, :3, 3] @ up)[:, :, None] - model.ground_height
+
+
+def foot_placements(model, q: np.ndarray) -> np.ndarray:
+    """The feet's joint placements (N, 2, 4, 4) over frames ``q`` (non-finite frames NaN)."""
     m, d = model.model, model.model.createData()
     ids = [model.feet[s].joint_id for s in ("left", "right")]
-    rest = np.full((2, K2), np.inf)
-    for qi in np.asarray(q, float):
-        if not np.isfinite(qi).all():
-            continue
-        pin.forwardKinematics(m, d, qi)
-        for k, jid in enumerate(ids):
-            H = d.oMi[jid]
-            z = (local[k] @ H.rotation.T + H.translation) @ up - h
-            np.minimum(rest[k], z, out=rest[k])
-    return rest
+    q = np.asarray(q, float)
+    out = np.full((len(q), 2, 4, 4), np.nan)
+    for i, qi in enumerate(q):
+        if np.isfinite(qi).all():
+            pin.forwardKinematics(m, d, qi)
+            for k, jid in enumerate(ids):
+                out[i, k] = d.oMi[jid].homogeneous
+    return out
 
 
-def flat_stance(model, q: np.ndarray, rest: np.ndarray, clearance: float) -> np.ndarray:
-    """Whether each foot (left, right) is ever flat on the ground over the frames ``q``: heel and
-    toe point both within ``clearance`` of their rest heights (:func:`rest_heights`) in one frame.
+def rest_heights(model, q: np.ndarray = None, heights: np.ndarray | None = None) -> np.ndarray:
+    """Rest height of every point of both feet: its lowest height above the ground plane over the
+    frames ``q`` (N, nq) (non-finite frames skipped), or over given :func:`point_heights`. Returns
+    (2, 2 + K) in the kernel's row order, unequal soles padded with their last point."""
+    z = point_heights(model, foot_placements(model, q)) if heights is None else heights
+    with np.errstate(invalid="ignore"):
+        rest = np.nanmin(np.where(np.isfinite(z), z, np.inf), axis=0) if len(z) else None
+    return np.full(z.shape[1:], np.inf) if rest is None else rest
+
+
+def flat_stance(model, q: np.ndarray | None, rest: np.ndarray, clearance: float,
+                heights: np.ndarray | None = None) -> np.ndarray:
+    """Whether each foot (left, right) is ever flat on the ground over the frames ``q`` (or given
+    :func:`point_heights`): heel and toe point both within ``clearance`` of their rest heights
+    (:func:`rest_heights`) in one frame.
 
     The rest heights are only the sole's heights on the ground when the foot is flat once: a
     motion that cuts a foot's stance off (a window from its toe-off to its next heel strike)
     gives that foot's heel and toe their lowest heights at different times, neither of them on
     the ground together. Returns (2,) bools."""
-    pts = local_points(model)
-    m, d = model.model, model.model.createData()
-    ids = [model.feet[s].joint_id for s in ("left", "right")]
-    up, h = model.up, model.ground_height
-    flat = np.zeros(2, bool)
-    for qi in np.asarray(q, float):
-        if flat.all():
-            break
-        if not np.isfinite(qi).all():
-            continue
-        pin.forwardKinematics(m, d, qi)
-        for k, jid in enumerate(ids):
-            H = d.oMi[jid]
-            z = (pts[k][:2] @ H.rotation.T + H.translation) @ up - h
-            flat[k] |= bool(np.all(z - rest[k, :2] <= clearance))
-    return flat
+    z = point_heights(model, foot_placements(model, q)) if heights is None else heights
+    with np.errstate(invalid="ignore"):
+        return np.all(z[:, :, :2] - rest[None, :, :2] <= clearance, axis=2).any(axis=0)
 
 
 def contact_region(alpha: np.ndarray, clearance: np.ndarray, threshold: float) -> tuple[float, float]:

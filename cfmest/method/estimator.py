@@ -52,7 +52,7 @@ from ..errors import InputError, ModelError
 from ..model.model import Model
 from ..osim.functions import Linear
 from . import kernel
-from .contact import ContactConfig, flat_stance, rest_heights
+from .contact import ContactConfig, flat_stance, point_heights, rest_heights
 from .kernel import FrameInputs, Outputs, Settings
 from .phases import ContinuityConfig, causal_gain, phase_targets
 from .support import Support, SupportConfig, ground_basis
@@ -571,37 +571,67 @@ class Estimator:
                 "contact_state": self._contact_state}
 
     def _estimate_contact(self, state, time, Q, V, A, c_all, progress) -> Estimate:
-        """Mode "contact" over a motion: rest heights from it (``contact.rest = "motion"``), then
-        continuity "none"/"causal": one pass, frame for frame what :meth:`step` returns;
-        "phase": the per-frame shares, then again with the whole-phase targets
-        (:func:`cfmest.method.phases.phase_targets`)."""
+        """Mode "contact" over a motion: the Pinocchio calls of every frame once, the rest heights from
+        their foot placements (``contact.rest = "motion"``), then the kernel: continuity "none"/"causal"
+        one pass, frame for frame what :meth:`step` returns; "phase": the per-frame shares, then again on
+        the double-support frames with the whole-phase targets (:func:`cfmest.method.phases.phase_targets`)."""
         cont = self.config.continuity
+        n = len(time)
+        valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
+        x = self.frame_inputs(Q[valid], V[valid], A[valid], None if c_all is None else np.asarray(c_all)[valid])
+        if progress is not None:
+            progress(n // 2, n)
         if self.config.contact.rest == "motion" and not self._primed:
-            self.prime(Q)
-            flat = flat_stance(self.model, Q, self._rest, self.config.contact.clearance)
+            heights = point_heights(self.model, x.placement)
+            self._rest[:] = rest_heights(self.model, heights=heights)
+            self._contact_options[1] = 0.0
+            flat = flat_stance(self.model, None, self._rest, self.config.contact.clearance, heights=heights)
             if not flat.all():
                 return self._estimate_without_flat_stance(state, flat, progress)
         self._contact_state[:] = np.nan
-        if cont.kind == "none":
-            return self._estimate(time, Q, V, A, c_all, progress=progress)
-        gains = np.array([causal_gain(dt, cont.time_constant) for dt in np.diff(time, prepend=np.nan)])
-        if cont.kind == "causal":
-            return self._estimate(time, Q, V, A, c_all, gains, progress)
-        saved = self._contact_options[4]
+
+        def run(continuity, out=None, rows=None):
+            """The kernel on the frames ``rows`` of ``x`` (default all) into ``out`` (default a new estimate)."""
+            if out is None:
+                out = self._invalid_estimate(time)
+                out.placement[valid] = x.placement
+            sel = x if rows is None else FrameInputs(*(arr[rows] for arr in x))
+            o = _outputs(len(sel.wrench), self._nc, self.config.joint_moments)
+            kernel.solve_frames(sel._replace(continuity=np.full(len(sel.wrench), np.nan) if continuity is None
+                                             else continuity), self.settings, o)
+            at = valid if rows is None else valid[rows]
+            for name in Outputs._fields:
+                dst = getattr(out, name)
+                if dst is not None:
+                    dst[at] = getattr(o, name)
+            return out
+
         try:
-            self._contact_options[4] = 0.0
-            first = self._estimate(time, Q, V, A, c_all)
+            if cont.kind == "none":
+                return run(None)
+            if cont.kind == "causal":
+                return run(np.array([causal_gain(dt, cont.time_constant)
+                                     for dt in np.diff(time[valid], prepend=np.nan)]))
+            saved = self._contact_options[4]
+            try:
+                self._contact_options[4] = 0.0
+                first = run(None)
+                fu = first.total_force @ self.model.up
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    share = (first.force[:, 0] @ self.model.up) / fu
+                # only frames with a target change (double support); the others are the first pass's
+                targets = phase_targets(time, first.state, share, cont.time_constant)[valid]
+                rows = np.flatnonzero(np.isfinite(targets))
+                if not len(rows):
+                    return first
+                self._contact_options[4] = 2.0
+                self._contact_state[:] = np.nan
+                return run(targets[rows], first, rows)
+            finally:
+                self._contact_options[4] = saved
         finally:
-            self._contact_options[4] = saved
-        fu = first.total_force @ self.model.up
-        with np.errstate(divide="ignore", invalid="ignore"):
-            share = (first.force[:, 0] @ self.model.up) / fu
-        self._contact_options[4] = 2.0
-        try:
-            return self._estimate(time, Q, V, A, c_all, phase_targets(time, first.state, share, cont.time_constant),
-                                  progress)
-        finally:
-            self._contact_options[4] = saved
+            if progress is not None:
+                progress(n, n)
 
     def _estimate_without_flat_stance(self, state, flat, progress) -> Estimate:
         """Mode "contact" on a motion where a foot is never flat (:func:`cfmest.method.contact.flat_stance`):
