@@ -28,6 +28,7 @@ from cfmest.method.support import Support
 from cfmest.method.weights import factors_to_weights
 from cfmest.method.phases import ContinuityConfig
 from cfmest.motion.smoothness import assess
+from cfmest.motion.motion import motion_kinematics
 
 GAIT = "opensim-gait2354-subject01"
 HAMNER = "opensim-hamner-subject02-run"
