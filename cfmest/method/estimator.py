@@ -259,6 +259,8 @@ class Estimator:
         self._setup_coordinates()
         self.settings = self._settings(weights)
         self._nc = len(model.output_coordinates) if model.cmap is not None else model.nv  # free flyer: forces on v
+        # 0 · x sums to NaN exactly when an entry of x is inf or NaN (step's finiteness test, one BLAS call each)
+        self._zeros_q, self._zeros_v = np.zeros(model.nq), np.zeros(model.nv)
         self._one = _Buffers(self, 1)
 
     # ------------------------------------------------------------------ set-up
@@ -411,7 +413,7 @@ class Estimator:
         coordinate map is not recoverable from ``q``)."""
         m = self.model
         q, v, a = self._arrays(q, v, a)
-        if not (_finite(q) and _finite(v) and _finite(a)):  # a NaN sensor reading: flagged, not raised
+        if math.isnan(q @ self._zeros_q + (v + a) @ self._zeros_v):  # a NaN or inf reading: flagged, not raised
             return self._invalid(time)
         with self._lock:
             b = self._one
@@ -451,9 +453,11 @@ class Estimator:
 
     def _arrays(self, q, v, a):
         """``q, v, a`` as float arrays of the model's sizes, or an :class:`InputError` that says what q is."""
-        out = [_as_float(x, name, "Estimator.step") for name, x in (("q", q), ("v", v), ("a", a))]
         m = self.model
         want = (m.nq, m.nv, m.nv)
+        if all(type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,) for x, n in zip((q, v, a), want)):
+            return q, v, a  # the common case, checked without conversions (a controller's tick)
+        out = [_as_float(x, name, "Estimator.step") for name, x in (("q", q), ("v", v), ("a", a))]
         for name, arr, n in zip(("q", "v", "a"), out, want):
             if arr.shape != (n,):
                 raise InputError(f"Estimator.step: {name} has shape {arr.shape}, expected ({n},); {self._what_q()}")
