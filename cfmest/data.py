@@ -34,7 +34,7 @@ class RegistryEntry:
 
     relpath: str  #: path below the data folder, e.g. ``opensim-gait2354-subject01/x.mot``
     sha256: str
-    origin: str | None  #: path in opensim-models, or None when produced for cfmest
+    origin: str | None  #: path in opensim-models, or None when not downloadable from it (made for cfmest, or from elsewhere)
 
 
 @lru_cache(maxsize=1)
@@ -105,7 +105,8 @@ def data_path(relpath: str, download: bool = True) -> Path:
         raise DataNotFoundError(f"{relpath}: not a known data file (known: {known})")
     if entry.origin is None:
         raise DataNotFoundError(
-            f"{relpath}: produced for cfmest and not in the public repository; {_where(relpath)}"
+            f"{relpath}: not downloadable from opensim-org/opensim-models (made for cfmest or from another source, "
+            f"see SOURCES.md); {_where(relpath)}"
         )
     if not download:
         raise DataNotFoundError(f"{relpath}: not found locally and download disabled; {_where(relpath)}")
