@@ -276,14 +276,17 @@ def resolve_weights(model, config):
 def cmd_estimate(args) -> int:
     if Path(args.model).suffix.lower() == ".b3d":  # issue 16: AddBiomechanics subject file
         return _estimate_b3d(args)
+    if Path(args.model).is_dir():  # issue 16: an OpenCap session folder
+        return _estimate_session(args)
     if args.motion is None:
         from ..errors import InputError
 
-        raise InputError("a motion file is needed (only a .b3d file holds its own motion)", args.model)
+        raise InputError("a motion file is needed (only a .b3d file or an OpenCap session folder holds its own "
+                         "motions)", args.model)
     if getattr(args, "trial", None):
         from ..errors import InputError
 
-        raise InputError("--trial applies to .b3d files", args.model)
+        raise InputError("--trial applies to .b3d files and OpenCap session folders", args.model)
     from ..osim.storage import read_storage  # noqa: F401 (imported before the reading is timed)
 
     t0 = time.perf_counter()
@@ -324,6 +327,61 @@ def cmd_estimate(args) -> int:
             print(f"  {p}")
         if loads is not None:
             print(compare(run, loads, "raw").table())
+    return 0
+
+
+def _estimate_session(args) -> int:
+    """``cfmest estimate SESSION_DIR -o OUT [--trial NAME]`` (:mod:`cfmest.app.opencap`): every trial (or the
+    one named) with the session's model, each trial's files in ``OUT/<trial>/``. Every motion is read and every
+    trial estimated before anything is written, so that bad input leaves no output."""
+    from ..app.opencap import feet_source, read_session
+    from ..errors import InputError
+
+    session = read_session(args.model)
+    if args.motion is not None:
+        raise InputError("a session folder holds its own motions: give no motion file (choose a trial with --trial)",
+                         args.motion)
+    trials = (session.trial(args.trial),) if args.trial else session.trials
+    if args.measured and len(trials) > 1:
+        raise InputError(f"--measured compares one trial: choose it with --trial (trials: "
+                         f"{', '.join(t.name for t in trials)})", args.measured)
+    motions = [_read_motion(t.motion) for t in trials]  # every file checked before the long part
+    loads = _read_loads(args.measured)
+    _check_output(args.output)
+
+    from ..app.outputs import write_outputs
+    from ..app.pipeline import compare, measured_at_frames, run_estimation
+
+    config = estimator_config(args)
+    model = _load_model(argparse.Namespace(**{**vars(args), "model": str(session.model)}))
+    model.require_feet()
+    note = feet_source(model)
+    if note:
+        warnings.warn(f"{session.model}: {note}", stacklevel=1)
+    if args.exo:
+        from ..model.exo import apply_exo
+
+        model = apply_exo(model, args.exo)
+    config = resolve_weights(model, config)
+    motions = [_complete_motion(model, m, args) for m in motions]
+    if loads is not None and not loads.grf:
+        measured_at_frames(model, loads, motions[0].time)
+    runs = []
+    for trial, motion in zip(trials, motions):
+        spec = filter_spec(argparse.Namespace(**{**vars(args), "motion": str(trial.motion)}), motion)
+        runs.append(run_estimation(model, motion, config, spec, progress=not args.quiet,
+                                   ground_height=args.ground_height))
+    out = Path(args.output)
+    for trial, run in zip(trials, runs):
+        paths = write_outputs(run, out / trial.name, measured=loads, plots=not args.no_plots)
+        if not args.quiet:
+            tm = run.timings
+            print(f"trial {trial.name}: {len(run.estimate)} frames, estimation {tm['estimation_s']:.2f} s "
+                  f"({tm['frames_per_s']:.0f} frames/s); wrote:")
+            for p in paths:
+                print(f"  {p}")
+            if loads is not None:
+                print(compare(run, loads, "raw").table())
     return 0
 
 
@@ -705,10 +763,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(OpenSim GRF columns), <stem>_cfm.xml (ExternalLoads for OpenSim's inverse dynamics), "
                                    "<stem>_id.sto (joint moments), <stem>_states.csv (support state, a, k, E, residual "
                                    "per frame), <stem>_summary.json, and the figures <stem>_cfm.png and <stem>_energy.png.")
-    e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, or an AddBiomechanics .b3d")
+    e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, an AddBiomechanics .b3d, "
+                                  "or an OpenCap session folder (OpenSimData/Model/*.osim, OpenSimData/Kinematics/*.mot; "
+                                  "each trial's files in OUTDIR/<trial>/)")
     e.add_argument("motion", nargs="?", help="coordinates .mot/.sto (OpenSim IK or RRA output); none for a .b3d")
-    e.add_argument("--trial", metavar="NAME", help="AddBiomechanics .b3d model: the trial to estimate (default: all; "
-                                                   "needs the b3d extra)")
+    e.add_argument("--trial", metavar="NAME", help="AddBiomechanics .b3d model or OpenCap session folder: the trial to "
+                                                   "estimate (default: all; .b3d needs the b3d extra)")
     e.add_argument("-o", "--output", required=True, help="output folder")
     e.add_argument("--measured", metavar="LOADS", help="measured loads to compare with: an ExternalLoads XML (several "
                    "forces on one foot are summed) or a plain GRF .mot (each plate's stances go to the foot under "

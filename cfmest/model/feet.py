@@ -129,11 +129,12 @@ def _letters(name: str, side: str) -> str:
 
 
 #: Marker roles on a foot body, recognised in the marker's reduced name (:func:`_letters`), first match wins.
-#: Plug-in-Gait/OpenCap names (CAL, MT5, TOE) and OpenSim's gait models' (Heel, Toe.Lat, Toe.Med, Toe.Tip).
+#: Plug-in-Gait/OpenCap names (CAL, MT5, TOE; OpenCap's ``r_calc_study``, ``r_5meta_study``, ``r_toe_study``),
+#: OpenSim's gait models' (Heel, Toe.Lat, Toe.Med, Toe.Tip) and video keypoints' (Heel, SmallToe, BigToe).
 _ROLES = (
     ("heel", re.compile(r"heel|hee$|^cal|calc")),
-    ("lateral", re.compile(r"toelat|lattoe|mt5|5mt|5meta|meta5|mth5|vmh")),
-    ("medial", re.compile(r"toemed|medtoe|mt1|1mt|1meta|meta1|mth1")),
+    ("lateral", re.compile(r"toelat|lattoe|mt5|5mt|5meta|meta5|mth5|vmh|smalltoe")),
+    ("medial", re.compile(r"toemed|medtoe|mt1|1mt|1meta|meta1|mth1|bigtoe")),
     ("tip", re.compile(r"toetip|tiptoe|hallux|^hlx")),
     ("midfoot_lat", re.compile(r"midfootlat|latmidfoot")),
     ("toe", re.compile(r"toe")),
