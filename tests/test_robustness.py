@@ -44,7 +44,7 @@ class Case:
         return not self.culprit
 
 
-EST_OUT = ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_summary.json")
+EST_OUT = ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_grf.csv", "_events.csv", "_summary.json")
 
 
 def estimate_error(motion, *says, extra=(), model=MODEL, culprit=None, name=None):
@@ -94,7 +94,7 @@ CASES = [
     estimate_error("small_degrees_says_radians.mot", "outside the model's range", "read as degrees", "indegrees=no"),
     # ---- legitimate inputs, warnings at most
     Case("estimate-valid.mot-plots", ("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--measured", "{C}/loads.xml"),
-         outputs=tuple("valid" + s for s in EST_OUT + ("_cfm.png", "_energy.png"))),
+         outputs=tuple("valid" + s for s in EST_OUT + ("_cfm.png", "_energy.png", "_stance.png"))),
     estimate_error("missing_some_coordinates.mot", "lacks 3 coordinate(s)", "hip_adduction_l", "knee_angle_l",
                    "ankle_angle_l", "--allow-missing-coordinates"),
     estimate_ok("missing_some_coordinates.mot", ("missing_some_coordinates.mot", "held at their defaults",

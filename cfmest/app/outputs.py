@@ -3,7 +3,9 @@ the summary, all formatted first and then written all or nothing.
 
 :func:`write_outputs` writes ``<stem>_cfm.mot`` (OpenSim GRF columns), ``<stem>_cfm.xml``
 (ExternalLoads that OpenSim's inverse dynamics reads), ``<stem>_id.sto`` (joint moments),
-``<stem>_states.csv``, ``<stem>_summary.json`` and the figures; :func:`write_all` is the
+``<stem>_states.csv``, ``<stem>_grf.csv`` (tidy, SI and body-weight units, :mod:`cfmest.app.grf_table`),
+``<stem>_events.csv`` (foot strike / foot off, :mod:`cfmest.app.events`), ``<stem>_summary.json``
+and the figures (docs/outputs.md lists them all); :func:`write_all` is the
 all-or-nothing writer (a staging folder renamed into place).
 """
 from __future__ import annotations
@@ -20,6 +22,8 @@ from ..errors import InputError
 from ..method.support import Support
 from ..osim.loads import ExternalForce, ExternalLoads, format_external_loads, read_measured_loads
 from ..osim.storage import Table, atomic_write_text, format_storage, prepare_output_folder
+from .events import detect_events, events_csv, events_summary
+from .grf_table import Normalisation, grf_csv
 from .inverse_dynamics import generalized_force_table
 from .pipeline import SHORT, SIDES, EstimationRun, compare, measured_at_frames
 
@@ -91,7 +95,8 @@ def states_csv(run: EstimationRun) -> str:
     return "\n".join(lines) + "\n"
 
 
-def summary(run: EstimationRun, report=None, report_matched=None) -> dict:
+def summary(run: EstimationRun, report=None, report_matched=None, events: dict | None = None,
+            normalisation: dict | None = None) -> dict:
     e = run.estimate
     counts = {Support(s).label: int((e.state == s).sum()) for s in Support}
     cfg = asdict(run.config)
@@ -110,6 +115,10 @@ def summary(run: EstimationRun, report=None, report_matched=None) -> dict:
         "ground": run.ground,
         "timings": run.timings,
     }
+    if normalisation is not None:
+        out["normalisation"] = normalisation
+    if events is not None:
+        out["events"] = events
     if report is not None:
         out["validation_raw"] = report.to_dict()
     if report_matched is not None:
@@ -198,17 +207,25 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
         report = compare(run, measured, "raw", measured=raw)
         report_m = compare(run, measured, "matched")
         meas = raw[0]
+    threshold = run.config.support.flight_force
+    ev_est = detect_events(run.estimate.time, {s: run.estimate.foot(s)[0] for s in SIDES}, run.model.up,
+                           threshold, "estimate")
+    ev_meas = None if meas is None else detect_events(run.estimate.time, meas, run.model.up, threshold, "measured")
+    norm = Normalisation.of(run.model)
     figs = {}
     if plots:
-        from .plots import cfm_figure, energy_figure
+        from .plots import cfm_figure, energy_figure, stance_figure
 
         figs[f"{stem}_cfm.png"] = cfm_figure(run, meas)
         figs[f"{stem}_energy.png"] = energy_figure(run)
+        figs[f"{stem}_stance.png"] = stance_figure(run, ev_est, meas, ev_meas)
     from concurrent.futures import ThreadPoolExecutor
 
     jobs = {f"{stem}_cfm.mot": lambda: _storage_text(cfm_table(run), stem + "_cfm.mot"),
             f"{stem}_cfm.xml": lambda: format_external_loads(external_loads(run, f"{stem}_cfm.mot")),
-            f"{stem}_states.csv": lambda: states_csv(run)}
+            f"{stem}_states.csv": lambda: states_csv(run),
+            f"{stem}_grf.csv": lambda: grf_csv(run, norm),
+            f"{stem}_events.csv": lambda: events_csv(ev_est + (ev_meas or []))}
     if run.estimate.joint_moments is not None:
         jobs[f"{stem}_id.sto"] = lambda: _storage_text(id_table(run), stem + "_id.sto")
     with ThreadPoolExecutor(max_workers=2) as pool:  # the number formatting is compiled and releases the GIL
@@ -216,7 +233,8 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
         texts = {name: f.result() for name, f in futures.items()}
     timings = dict(run.timings, writing_s=_time.perf_counter() - t0)  # formatting; the files follow at once
     texts[f"{stem}_summary.json"] = summary_json(summary(dataclasses.replace(run, timings=timings), report,
-                                                         report_m))
+                                                         report_m, events_summary(ev_est, ev_meas, threshold),
+                                                         norm.to_dict()))
     writers = {name: (lambda p, text=text: atomic_write_text(p, text)) for name, text in texts.items()}
     return write_all(outdir, writers, figs)
 

@@ -96,3 +96,75 @@ def save_figure(fig, path: Path) -> None:
         if tmp.exists():
             tmp.unlink()
         pyplot().close(fig)
+
+
+def progression_direction(run) -> tuple[np.ndarray, str]:
+    """Unit horizontal direction of walking: the feet's mean displacement from the first to the last
+    frame, projected on the ground; ``(e1, "ground x")`` of the ground basis when they travel less
+    than 0.2 m (a treadmill, a movement in place)."""
+    from ..method.support import ground_basis
+    from .flags import foot_placements
+
+    up = np.asarray(run.model.up, float)
+    q = run.state.q
+    ok = np.flatnonzero(np.isfinite(q).all(1)) if len(q) else np.array([], int)
+    if len(ok) >= 2:
+        P = foot_placements(run.model, q[[ok[0], ok[-1]]])[:, :, :3, 3]  # (2, 2 feet, 3)
+        d = (P[1] - P[0]).mean(0)
+        d = d - (d @ up) * up
+        if np.linalg.norm(d) >= 0.2:
+            return d / np.linalg.norm(d), "anterior-posterior"
+    return ground_basis(up)[0], "ground x"
+
+
+def stance_curves(time, force, stances, direction, bw, n: int = 101) -> np.ndarray:
+    """Each stance's force along ``direction`` / ``bw``, resampled to 0–100 % of stance: (stances, n)."""
+    pct = np.linspace(0.0, 1.0, n)
+    out = []
+    for a, b in stances:
+        t = time[a:b + 1]
+        y = force[a:b + 1] @ direction / bw
+        if b > a and np.isfinite(y).all():
+            out.append(np.interp(t[0] + pct * (t[-1] - t[0]), t, y))
+    return np.array(out).reshape(len(out), n)
+
+
+def stance_figure(run, events, measured: dict | None = None, measured_events=None):
+    """Per foot, vertical and AP force over 0–100 % of stance in body weights, mean ± 1 SD over the
+    trial's complete stances (strike to off, :mod:`cfmest.app.events`), estimate beside measured."""
+    from .events import stances
+
+    plt = pyplot()
+    e = run.estimate
+    up = np.asarray(run.model.up, float)
+    ap, ap_name = progression_direction(run)
+    bw = run.model.total_mass * float(np.linalg.norm(np.asarray(run.model.model.gravity.linear, float)))
+    pct = np.linspace(0, 100, 101)
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    for c, side in enumerate(("left", "right")):
+        sources = [("cfmest", "tab:red", e.foot(side)[0], stances(events, side))]
+        if measured is not None:
+            sources.insert(0, ("measured", "k", measured[side], stances(measured_events or [], side)))
+        for r, (comp, d) in enumerate((("vertical", up), (ap_name, ap))):
+            ax = axes[r, c]
+            for label, color, f, st in sources:
+                Y = stance_curves(e.time, f, st, d, bw)
+                if not len(Y):
+                    continue
+                m, s = Y.mean(0), Y.std(0, ddof=1) if len(Y) > 1 else np.zeros(Y.shape[1])
+                ax.fill_between(pct, m - s, m + s, color=color, alpha=0.18, lw=0)
+                ax.plot(pct, m, color=color, lw=1.5, label=f"{label} (n = {len(Y)})")
+            ax.axhline(0, color="0.6", lw=0.6)
+            ax.set_title(f"{side} foot, {comp} force")
+            if c == 0:
+                ax.set_ylabel("force (body weights)")
+            if r == 1:
+                ax.set_xlabel("stance (%)")
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(loc="best", fontsize=8)
+            else:
+                ax.text(0.5, 0.5, "no complete stance", ha="center", va="center", transform=ax.transAxes)
+    fig.suptitle(f"{run.stem}: forces over stance, mean ± 1 SD (n: stances; strike/off at "
+                 f"{run.config.support.flight_force:g} N)")
+    fig.tight_layout()
+    return fig
