@@ -163,8 +163,9 @@ def stance_figure(run, events, measured: dict | None = None, measured_events=Non
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(loc="best", fontsize=8)
             else:
-                ax.text(0.5, 0.5, "no complete stance", ha="center", va="center", transform=ax.transAxes)
-    fig.suptitle(f"{run.stem}: forces over stance, mean ± 1 SD (n: stances; strike/off at "
-                 f"{run.config.support.flight_force:g} N)")
+                ax.text(0.5, 0.5, "no complete stance in the trial", ha="center", va="center", transform=ax.transAxes)
+                ax.set_yticks([])
+    fig.suptitle(f"{run.stem}: forces over stance, mean ± 1 SD over n stances (no band for n = 1); "
+                 f"strike/off at {run.config.support.flight_force:g} N", fontsize=10)
     fig.tight_layout()
     return fig
