@@ -91,7 +91,9 @@ def test_batch_trial_equals_cfmest_estimate(serial, tmp_path):
                  "-o", str(tmp_path), "--no-plots"]) == 0
     mine = {k.split("/", 1)[1]: v for k, v in _files(out).items() if k.startswith("walk_ik/") and RECORD not in k}
     theirs = _files(tmp_path)
-    assert mine == theirs and len(theirs) == 5
+    assert mine == theirs
+    assert sorted(k.rsplit("_", 1)[-1] for k in theirs) == sorted(
+        ["cfm.mot", "cfm.xml", "id.sto", "states.csv", "summary.json", "grf.csv", "events.csv"])
 
 
 def test_two_processes_and_dask_give_the_same_tables_and_files(serial, manifest, tmp_path):

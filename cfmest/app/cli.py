@@ -712,7 +712,7 @@ def add_split_parser(subparsers):
         description="Split mode: the combined ground wrench of a loads file (the sum of all its forces; one force for "
                     "a single plate under both feet) is distributed to the two feet with one method, using the "
                     "kinematics for everything else. Writes the files of cfmest estimate under the stem <stem>_split "
-                    "(<stem>_split_cfm.mot, _cfm.xml, _id.sto, _states.csv, _summary.json, _cfm.png) and "
+                    "(<stem>_split_cfm.mot, _cfm.xml, _id.sto, _states.csv, _summary.json, _grf.csv, _events.csv, _cfm.png) and "
                     "<stem>_split.json, so that they never overwrite cfmest estimate's.")
     p.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
     p.add_argument("motion", help="coordinates .mot/.sto")
@@ -762,7 +762,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and the joint moments, from a motion alone. Writes to OUTDIR: <stem>_cfm.mot "
                                    "(OpenSim GRF columns), <stem>_cfm.xml (ExternalLoads for OpenSim's inverse dynamics), "
                                    "<stem>_id.sto (joint moments), <stem>_states.csv (support state, a, k, E, residual "
-                                   "per frame), <stem>_summary.json, and the figures <stem>_cfm.png and <stem>_energy.png.")
+                                   "per frame), <stem>_summary.json, <stem>_grf.csv (tidy: per frame and foot, N and body "
+                                   "weights), <stem>_events.csv (foot strike / off), and the figures <stem>_cfm.png, "
+                                   "<stem>_energy.png and <stem>_stance.png (docs/outputs.md).")
     e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, an AddBiomechanics .b3d, "
                                   "or an OpenCap session folder (OpenSimData/Model/*.osim, OpenSimData/Kinematics/*.mot; "
                                   "each trial's files in OUTDIR/<trial>/)")
