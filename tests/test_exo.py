@@ -158,3 +158,33 @@ def test_spec_errors(gait_adjusted, tmp_path):
         load_exo_spec(bad)
     with pytest.raises(InputError, match="not found"):
         load_exo_spec(tmp_path / "missing.toml")
+
+
+def test_estimate_with_exo_writes_the_device_joints_moments(tmp_path):
+    """``cfmest estimate ... --exo SPEC``: ``_id.sto`` gains ``exo_<joint>_moment`` columns, each the torque about the
+    device axis with the estimated loads (Exoskeleton.joint_torques of the frame)."""
+    from pathlib import Path
+
+    from cfmest.app.cli import main
+    from cfmest.model.exo import Exoskeleton
+    from cfmest.motion.kinematics import FilterSpec
+    from cfmest.motion.motion import motion_kinematics
+    from cfmest.osim.storage import read_storage
+
+    spec = Path(__file__).parents[1] / "examples" / "exo_example.toml"
+    model_path, motion = need(f"{GAIT}/subject01_simbody.osim"), need(f"{GAIT}/subject01_walk1_ik.mot")
+    assert main(["estimate", str(model_path), str(motion), "-o", str(tmp_path), "--exo", str(spec), "--no-plots",
+                 "-q", "--mode", "paper"]) == 0
+    table = read_storage(tmp_path / "subject01_walk1_ik_id.sto")
+    exo = Exoskeleton(Model.from_osim(model_path), spec)
+    names = [f"exo_{j}_moment" for j in exo.joint_names]
+    assert names and all(n in table.columns for n in names)
+    from cfmest.method.estimator import Estimator
+
+    state = motion_kinematics(exo.model, motion, FilterSpec(6.0, 3, "opensim"))
+    i = len(state) // 2
+    frame = Estimator(exo.model).step(state.q[i], state.v[i], state.a[i], state.c[i])
+    expected = exo.joint_torques(state.q[i], state.v[i], state.a[i], frame)
+    got = np.array([table.column(n)[i] for n in names])
+    np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-6)
+    assert np.abs(got).max() > 1.0  # the hips carry real moments in walking

@@ -303,10 +303,12 @@ def cmd_estimate(args) -> int:
     model = _load_model(args)
     model.require_feet()
     motion = _complete_motion(model, motion, args)
+    exo = None
     if args.exo:
-        from ..model.exo import apply_exo
+        from ..model.exo import Exoskeleton
 
-        model = apply_exo(model, args.exo)
+        exo = Exoskeleton(model, args.exo)
+        model = exo.model
     config = resolve_weights(model, config)
     if loads is not None and not loads.grf:  # check bodies, columns, time range before the long part
         measured_at_frames(model, loads, motion.time)
@@ -314,6 +316,10 @@ def cmd_estimate(args) -> int:
     run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
     run.timings["reading_s"] += t_read  # the motion was read above, before the model
     run.timings["setup_s"] = t_setup - t_read  # model loaded or converted, loads read
+    if exo is not None:  # the device joints' torques with the estimated loads, exo_<joint>_moment in _id.sto
+        from dataclasses import replace as _replace
+
+        run = _replace(run, device_moments=exo.device_moments(run.state, run.estimate))
     t1 = time.perf_counter()
     paths = write_outputs(run, args.output, measured=loads, plots=not args.no_plots)
     if not args.quiet:

@@ -73,8 +73,14 @@ def external_loads(run: EstimationRun, datafile: str) -> ExternalLoads:
 def id_table(run: EstimationRun) -> Table:
     """Joint moments with the estimated loads, OpenSim's column names."""
     e = run.estimate
-    return generalized_force_table(run.model, e.time, e.joint_moments,
-                                   "Inverse Dynamics Generalized Forces (cfmest estimated loads)")
+    table = generalized_force_table(run.model, e.time, e.joint_moments,
+                                    "Inverse Dynamics Generalized Forces (cfmest estimated loads)")
+    if not run.device_moments:
+        return table
+    # an exoskeleton's joints: exo_<joint>_moment, the torque about each device axis (cfmest.model.exo)
+    extra = [f"exo_{name}_moment" for name in run.device_moments]
+    data = np.column_stack([table.data, *(np.asarray(v, float) for v in run.device_moments.values())])
+    return dataclasses.replace(table, columns=table.columns + tuple(extra), data=data)
 
 
 def states_csv(run: EstimationRun) -> str:

@@ -46,6 +46,8 @@ class EstimationRun:
     ground: dict = field(default_factory=dict)  #: how the ground height was chosen
     name: str = ""  #: stem of the output files (default: the motion's); ``cfmest split`` uses ``<stem>_split``
     weights: dict = field(default_factory=dict)  #: the energy's weights used (``{coordinate: weight}``)
+    #: torque about each device joint of an exoskeleton with the estimated loads, ``{joint: (N,)}`` (``--exo``)
+    device_moments: dict = field(default_factory=dict)
 
     @property
     def stem(self) -> str:

@@ -407,6 +407,20 @@ class Exoskeleton:
         pin.rnea(pm, data, q, v, a, fext)
         return np.array([self._project(j, data.oMi[j.joint].act(data.f[j.joint])) for j in self.joints])
 
+    def device_moments(self, state, estimate) -> dict[str, np.ndarray]:
+        """:meth:`joint_torques` over a motion: ``{device joint: (N,)}`` with the ground loads of each frame
+        of ``estimate`` (an :class:`~cfmest.method.estimator.Estimate` of ``state``); zero where the frame is invalid,
+        as its joint moments are."""
+        from types import SimpleNamespace
+
+        out = np.zeros((len(estimate), len(self.joints)))
+        for i in range(len(estimate)):
+            if estimate.state[i] < 0 or not (np.isfinite(state.q[i]).all() and np.isfinite(state.a[i]).all()):
+                continue
+            frame = SimpleNamespace(force=estimate.force[i], cop=estimate.cop[i], free_moment=estimate.free_moment[i])
+            out[i] = self.joint_torques(state.q[i], state.v[i], state.a[i], frame)
+        return {name: out[:, k] for k, name in enumerate(self.joint_names)}
+
     def compensation_torques(self, q, v, a) -> np.ndarray:
         """Torque about each device joint that the device's own distal links need (weight and inertia)."""
         pm, data = self.model.model, self.data
