@@ -39,7 +39,7 @@ def test_outputs_written(estimated):
     names = sorted(p.name for p in estimated.iterdir())
     assert names == sorted(f"{STEM}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_grf.csv",
                                                   "_events.csv", "_summary.json", "_cfm.png", "_energy.png",
-                                                  "_stance.png"))
+                                                  "_stance.png", "_cop.png"))
     mot = (estimated / f"{STEM}_cfm.mot").read_text().splitlines()
     assert mot[1:5] == ["version=1", f"nRows={len(mot) - 7}", f"nColumns={len(COLUMNS)}", "inDegrees=no"]
     t = read_storage(estimated / f"{STEM}_cfm.mot")

@@ -206,13 +206,13 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
     t0 = _time.perf_counter()
     stem = run.stem
     report = report_m = None
-    meas = None
+    meas = meas_cop = None
     if measured is not None:
         measured = read_measured_loads(measured)
         raw = measured_at_frames(run.model, measured, run.state.time, q=run.state.q)
         report = compare(run, measured, "raw", measured=raw)
         report_m = compare(run, measured, "matched")
-        meas = raw[0]
+        meas, meas_cop = raw
     threshold = run.config.support.flight_force
     ev_est = detect_events(run.estimate.time, {s: run.estimate.foot(s)[0] for s in SIDES}, run.model.up,
                            threshold, "estimate")
@@ -220,11 +220,12 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
     norm = Normalisation.of(run.model)
     figs = {}
     if plots:
-        from .plots import cfm_figure, energy_figure, stance_figure
+        from .plots import cfm_figure, cop_figure, energy_figure, stance_figure
 
         figs[f"{stem}_cfm.png"] = cfm_figure(run, meas)
         figs[f"{stem}_energy.png"] = energy_figure(run)
         figs[f"{stem}_stance.png"] = stance_figure(run, ev_est, meas, ev_meas)
+        figs[f"{stem}_cop.png"] = cop_figure(run, meas_cop)
     from concurrent.futures import ThreadPoolExecutor
 
     jobs = {f"{stem}_cfm.mot": lambda: _storage_text(cfm_table(run), stem + "_cfm.mot"),

@@ -169,3 +169,51 @@ def stance_figure(run, events, measured: dict | None = None, measured_events=Non
                  f"strike/off at {run.config.support.flight_force:g} N", fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def cop_in_foot(run, cop: np.ndarray, side: str) -> np.ndarray:
+    """World centres of pressure ``cop`` (N, 3) of one foot in that foot body's frame (N, 3), through the
+    estimate's foot-joint placements (NaN where the frame has none or the foot no CoP)."""
+    e = run.estimate
+    k = 0 if side == "left" else 1
+    foot = run.model.feet[side]
+    Pf = foot.placement.homogeneous  # foot body frame in its joint's frame
+    out = np.full((len(e), 3), np.nan)
+    if e.placement is None:
+        return out
+    for i in range(len(e)):
+        H = e.placement[i, k] @ Pf
+        if np.isfinite(H).all() and np.isfinite(cop[i]).all():
+            out[i] = H[:3, :3].T @ (cop[i] - H[:3, 3])
+    return out
+
+
+def cop_figure(run, measured_cop: dict | None = None):
+    """Each foot's centre-of-pressure path in its own body frame (forward x, lateral z of the foot body),
+    over the sole polygon, estimated (and measured), while the foot carries more than the flight force."""
+    plt = pyplot()
+    e = run.estimate
+    up = np.asarray(run.model.up, float)
+    threshold = run.config.support.flight_force
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.2))
+    for ax, side in zip(axes, ("left", "right")):
+        g = run.model.feet[side].geometry
+        sole = np.vstack([g.sole, g.sole[:1]])
+        ax.plot(sole[:, 0] * 100, sole[:, 2] * 100, color="0.6", lw=1, label="sole polygon")
+        ax.plot([g.heel[0] * 100, g.toe[0] * 100], [g.heel[2] * 100, g.toe[2] * 100], color="0.6", lw=1, ls=":",
+                label="sole segment (heel to toe)")
+        f, cop, _ = e.foot(side)
+        loaded = (f @ up) > threshold
+        est = cop_in_foot(run, np.where(loaded[:, None], cop, np.nan), side)
+        if measured_cop is not None:
+            meas = cop_in_foot(run, np.where(loaded[:, None], measured_cop[side], np.nan), side)
+            ax.plot(meas[:, 0] * 100, meas[:, 2] * 100, color="k", lw=1.2, label="measured")
+        ax.plot(est[:, 0] * 100, est[:, 2] * 100, color="tab:red", lw=1.2, label="cfmest")
+        ax.set_title(f"{side} foot ({g.body})")
+        ax.set_xlabel("foot x, forward (cm)")
+        ax.set_ylabel("foot z, lateral for the right foot (cm)")
+        ax.set_aspect("equal", adjustable="datalim")
+    axes[0].legend(loc="best", fontsize=8)
+    fig.suptitle(f"{run.stem}: centre of pressure in each foot's frame, while the foot carries more than {threshold:g} N")
+    fig.tight_layout()
+    return fig
