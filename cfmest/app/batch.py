@@ -44,7 +44,7 @@ import os
 import sys
 import threading
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import CfmestError, InputError

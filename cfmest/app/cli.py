@@ -296,7 +296,7 @@ def cmd_estimate(args) -> int:
     _check_output(args.output)
 
     from ..app.outputs import write_outputs
-    from ..app.pipeline import compare, measured_at_frames, run_estimation
+    from ..app.pipeline import measured_at_frames, run_estimation
 
     spec = filter_spec(args, motion)
     config = estimator_config(args)
@@ -329,11 +329,18 @@ def cmd_estimate(args) -> int:
               f"writing {time.perf_counter() - t1:.2f} s; once per run: model {tm['setup_s']:.2f} s, start-up "
               f"{tm['startup_s']:.2f} s (of which the kernel's {'compile' if tm['compile_s'] > 5 else 'load'} "
               f"{tm['compile_s']:.2f} s). Wrote:")
-        for p in paths:
-            print(f"  {p}")
-        if loads is not None:
-            print(compare(run, loads, "raw").table())
+        _print_written(paths, run, loads)
     return 0
+
+
+def _print_written(paths, run, loads) -> None:
+    """The files written, and the comparison with the measured loads when there are some."""
+    from ..app.pipeline import compare
+
+    for p in paths:
+        print(f"  {p}")
+    if loads is not None:
+        print(compare(run, loads, "raw").table())
 
 
 def _estimate_session(args) -> int:
@@ -356,7 +363,7 @@ def _estimate_session(args) -> int:
     _check_output(args.output)
 
     from ..app.outputs import write_outputs
-    from ..app.pipeline import compare, measured_at_frames, run_estimation
+    from ..app.pipeline import measured_at_frames, run_estimation
 
     config = estimator_config(args)
     model = _load_model(argparse.Namespace(**{**vars(args), "model": str(session.model)}))
@@ -384,10 +391,7 @@ def _estimate_session(args) -> int:
             tm = run.timings
             print(f"trial {trial.name}: {len(run.estimate)} frames, estimation {tm['estimation_s']:.2f} s "
                   f"({tm['frames_per_s']:.0f} frames/s); wrote:")
-            for p in paths:
-                print(f"  {p}")
-            if loads is not None:
-                print(compare(run, loads, "raw").table())
+            _print_written(paths, run, loads)
     return 0
 
 

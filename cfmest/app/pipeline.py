@@ -251,7 +251,7 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
     if spec is not None and spec.enabled:
         def filt(t, Y):
             return lowpass(t, Y, spec)
-    raw_f, raw_p, F, P = {}, {}, {}, {}
+    raw_f, raw_p, F = {}, {}, {}
     for name, w in wrenches.items():
         try:
             raw_f[name] = interpolate_measured(w.time, w.force, times)
