@@ -729,3 +729,12 @@ def test_malformed_external_loads(content, line, fragment, tmp_path):
     text = str(info.value)
     assert text.startswith(f"{path}:{line}: "), text
     assert fragment in text and "\n" not in text
+
+
+def test_a_name_that_starts_with_a_byte_order_mark_survives_the_round_trip(tmp_path):
+    """The reader drops one BOM at the start of a file (an encoding mark); a table whose name starts with U+FEFF
+    (found by Hypothesis) keeps it."""
+    for name in ("\ufeff", "\ufefftrial"):
+        out = tmp_path / "t.sto"
+        write_storage(out, Table(time=[0.0], columns=("a",), data=[[1.0]], name=name))
+        assert read_storage(out).name == name

@@ -661,7 +661,9 @@ def format_storage(table: Table, *, version: int = 1) -> str:
     head = []
     name_line = _name_line(table.name)
     if name_line is not None:
-        head.append(name_line)
+        # the reader drops one byte-order mark at the start of a file: a name that starts with one
+        # keeps it behind a BOM of its own
+        head.append("\ufeff" + name_line if name_line.startswith("\ufeff") else name_line)
     head += [
         f"version={version}",
         f"nRows={len(table)}",
