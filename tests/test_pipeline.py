@@ -39,7 +39,7 @@ def test_outputs_written(estimated):
     names = sorted(p.name for p in estimated.iterdir())
     assert names == sorted(f"{STEM}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_grf.csv",
                                                   "_events.csv", "_summary.json", "_cfm.png", "_energy.png",
-                                                  "_stance.png", "_cop.png"))
+                                                  "_stance.png", "_cop.png", "_moments.png"))
     mot = (estimated / f"{STEM}_cfm.mot").read_text().splitlines()
     assert mot[1:5] == ["version=1", f"nRows={len(mot) - 7}", f"nColumns={len(COLUMNS)}", "inDegrees=no"]
     t = read_storage(estimated / f"{STEM}_cfm.mot")
@@ -197,3 +197,24 @@ def test_cli_split_and_exo(tmp_path):
 
     m_exo = sum(link.mass for link in load_exo_spec(spec).links)
     assert summary["model"]["mass_kg"] == pytest.approx(72.6 + m_exo, rel=1e-12)
+
+
+def test_moments_beside_inverse_dynamics_use_cfmest_id(estimated, tmp_path):
+    """The moments figure's measured-load curves are ``cfmest id`` with those loads on the same kinematics: one
+    implementation (inverse_dynamics.measured_body_loads), checked here against the command's own file."""
+    from cfmest.app.inverse_dynamics import coordinate_forces_with_loads, measured_body_loads
+    from cfmest.model.model import Model
+    from cfmest.motion.kinematics import FilterSpec
+    from cfmest.motion.motion import motion_kinematics
+    from cfmest.osim.storage import read_storage
+
+    model = Model.from_osim(need(f"{GAIT}/subject01_simbody_adjusted.osim"))
+    loads = need(f"{GAIT}/subject01_walk1_grf.xml")
+    assert main(["-q", "id", str(need(f"{GAIT}/subject01_simbody_adjusted.osim")), str(need(RRA)), "--loads",
+                 str(loads), "-o", str(tmp_path), "--cutoff", "0"]) == 0
+    ref = read_storage(next(tmp_path.glob("*_inverse_dynamics.sto")))
+    state = motion_kinematics(model, need(RRA), FilterSpec(None))
+    tau = coordinate_forces_with_loads(model, state, measured_body_loads(model, loads, state.time))
+    k = list(model.output_coordinates).index("knee_angle_r")
+    np.testing.assert_allclose(tau[:, k], ref.column("knee_angle_r_moment"), rtol=0, atol=1e-6)
+    assert (estimated / f"{STEM}_moments.png").stat().st_size > 10_000

@@ -94,7 +94,8 @@ CASES = [
     estimate_error("small_degrees_says_radians.mot", "outside the model's range", "read as degrees", "indegrees=no"),
     # ---- legitimate inputs, warnings at most
     Case("estimate-valid.mot-plots", ("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--measured", "{C}/loads.xml"),
-         outputs=tuple("valid" + s for s in EST_OUT + ("_cfm.png", "_energy.png", "_stance.png", "_cop.png"))),
+         outputs=tuple("valid" + s for s in EST_OUT + ("_cfm.png", "_energy.png", "_stance.png", "_cop.png",
+                                                                 "_moments.png"))),
     estimate_error("missing_some_coordinates.mot", "lacks 3 coordinate(s)", "hip_adduction_l", "knee_angle_l",
                    "ankle_angle_l", "--allow-missing-coordinates"),
     estimate_ok("missing_some_coordinates.mot", ("missing_some_coordinates.mot", "held at their defaults",

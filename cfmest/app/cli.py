@@ -774,7 +774,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "<stem>_id.sto (joint moments), <stem>_states.csv (support state, a, k, E, residual "
                                    "per frame), <stem>_summary.json, <stem>_grf.csv (tidy: per frame and foot, N and body "
                                    "weights), <stem>_events.csv (foot strike / off), and the figures <stem>_cfm.png, "
-                                   "<stem>_energy.png, <stem>_stance.png and <stem>_cop.png (docs/outputs.md).")
+                                   "<stem>_energy.png, <stem>_stance.png, <stem>_cop.png and, with --measured, <stem>_moments.png "
+                                   "(docs/outputs.md).")
     e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, an AddBiomechanics .b3d, "
                                   "or an OpenCap session folder (OpenSimData/Model/*.osim, OpenSimData/Kinematics/*.mot; "
                                   "each trial's files in OUTDIR/<trial>/)")

@@ -79,27 +79,34 @@ def check_load_bodies(model: Model, loads_xml) -> None:
                              f"model does not have (its feet are {feet})", loads_xml, force.line)
 
 
+def measured_body_loads(model: Model, measured, times: np.ndarray) -> dict[str, tuple]:
+    """World-frame loads per body, ``{body: (force, point, torque)}`` each (N, 3), of measured loads (an
+    ExternalLoads path or :class:`~cfmest.osim.loads.MeasuredLoads`) at ``times``; several forces on one body
+    are combined (OpenSim sums them). Warns when the loads do not cover the times."""
+    measured = read_measured_loads(measured)  # read once (a MeasuredLoads is passed through)
+    check_load_bodies(model, measured)
+    wrenches, loads_xml = measured.wrenches, measured.path
+    loads: dict[str, tuple] = {}
+    t_lo = min((float(w.time[0]) for w in wrenches.values()), default=None)
+    t_hi = max((float(w.time[-1]) for w in wrenches.values()), default=None)
+    if t_lo is not None and len(times) and (times[0] < t_lo - 1e-9 or times[-1] > t_hi + 1e-9):
+        warnings.warn(f"{loads_xml}: the loads cover {t_lo:g} to {t_hi:g} s but the motion runs from "
+                      f"{times[0]:g} to {times[-1]:g} s; no load is applied outside", stacklevel=3)
+    for w in wrenches.values():
+        f, p, t = interpolate_wrench(w, times)
+        if w.body in loads:
+            f0, p0, t0 = loads[w.body]
+            # two forces on one body: combine about the origin, report at the first point
+            t = t0 + t + np.cross(p - p0, f)
+            f, p = f0 + f, p0
+        loads[w.body] = (f, p, t)
+    return loads
+
+
 def run_inverse_dynamics(model: Model, motion, loads_xml: str | Path | None = None,
                          spec: FilterSpec = FilterSpec()) -> Table:
     """``cfmest id``: inverse dynamics of a motion with the measured loads of an ExternalLoads XML
     (its path, or a :class:`~cfmest.osim.loads.MeasuredLoads`)."""
     state = motion_kinematics(model, motion, spec)
-    loads: dict[str, tuple] = {}
-    if loads_xml is not None:
-        measured = read_measured_loads(loads_xml)  # read once (a MeasuredLoads is passed through)
-        check_load_bodies(model, measured)
-        wrenches, loads_xml = measured.wrenches, measured.path
-        t_lo = min((float(w.time[0]) for w in wrenches.values()), default=None)
-        t_hi = max((float(w.time[-1]) for w in wrenches.values()), default=None)
-        if t_lo is not None and len(state.time) and (state.time[0] < t_lo - 1e-9 or state.time[-1] > t_hi + 1e-9):
-            warnings.warn(f"{loads_xml}: the loads cover {t_lo:g} to {t_hi:g} s but the motion runs from "
-                          f"{state.time[0]:g} to {state.time[-1]:g} s; no load is applied outside", stacklevel=2)
-        for w in wrenches.values():
-            f, p, t = interpolate_wrench(w, state.time)
-            if w.body in loads:
-                f0, p0, t0 = loads[w.body]
-                # two forces on one body: combine about the origin, report at the first point
-                t = t0 + t + np.cross(p - p0, f)
-                f, p = f0 + f, p0
-            loads[w.body] = (f, p, t)
+    loads = {} if loads_xml is None else measured_body_loads(model, loads_xml, state.time)
     return generalized_force_table(model, state.time, coordinate_forces_with_loads(model, state, loads))

@@ -226,6 +226,12 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
         figs[f"{stem}_energy.png"] = energy_figure(run)
         figs[f"{stem}_stance.png"] = stance_figure(run, ev_est, meas, ev_meas)
         figs[f"{stem}_cop.png"] = cop_figure(run, meas_cop)
+        if measured is not None and not measured.grf and run.estimate.joint_moments is not None:
+            from .inverse_dynamics import coordinate_forces_with_loads, measured_body_loads
+            from .plots import moments_figure
+
+            loads = measured_body_loads(run.model, measured, run.state.time)
+            figs[f"{stem}_moments.png"] = moments_figure(run, coordinate_forces_with_loads(run.model, run.state, loads))
     from concurrent.futures import ThreadPoolExecutor
 
     jobs = {f"{stem}_cfm.mot": lambda: _storage_text(cfm_table(run), stem + "_cfm.mot"),

@@ -217,3 +217,32 @@ def cop_figure(run, measured_cop: dict | None = None):
     fig.suptitle(f"{run.stem}: centre of pressure in each foot's frame, while the foot carries more than {threshold:g} N")
     fig.tight_layout()
     return fig
+
+
+def moments_figure(run, measured_moments: np.ndarray):
+    """Hip flexion, knee and ankle moments of both legs over time: with the estimated loads (cfmest) and
+    with the measured loads (inverse dynamics, the same kinematics), both on :attr:`Model.output_coordinates`."""
+    from ..method.weights import role_coordinates
+
+    plt = pyplot()
+    e, m = run.estimate, run.model
+    names = list(m.output_coordinates)
+    roles = [r for r in ("hip_flexion", "knee", "ankle") if len(role_coordinates(names, r)) == 2]
+    fig, axes = plt.subplots(2, max(len(roles), 1), figsize=(4.3 * max(len(roles), 1), 6.5), sharex=True,
+                             squeeze=False)
+    for c, role in enumerate(roles):
+        found = role_coordinates(names, role)
+        for r, side in enumerate(("left", "right")):
+            ax, k = axes[r, c], names.index(found[side])
+            shade_support(ax, e.time, e.state)
+            ax.plot(e.time, measured_moments[:, k], color="k", lw=1.2, label="measured loads (inverse dynamics)")
+            ax.plot(e.time, e.joint_moments[:, k], color="tab:red", lw=1.2, label="estimated loads (cfmest)")
+            ax.set_title(found[side])
+            if c == 0:
+                ax.set_ylabel("moment (N m)")
+            if r == 1:
+                ax.set_xlabel("time (s)")
+    axes[0, 0].legend(loc="best", fontsize=8)
+    fig.suptitle(f"{run.stem}: joint moments with estimated and with measured ground loads (grey: double support)")
+    fig.tight_layout()
+    return fig
