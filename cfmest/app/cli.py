@@ -302,6 +302,12 @@ def cmd_estimate(args) -> int:
     config = estimator_config(args)
     model = _load_model(args)
     model.require_feet()
+    if not getattr(args, "feet", None):  # say where the feet came from when not from foot markers
+        from ..app.opencap import feet_source
+
+        note = feet_source(model)
+        if note:
+            warnings.warn(f"{args.model}: {note}", stacklevel=1)
     motion = _complete_motion(model, motion, args)
     exo = None
     if args.exo:
