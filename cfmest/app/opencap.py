@@ -99,21 +99,9 @@ def read_session(folder) -> Session:
 
 
 def feet_source(model) -> str:
-    """Where the feet of ``model`` (a :class:`~cfmest.model.model.Model` read from an .osim) came from:
-    ``""`` when from the foot markers (:func:`cfmest.model.feet.geometry_from_markers` finds them on
-    both foot bodies), else one line naming the feet whose markers are missing."""
-    from ..model.feet import geometry_from_markers
-    from ..osim.model_file import read_osim
-
-    if not model.source or Path(model.source).suffix.lower() != ".osim":
-        return ""
-    markers = read_osim(model.source).markers
-    bare = []
-    for side, foot in model.feet.items():
-        body = foot.geometry.body
-        on_body = {m.name: m.location for m in markers if m.body == body}
-        if geometry_from_markers(body, side, on_body) is None:
-            bare.append(body)
+    """Where the feet of ``model`` came from: ``""`` when from the foot markers, else one line naming the
+    foot bodies whose geometry came from the body (recorded at conversion, ``Model.feet_from_bodies``)."""
+    bare = model.feet_from_bodies
     if not bare:
         return ""
     return (f"no heel and metatarsal markers on {', '.join(sorted(bare))}: feet from the body geometry "

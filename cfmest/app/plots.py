@@ -178,14 +178,10 @@ def cop_in_foot(run, cop: np.ndarray, side: str) -> np.ndarray:
     k = 0 if side == "left" else 1
     foot = run.model.feet[side]
     Pf = foot.placement.homogeneous  # foot body frame in its joint's frame
-    out = np.full((len(e), 3), np.nan)
     if e.placement is None:
-        return out
-    for i in range(len(e)):
-        H = e.placement[i, k] @ Pf
-        if np.isfinite(H).all() and np.isfinite(cop[i]).all():
-            out[i] = H[:3, :3].T @ (cop[i] - H[:3, 3])
-    return out
+        return np.full((len(e), 3), np.nan)
+    H = e.placement[:, k] @ Pf  # (N, 4, 4) foot body in the world; NaN rows stay NaN
+    return np.einsum("nji,nj->ni", H[:, :3, :3], np.asarray(cop, float) - H[:, :3, 3])
 
 
 def cop_figure(run, measured_cop: dict | None = None):

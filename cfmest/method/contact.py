@@ -86,32 +86,26 @@ class ContactConfig:
             raise ValueError(f"rest must be 'motion' or 'running', got {self.rest!r}")
 
 
-def local_points(model) -> list[np.ndarray]:
-    """Heel, toe and sole points of each foot (left, right) in its joint's frame, (2 + K, 3) each
-    (the rows the kernel's ``local`` holds)."""
-    out = []
+def foot_points(model) -> tuple[np.ndarray, np.ndarray]:
+    """Heel, toe and sole points of each foot (left, right) in its joint's frame, in one (2, 2 + K, 3)
+    array (unequal soles padded with their last point), and the rows each foot uses, (2,): the kernel's
+    ``Settings.local`` and ``n_local``."""
+    pts = []
     for side in ("left", "right"):
         ft = model.feet[side]
         g = ft.geometry
-        out.append(np.vstack([g.heel, g.toe, g.sole]) @ ft.placement.rotation.T + ft.placement.translation)
-    return out
-
-
-def _padded_points(model) -> np.ndarray:
-    """:func:`local_points` of both feet in one (2, 2 + K, 3) array, unequal soles padded with their last point."""
-    pts = local_points(model)
-    K2 = max(len(p) for p in pts)
-    local = np.zeros((2, K2, 3))
+        pts.append(np.vstack([g.heel, g.toe, g.sole]) @ ft.placement.rotation.T + ft.placement.translation)
+    local = np.zeros((2, max(len(p) for p in pts), 3))
     for k, p in enumerate(pts):
         local[k, :len(p)] = p
         local[k, len(p):] = p[-1]
-    return local
+    return local, np.array([len(p) for p in pts], np.int64)
 
 
 def point_heights(model, placement: np.ndarray) -> np.ndarray:
     """Height above the ground plane of every point of both feet, (N, 2, 2 + K), from the feet's joint
     placements ``placement`` (N, 2, 4, 4) (what the estimator's Pinocchio calls give; NaN rows stay NaN)."""
-    local = _padded_points(model)
+    local = foot_points(model)[0]
     up = np.asarray(model.up, float)
     # u·(R p + t) = (Rᵀ u)·p + u·t for every point p of the foot
     Ru = np.einsum("nkij,i->nkj", placement[:, :, :3, :3], up)

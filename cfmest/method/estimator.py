@@ -52,7 +52,7 @@ from ..errors import InputError, ModelError
 from ..model.model import Model
 from ..osim.functions import Linear
 from . import kernel
-from .contact import ContactConfig, flat_stance, point_heights, rest_heights
+from .contact import ContactConfig, flat_stance, foot_points, point_heights, rest_heights
 from .kernel import FrameInputs, Outputs, Settings
 from .phases import ContinuityConfig, causal_gain, phase_targets
 from .support import Support, SupportConfig, ground_basis
@@ -214,12 +214,6 @@ def _as_float(x, name: str, where: str) -> np.ndarray:
         raise InputError(f"{where}: {name} is not an array of numbers ({exc})") from None
 
 
-def _finite(x: np.ndarray) -> bool:
-    """All entries finite (one BLAS call: ``0 · x`` sums to NaN exactly when an entry is inf or NaN)."""
-    return not math.isnan(x @ np.zeros(x.shape[-1])) if x.ndim == 1 else bool(np.isfinite(x).all())
-
-
-
 class Estimator:
     """Ground contact forces and moments from kinematics (Li et al. 2023), on a :class:`Model`.
 
@@ -283,14 +277,8 @@ class Estimator:
                 rows.append(r)
                 cols.append(m.velocity_index(n))
                 joints.append(-1)
-        # heel, toe and sole points of each foot in its joint's frame, (2 + K, 3); unequal soles padded
-        pts = [np.vstack([ft.geometry.heel, ft.geometry.toe, ft.geometry.sole]) @ ft.placement.rotation.T
-               + ft.placement.translation for ft in self._feet]
-        K = max(len(p) for p in pts)
-        local = np.zeros((2, K, 3))
-        for k, p in enumerate(pts):
-            local[k, :len(p)] = p
-            local[k, len(p):] = p[-1]
+        local, n_local = foot_points(m)  # heel, toe and sole points of each foot in its joint's frame
+        K = local.shape[1]
         up = np.asarray(m.up, float)
         e1, e2 = ground_basis(up)
         weight = m.total_mass * float(np.linalg.norm(m.model.gravity.linear))
@@ -299,7 +287,7 @@ class Estimator:
         def t3(x):
             return tuple(float(v) for v in x)
 
-        return Settings(local=local, n_local=np.array([len(p) for p in pts], np.int64), up=t3(up),
+        return Settings(local=local, n_local=n_local, up=t3(up),
                         h=float(m.ground_height), e1=t3(e1), e2=t3(e2),
                         flight=float(max(cfg.support.flight_force, cfg.support.flight_fraction * weight)),
                         max_height=float(cfg.support.max_contact_height),

@@ -76,6 +76,8 @@ class Conversion:
     #: why the model has no feet (empty when it has both): conversion and inverse dynamics need
     #: none, estimation refuses such a model with this reason.
     feet_note: str = ""
+    #: foot bodies without heel and metatarsal markers, whose geometry came from the body itself
+    feet_from_bodies: tuple[str, ...] = ()
 
     @property
     def moving_joints(self) -> tuple[UrdfJoint, ...]:
@@ -104,6 +106,7 @@ class Conversion:
             "multibody_order": list(m.multibody_order()),
             "feet": {side: g.to_dict() for side, g in self.feet.items()},
             **({"feet_note": self.feet_note} if self.feet_note else {}),
+            **({"feet_from_bodies": list(self.feet_from_bodies)} if self.feet_from_bodies else {}),
         }
 
 
@@ -215,11 +218,13 @@ def convert(model: OsimModel | str | Path, feet: FeetSpec = None) -> Conversion:
                               Composite(j.function, cp.function), j.limits, via=cp.dependent)
             composed.append(j)
         joints = composed
-    feet, note = resolve_feet(model, feet)
-    return Conversion(model, tuple(joints), tuple(links), feet, note)
+    bare: list[str] = []
+    feet, note = resolve_feet(model, feet, from_bodies=bare)
+    return Conversion(model, tuple(joints), tuple(links), feet, note, tuple(sorted(bare)))
 
 
-def resolve_feet(model: OsimModel, feet: FeetSpec = None) -> tuple[dict[str, FootGeometry], str]:
+def resolve_feet(model: OsimModel, feet: FeetSpec = None, *,
+                 from_bodies: list | None = None) -> tuple[dict[str, FootGeometry], str]:
     """The feet of a model and, when it has none, why.
 
     Args:
@@ -229,6 +234,8 @@ def resolve_feet(model: OsimModel, feet: FeetSpec = None) -> tuple[dict[str, Foo
             ``{"left": "calcn_l", "right": "calcn_r"}``; or ``{"left": FootGeometry, ...}``.
             Named bodies get the default geometry (:mod:`cfmest.model.feet`) from their markers,
             else from their child (toes) body.
+        from_bodies: when given, the foot bodies whose geometry came from the body (no markers) are
+            appended to it.
 
     Returns:
         ``(feet, note)``: both feet, or ``{}`` and a one-line reason saying how to name them.
@@ -238,7 +245,7 @@ def resolve_feet(model: OsimModel, feet: FeetSpec = None) -> tuple[dict[str, Foo
     """
     if feet is None:
         try:
-            return default_feet(model), ""
+            return default_feet(model, from_bodies=from_bodies), ""
         except ModelError as exc:
             return {}, f"{exc.message}; name them with --feet LEFT_BODY,RIGHT_BODY (Python: feet=('calcn_l', 'calcn_r'))"
     if isinstance(feet, str):
@@ -258,11 +265,11 @@ def resolve_feet(model: OsimModel, feet: FeetSpec = None) -> tuple[dict[str, Foo
             continue
         if g not in names:
             raise ModelError(f"the {side} foot {g!r} is not a body of the model (bodies: {', '.join(names)})", model.path)
-        out[side] = _foot_geometry(model, side, g)
+        out[side] = _foot_geometry(model, side, g, from_bodies)
     return out, ""
 
 
-def default_feet(model: OsimModel) -> dict[str, FootGeometry]:
+def default_feet(model: OsimModel, *, from_bodies: list | None = None) -> dict[str, FootGeometry]:
     """Foot geometry from the model's foot markers, else from its foot bodies (see cfmest.model.feet).
 
     Raises:
@@ -270,14 +277,19 @@ def default_feet(model: OsimModel) -> dict[str, FootGeometry]:
     """
     names = [b.name for b in model.bodies]
     bodies = find_foot_bodies(names)
-    return {side: _foot_geometry(model, side, body) for side, body in bodies.items()}
+    return {side: _foot_geometry(model, side, body, from_bodies) for side, body in bodies.items()}
 
 
-def _foot_geometry(model: OsimModel, side: str, body: str) -> FootGeometry:
-    """Default geometry of the foot ``body``: from its markers, else from its child body."""
+def _foot_geometry(model: OsimModel, side: str, body: str, from_bodies: list | None = None) -> FootGeometry:
+    """Default geometry of the foot ``body``: from its markers, else from its child body (then ``body`` is
+    appended to ``from_bodies`` when given)."""
     markers = {m.name: m.location for m in model.markers if m.body == body}
     g = geometry_from_markers(body, side, markers)
-    return g if g is not None else _geometry_from_bodies(model, body)
+    if g is not None:
+        return g
+    if from_bodies is not None:
+        from_bodies.append(body)
+    return _geometry_from_bodies(model, body)
 
 
 def _geometry_from_bodies(model: OsimModel, body: str) -> FootGeometry:

@@ -276,6 +276,9 @@ def apply_exo(model: Model, spec) -> Model:
     feet = {s: f.geometry for s, f in model.feet.items()}
     g = float(np.linalg.norm(model.model.gravity.linear))
     out = Model(pm, model.cmap, feet, model.up, g, f"{model.name}+{spec.name}", model.source, model.ground_height)
+    # what the human model knows of its coordinates and feet stays true with the device on
+    for name in ("dependent_coordinates", "locked_coordinates", "multibody_order", "feet_from_bodies"):
+        setattr(out, name, getattr(model, name))
     return out
 
 

@@ -97,6 +97,8 @@ class Model:
         self.locked_coordinates: tuple[str, ...] = ()
         #: every coordinate in OpenSim's multibody-tree order (the column order of its inverse dynamics)
         self.multibody_order: tuple[str, ...] = ()
+        #: foot bodies without foot markers, whose geometry came from the body (cfmest.model.convert)
+        self.feet_from_bodies: tuple[str, ...] = ()
         if cmap is not None:
             if any(j.nq != 1 or j.nv != 1 for j in self.model.joints[1:]):
                 raise ModelError("a model with a coordinate map must have only 1-DoF joints", source)
@@ -222,6 +224,7 @@ class Model:
             model.dependent_coordinates = tuple(c["dependent"] for c in side.get("couplers", []))
             model.locked_coordinates = tuple(c["name"] for c in side["coordinates"] if c.get("locked"))
             model.multibody_order = tuple(side.get("multibody_order", ()))
+            model.feet_from_bodies = tuple(side.get("feet_from_bodies", ()))
         return model
 
     # ------------------------------------------------------------------ state
