@@ -262,7 +262,6 @@ def estimate_file(path, outdir, trial: str | None = None, config=None, plots: bo
     Returns:
         ``[(trial name, ValidationReport, paths)]``.
     """
-    import json
     import time as _time
 
     from ..method.estimator import Estimate, Estimator
@@ -270,7 +269,7 @@ def estimate_file(path, outdir, trial: str | None = None, config=None, plots: bo
     from ..osim.loads import write_external_loads
     from ..motion.kinematics import FilterSpec
     from ..app.metrics import validation_report
-    from ..app.outputs import cfm_table, external_loads, id_table, states_csv, summary, write_all
+    from ..app.outputs import cfm_table, external_loads, id_table, states_csv, summary, summary_json, write_all
     from ..app.pipeline import EstimationRun
 
     names = trial_names(path) if trial is None else (trial,)
@@ -296,7 +295,7 @@ def estimate_file(path, outdir, trial: str | None = None, config=None, plots: bo
         summ["b3d"] = {"file": str(path), "trial": name, "frames_dropped": list(tr.dropped),
                        "frames_unassigned": int((~tr.assigned).sum()),
                        "note": "coordinates, velocities and accelerations as stored in the file (no filter)"}
-        text = json.dumps(summ, indent=1, default=_json) + "\n"
+        text = summary_json(summ)  # strict JSON, as every summary cfmest writes
         writers[f"{stem}_cfm.mot"] = lambda p, t=cfm: write_storage(p, t)
         writers[f"{stem}_cfm.xml"] = lambda p, x=loads: write_external_loads(p, x)
         if e.joint_moments is not None:
@@ -310,11 +309,3 @@ def estimate_file(path, outdir, trial: str | None = None, config=None, plots: bo
         results.append((name, report, stem))
     paths = write_all(outdir, writers, figures)
     return [(name, report, [p for p in paths if p.name.startswith(stem + "_")]) for name, report, stem in results]
-
-
-def _json(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
