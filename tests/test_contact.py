@@ -143,6 +143,28 @@ def test_causal_estimate_equals_step(gait_adjusted, walk):
         np.testing.assert_array_equal(f.force, e.force[i])
 
 
+def test_phase_continuity_is_the_kernel_again_with_the_targets(gait_adjusted, walk, walk_phase):
+    """Continuity "phase" moves the solved double-support shares to their whole-phase targets without
+    searching again (kernel.phase_continuity): bit for bit what the kernel's full pass with the targets
+    (contact_options[4] = 2) gives on those frames, and the per-frame pass elsewhere."""
+    est = Estimator(gait_adjusted, contact("none"))
+    first = est.estimate(walk)  # the per-frame shares; sets the rest heights from the motion
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = (first.force[:, 0] @ gait_adjusted.up) / (first.total_force @ gait_adjusted.up)
+    targets = phase_targets(walk.time, first.state, share, ContinuityConfig().time_constant)
+    rows = np.flatnonzero(np.isfinite(targets))
+    assert len(rows) > 50 and (first.state[rows] == int(Support.DOUBLE)).all()
+    x = est.frame_inputs(walk.q[rows], walk.v[rows], walk.a[rows], walk.c[rows])._replace(continuity=targets[rows])
+    est.settings.contact_options[4] = 2.0  # kind "phase": the target share of each frame
+    again = est.solve(x)
+    others = np.setdiff1d(np.arange(len(walk)), rows)
+    for name in ("state", "force", "cop", "free_moment", "a", "k", "energy", "residual", "shift", "joint_moments"):
+        np.testing.assert_array_equal(getattr(walk_phase, name)[rows], getattr(again, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(walk_phase, name)[others], getattr(first, name)[others], err_msg=name)
+    moved = np.abs(walk_phase.force[rows] - first.force[rows]).max()
+    assert moved > 10.0  # the targets did move the shares (the comparison is not vacuous)
+
+
 def test_running_rest_heights_are_causal(gait_adjusted, walk):
     """rest = "running": frame i's estimate depends on frames up to i only."""
     cfg = contact("causal", contact=contact().contact.__class__(rest="running"))

@@ -81,3 +81,38 @@ def test_estimator_total_wrench_is_the_centroidal_one(gait_adjusted, human):
             scale = np.abs(W.force[i]).max()
             np.testing.assert_allclose(e.total_force, W.force[i], atol=1e-9 * scale)
             np.testing.assert_allclose(e.total_moment, W.moment_about(np.zeros((1, 3)))[i], atol=1e-9 * scale)
+
+
+def test_kernel_inputs_equal_pinocchio_frame_changes(gait_adjusted, human):
+    """The kernel's total wrench and foot Jacobians, made from ``data.f``, ``data.oMi`` and ``data.J``
+    (kernel.pinocchio_inputs), equal Pinocchio's own ``oMi.act(f)`` and
+    ``getJointJacobian(..., LOCAL_WORLD_ALIGNED)`` (and the finite-difference foot velocity)."""
+    from cfmest.method.estimator import Estimator
+
+    from cfmest.model.model import Model
+
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    landing = Model.from_osim(need("opensim-models-zoo/ToyLandingModel.osim"))  # two trees: pelvis and platform
+    assert sum(landing.model.parents[j] == 0 for j in range(1, landing.model.njoints)) == 2
+    for m in (gait_adjusted, human, landing):
+        q, v, a = _random_state(m, 8, seed=11)
+        x = Estimator(m).frame_inputs(q, v, a)
+        d = m.model.createData()
+        roots = [j for j in range(1, m.model.njoints) if m.model.parents[j] == 0]
+        for i in range(len(q)):
+            pin.rnea(m.model, d, q[i], v[i], a[i])
+            pin.computeJointJacobians(m.model, d, q[i])
+            w = sum((d.oMi[r].act(d.f[r]) for r in roots[1:]), d.oMi[roots[0]].act(d.f[roots[0]]))
+            np.testing.assert_allclose(x.wrench[i], w.vector, atol=1e-12 * np.abs(w.vector).max())
+            for s, side in enumerate(("left", "right")):
+                jid = m.feet[side].joint_id
+                J = pin.getJointJacobian(m.model, d, jid, lwa)
+                np.testing.assert_allclose(x.jacobian[i, s], J, atol=1e-12 * max(1.0, np.abs(J).max()))
+                np.testing.assert_allclose(x.placement[i, s], d.oMi[jid].np, atol=0)
+                # the linear rows are the velocity of the joint's origin: finite differences of its position
+                h = 1e-7
+                d2 = m.model.createData()
+                pin.forwardKinematics(m.model, d2, pin.integrate(m.model, q[i], h * v[i]))
+                p1 = d2.oMi[jid].translation
+                fd = (p1 - d.oMi[jid].translation) / h
+                np.testing.assert_allclose(x.jacobian[i, s, :3] @ v[i], fd, atol=1e-5 * max(1.0, np.abs(fd).max()))

@@ -244,12 +244,19 @@ class Estimator:
         weights = check_weights(self.config.weights) if self.config.weights else default_weights(model.coordinates)
         self.weights = dict(weights)
         self._data = model.model.createData()  # its own: estimators on one model run in parallel threads
-        self._oMi, self._forces = self._data.oMi, self._data.f  # views into it, fetched once
+        # views into it, fetched once: placements, spatial forces, the world joint Jacobians
+        self._oMi, self._forces, self._J = self._data.oMi, self._data.f, self._data.J
         self._lock = threading.RLock()  # one estimator shared by threads: one call at a time
         self._feet = [model.feet["left"], model.feet["right"]]
         self._joint_ids = tuple(foot.joint_id for foot in self._feet)
-        self._roots = [j for j in range(1, model.model.njoints) if model.model.parents[j] == 0]
-        self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        pm = model.model
+        self._roots = [j for j in range(1, pm.njoints) if pm.parents[j] == 0]
+        # the velocity columns of the joints that support each foot joint (kernel.pinocchio_inputs)
+        self._foot_columns = np.zeros((2, model.nv), np.bool_)
+        for s, jid in enumerate(self._joint_ids):
+            for k in pm.supports[jid]:
+                if k > 0:
+                    self._foot_columns[s, pm.joints[k].idx_v:pm.joints[k].idx_v + pm.joints[k].nv] = True
         self._setup_coordinates()
         self.settings = self._settings(weights)
         self._nc = len(model.output_coordinates) if model.cmap is not None else model.nv  # free flyer: forces on v
@@ -340,22 +347,45 @@ class Estimator:
         return G
 
     # ------------------------------------------------------------------ the Pinocchio calls
-    def _dynamics(self, q, v, a, b: "_Buffers", j: int):
-        """The Pinocchio calls of one frame into row ``j`` of ``b``: one RNEA (its root joints'
-        force is the total ground wrench, eq. 1: ``ḣ − m g`` mapped to the world origin) and one
-        pass of the joint Jacobians (with the placements)."""
+    def _kinematics(self, q, placement):
+        """The foot joints' world placements at ``q`` into ``placement`` (2, 4, 4): forward kinematics only."""
+        pin.forwardKinematics(self.model.model, self._data, q)
+        (left, right), oMi = self._joint_ids, self._oMi
+        placement[0] = oMi[left].np
+        placement[1] = oMi[right].np
+
+    def _dynamics(self, q, v, a, b: "_Buffers", j: int, placements: bool = True):
+        """The Pinocchio calls of one frame into row ``j`` of ``b``'s Pinocchio results: one RNEA (the
+        root joints' spatial forces, eq. 1) and one pass of the joint Jacobians (with the placements of
+        the roots and, unless ``placements`` is False because they are known, of the feet).
+        :func:`cfmest.method.kernel.pinocchio_inputs` turns them into the kernel's inputs."""
         model, data, oMi, forces, roots = self.model.model, self._data, self._oMi, self._forces, self._roots
         b.tau0[j] = pin.rnea(model, data, q, v, a)
+        if len(roots) == 1:  # one tree (the usual case), without a loop
+            b.root_force[j, 0] = forces[roots[0]].vector
+        else:
+            for k, r in enumerate(roots):
+                b.root_force[j, k] = forces[r].vector
         pin.computeJointJacobians(model, data, q)  # RNEA leaves data.oMi alone
-        wrench = oMi[roots[0]].act(forces[roots[0]])
-        for r in roots[1:]:
-            wrench = wrench + oMi[r].act(forces[r])
-        b.wrench[j] = wrench.vector
-        (left, right), lwa = self._joint_ids, self._lwa
-        b.placement[j, 0] = oMi[left].np
-        b.placement[j, 1] = oMi[right].np
-        b.jacobian[j, 0] = pin.getJointJacobian(model, data, left, lwa)
-        b.jacobian[j, 1] = pin.getJointJacobian(model, data, right, lwa)
+        b.joint_jacobians[j] = self._J
+        if len(roots) == 1:
+            b.root_placement[j, 0] = oMi[roots[0]].np
+        else:
+            for k, r in enumerate(roots):
+                b.root_placement[j, k] = oMi[r].np
+        if placements:
+            left, right = self._joint_ids
+            b.placement[j, 0] = oMi[left].np
+            b.placement[j, 1] = oMi[right].np
+
+    def _inputs(self, b: "_Buffers", n: int) -> FrameInputs:
+        """The kernel's inputs of the first ``n`` rows of ``b``: its total wrench and foot Jacobians
+        from its Pinocchio results (:meth:`_dynamics`; :func:`cfmest.method.kernel.pinocchio_inputs`),
+        the rest as set."""
+        x = FrameInputs(*(arr[:n] for arr in b.inputs))
+        kernel.pinocchio_inputs(b.root_force[:n], b.root_placement[:n], b.joint_jacobians[:n], x.placement,
+                                self._foot_columns, x.wrench, x.jacobian)
+        return x
 
     def frame_inputs(self, q, v, a, c=None) -> FrameInputs:
         """The kernel's per-frame inputs of frames ``q, v, a`` (n, nq/nv) (and coordinates ``c``
@@ -370,7 +400,7 @@ class Estimator:
         if m.cmap is not None:
             C = self.coordinates_from_q(Q) if c is None else np.atleast_2d(np.asarray(c, float))
             b.slopes[:] = m.cmap.own_derivatives(C)
-        return b.inputs
+        return self._inputs(b, len(Q))
 
     # ------------------------------------------------------------------ the kernel
     def solve(self, inputs: FrameInputs) -> Outputs:
@@ -407,6 +437,8 @@ class Estimator:
             b = self._one
             self._dynamics(q, v, a, b, 0)
             b.velocity[0] = v
+            kernel.pinocchio_inputs(b.root_force, b.root_placement, b.joint_jacobians, b.placement,
+                                    self._foot_columns, b.wrench, b.jacobian)
             if m.cmap is not None:
                 b.slopes[0] = m.cmap.own_derivatives(self.coordinates_from_q(q) if c is None else np.asarray(c, float))
             if self._contact_options[4] != 0.0:  # mode "contact": streaming continuity (cfmest.method.phases)
@@ -495,9 +527,17 @@ class Estimator:
                 return self._estimate_contact(state, time, Q, V, A, c_all, progress)
         return self._estimate(time, Q, V, A, c_all, progress=progress)
 
-    def _estimate(self, time, Q, V, A, c_all, continuity=None, progress=None) -> Estimate:
-        """:meth:`estimate` of checked arrays in one pass; ``continuity``: the kernel's per-frame
-        continuity input (mode "contact")."""
+    def _estimate(self, time, Q, V, A, c_all, continuity=None, progress=None, placement=None,
+                  keep_double=False):
+        """:meth:`estimate` of checked arrays in one pass.
+
+        Args:
+            continuity: the kernel's per-frame continuity input (mode "contact"), (n,).
+            placement: (n, 2, 4, 4) the feet's placements when already known (mode "contact" took
+                its rest heights from them): not fetched again.
+            keep_double: also return the kernel inputs of the double-support frames, as
+                ``(estimate, (frames, inputs))`` (mode "contact", continuity "phase" runs them again).
+        """
         m = self.model
         n = len(time)
         out = self._invalid_estimate(time)
@@ -509,6 +549,8 @@ class Estimator:
         size = min(self.block_frames, max(len(valid), 1))
         buffers = [_Buffers(self, size) for _ in range(min(len(blocks), 2))]
         done = [n - len(valid)]
+        kept: list[tuple[np.ndarray, FrameInputs]] = []
+        fetch = placement is None
 
         jm = out.joint_moments if out.joint_moments is not None else np.empty((n, 0))
         rows = Outputs(*(jm if name == "joint_moments" else getattr(out, name) for name in Outputs._fields))
@@ -516,15 +558,20 @@ class Estimator:
         def collect(job):  # wait for a block's kernel, then copy its rows out (unless written in place)
             future, idx, b, direct = job
             future.result()
+            k = len(idx)
             if direct:
-                out.placement[idx[0]:idx[-1] + 1] = b.placement[:len(idx)]
+                out.placement[idx[0]:idx[-1] + 1] = b.placement[:k]
             else:
                 for name in Outputs._fields:
                     dst = getattr(out, name)
                     if dst is not None:
-                        dst[idx] = getattr(b.out, name)[:len(idx)]
-                out.placement[idx] = b.placement[:len(idx)]
-            done[0] += len(idx)
+                        dst[idx] = getattr(b.out, name)[:k]
+                out.placement[idx] = b.placement[:k]
+            if keep_double:
+                sel = np.flatnonzero(out.state[idx] == int(Support.DOUBLE))
+                if len(sel):
+                    kept.append((idx[sel], FrameInputs(*(arr[sel] for arr in b.inputs))))
+            done[0] += k
             if progress is not None:
                 progress(done[0], n)
 
@@ -535,7 +582,9 @@ class Estimator:
                 if len(jobs) == 2:  # this buffer's previous block must be done
                     collect(jobs.pop(0))
                 for j, i in enumerate(idx):
-                    self._dynamics(Q[i], V[i], A[i], b, j)
+                    self._dynamics(Q[i], V[i], A[i], b, j, fetch)
+                if not fetch:
+                    b.placement[:len(idx)] = placement[idx]
                 b.velocity[:len(idx)] = V[idx]
                 b.continuity[:len(idx)] = np.nan if continuity is None else continuity[idx]
                 if C is not None:
@@ -545,7 +594,12 @@ class Estimator:
                 jobs.append((worker.submit(self._run, b, len(idx), target), idx, b, direct))
             for job in jobs:
                 collect(job)
-        return out
+        if not keep_double:
+            return out
+        frames = np.concatenate([f for f, _ in kept]) if kept else np.zeros(0, np.int64)
+        inputs = FrameInputs(*(np.concatenate([x[i] for _, x in kept]) for i in range(len(FrameInputs._fields)))) \
+            if kept else None
+        return out, (frames, inputs)
 
     # ------------------------------------------------------------------ mode "contact" (cfmest.method.contact, .phases)
     def _setup_contact(self, K: int) -> dict:
@@ -563,67 +617,60 @@ class Estimator:
                 "contact_state": self._contact_state}
 
     def _estimate_contact(self, state, time, Q, V, A, c_all, progress) -> Estimate:
-        """Mode "contact" over a motion: the Pinocchio calls of every frame once, the rest heights from
-        their foot placements (``contact.rest = "motion"``), then the kernel: continuity "none"/"causal"
-        one pass, frame for frame what :meth:`step` returns; "phase": the per-frame shares, then again on
-        the double-support frames with the whole-phase targets (:func:`cfmest.method.phases.phase_targets`)."""
+        """Mode "contact" over a motion: the feet's placements of every frame first (forward kinematics)
+        and the rest heights from them (``contact.rest = "motion"``), then the one batched path
+        (:meth:`_estimate`): continuity "none"/"causal" one pass, frame for frame what :meth:`step`
+        returns; "phase": the per-frame shares, then the kernel again on the double-support frames with
+        the whole-phase targets (:func:`cfmest.method.phases.phase_targets`)."""
         cont = self.config.continuity
         n = len(time)
         valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
-        x = self.frame_inputs(Q[valid], V[valid], A[valid], None if c_all is None else np.asarray(c_all)[valid])
-        if progress is not None:
-            progress(n // 2, n)
+        placement = None
         if self.config.contact.rest == "motion" and not self._primed:
-            heights = point_heights(self.model, x.placement)
+            placement = np.full((n, 2, 4, 4), np.nan)
+            for i in valid:
+                self._kinematics(Q[i], placement[i])
+            heights = point_heights(self.model, placement[valid])
             self._rest[:] = rest_heights(self.model, heights=heights)
             self._contact_options[1] = 0.0
             flat = flat_stance(self.model, None, self._rest, self.config.contact.clearance, heights=heights)
             if not flat.all():
                 return self._estimate_without_flat_stance(state, flat, progress)
         self._contact_state[:] = np.nan
-
-        def run(continuity, out=None, rows=None):
-            """The kernel on the frames ``rows`` of ``x`` (default all) into ``out`` (default a new estimate)."""
-            if out is None:
-                out = self._invalid_estimate(time)
-                out.placement[valid] = x.placement
-            sel = x if rows is None else FrameInputs(*(arr[rows] for arr in x))
-            o = _outputs(len(sel.wrench), self._nc, self.config.joint_moments)
-            kernel.solve_frames(sel._replace(continuity=np.full(len(sel.wrench), np.nan) if continuity is None
-                                             else continuity), self.settings, o)
-            at = valid if rows is None else valid[rows]
-            for name in Outputs._fields:
-                dst = getattr(out, name)
-                if dst is not None:
-                    dst[at] = getattr(o, name)
-            return out
-
+        if cont.kind == "none":
+            return self._estimate(time, Q, V, A, c_all, None, progress, placement)
+        if cont.kind == "causal":
+            gains = np.full(n, np.nan)
+            gains[valid] = [causal_gain(dt, cont.time_constant) for dt in np.diff(time[valid], prepend=np.nan)]
+            return self._estimate(time, Q, V, A, c_all, gains, progress, placement)
+        saved = self._contact_options[4]
         try:
-            if cont.kind == "none":
-                return run(None)
-            if cont.kind == "causal":
-                return run(np.array([causal_gain(dt, cont.time_constant)
-                                     for dt in np.diff(time[valid], prepend=np.nan)]))
-            saved = self._contact_options[4]
-            try:
-                self._contact_options[4] = 0.0
-                first = run(None)
-                fu = first.total_force @ self.model.up
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    share = (first.force[:, 0] @ self.model.up) / fu
-                # only frames with a target change (double support); the others are the first pass's
-                targets = phase_targets(time, first.state, share, cont.time_constant)[valid]
-                rows = np.flatnonzero(np.isfinite(targets))
-                if not len(rows):
-                    return first
-                self._contact_options[4] = 2.0
-                self._contact_state[:] = np.nan
-                return run(targets[rows], first, rows)
-            finally:
-                self._contact_options[4] = saved
+            self._contact_options[4] = 0.0
+            first, (frames, x) = self._estimate(time, Q, V, A, c_all, None, progress, placement, keep_double=True)
+            fu = first.total_force @ self.model.up
+            with np.errstate(divide="ignore", invalid="ignore"):
+                share = (first.force[:, 0] @ self.model.up) / fu
+            # only frames with a target change (double support); the others are the first pass's
+            targets = phase_targets(time, first.state, share, cont.time_constant)
+            rows = np.flatnonzero(np.isfinite(targets))
+            if not len(rows):
+                return first
+            if not np.isin(rows, frames).all():  # pragma: no cover - targets are set on double support only
+                raise AssertionError("mode 'contact': a whole-phase target outside double support")
+            sel = np.searchsorted(frames, rows)
+            x = FrameInputs(*(arr[sel] for arr in x))._replace(continuity=targets[rows])
+            jm = first.joint_moments if first.joint_moments is not None else np.empty((n, 0))
+            o = Outputs(*((jm if name == "joint_moments" else getattr(first, name))[rows] for name in Outputs._fields))
+            self._contact_options[4] = 2.0
+            self._contact_state[:] = np.nan
+            kernel.phase_continuity(x, self.settings, o)
+            for name in Outputs._fields:
+                dst = getattr(first, name)
+                if dst is not None:
+                    dst[rows] = getattr(o, name)
+            return first
         finally:
-            if progress is not None:
-                progress(n, n)
+            self._contact_options[4] = saved
 
     def _estimate_without_flat_stance(self, state, flat, progress) -> Estimate:
         """Mode "contact" on a motion where a foot is never flat (:func:`cfmest.method.contact.flat_stance`):
@@ -649,9 +696,11 @@ class Estimator:
             self._primed = True
 
     def _run(self, b: "_Buffers", n: int, target: Outputs | None = None):
-        """The kernel on the first ``n`` rows of ``b``, into ``target`` (default: ``b``'s outputs)."""
-        kernel.solve_frames(FrameInputs(*(x[:n] for x in b.inputs)), self.settings,
-                            Outputs(*(x[:n] for x in b.out)) if target is None else target)
+        """The kernel's inputs of the first ``n`` rows of ``b`` from their Pinocchio results
+        (:func:`cfmest.method.kernel.pinocchio_inputs`), then the kernel on them, into ``target``
+        (default: ``b``'s outputs). Both are compiled and release the GIL (:meth:`_estimate`'s worker)."""
+        kernel.solve_frames(self._inputs(b, n), self.settings,
+                            Outputs(*(arr[:n] for arr in b.out)) if target is None else target)
 
     def _invalid_estimate(self, time) -> "Estimate":
         n = len(time)
@@ -708,4 +757,8 @@ class _Buffers:
                                   continuity=np.full(n, np.nan))  # mode "contact": target share or gain per frame
         (self.wrench, self.placement, self.jacobian, self.velocity, self.tau0, self.slopes,
          self.continuity) = self.inputs
+        # Pinocchio's own results (Estimator._dynamics), from which kernel.pinocchio_inputs makes the inputs
+        nr = len(est._roots)
+        self.root_force, self.root_placement = np.empty((n, nr, 6)), np.empty((n, nr, 4, 4))
+        self.joint_jacobians = np.empty((n, 6, nv))
         self.out = _outputs(n, est._nc, est.config.joint_moments)

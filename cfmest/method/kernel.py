@@ -435,6 +435,56 @@ def wrench_at_cop_frames(F, tau_O, O, up, h):
     return p_out, m_out
 
 
+# ---------------------------------------------------------------------------- §1 from Pinocchio's results
+
+@_jit
+def pinocchio_inputs(root_force, root_placement, joint_jacobians, placement, columns, wrench, jacobian):
+    """The total ground wrench and the foot joints' Jacobians of ``n`` frames from Pinocchio's own
+    results (:meth:`cfmest.method.estimator.Estimator.frame_inputs` fetches them, one array each).
+
+    Wrench (eq. 1): with no ground load the root joints transmit what the ground must supply,
+    ``ḣ − m g``; RNEA leaves it in ``data.f[r]``, in root ``r``'s frame. With ``oMr = (R, p)``
+    (``root_placement[i, r]``), about the world origin:
+
+        f = Σ_r R f_r,      τ_O = Σ_r (R τ_r + p × R f_r)
+
+    (``f_r``: ``root_force[i, r]``, linear part first). Jacobians: ``data.J`` (``joint_jacobians[i]``,
+    6 × nv) holds every joint's motion subspace in world coordinates, linear rows the velocity of the
+    point at the world origin. A foot joint at origin ``o`` (``placement[i, s]``) moves with the
+    columns of the joints that support it (``columns[s]``, True/False per column, zero elsewhere),
+    and its world-aligned Jacobian there has linear rows ``v_O + ω × o``: what
+    ``pinocchio.getJointJacobian(..., LOCAL_WORLD_ALIGNED)`` returns, to rounding.
+
+    Writes ``wrench`` (n, 6) and ``jacobian`` (n, 2, 6, nv).
+    """
+    n, nr, nv = root_force.shape[0], root_force.shape[1], joint_jacobians.shape[2]
+    for i in range(n):
+        f = tau = (0.0, 0.0, 0.0)
+        for r in range(nr):
+            H, w = root_placement[i, r], root_force[i, r]
+            Rf = (H[0, 0] * w[0] + H[0, 1] * w[1] + H[0, 2] * w[2], H[1, 0] * w[0] + H[1, 1] * w[1] + H[1, 2] * w[2],
+                  H[2, 0] * w[0] + H[2, 1] * w[1] + H[2, 2] * w[2])
+            Rt = (H[0, 0] * w[3] + H[0, 1] * w[4] + H[0, 2] * w[5], H[1, 0] * w[3] + H[1, 1] * w[4] + H[1, 2] * w[5],
+                  H[2, 0] * w[3] + H[2, 1] * w[4] + H[2, 2] * w[5])
+            f = _add(f, Rf)
+            tau = _add(tau, _add(Rt, _cross((H[0, 3], H[1, 3], H[2, 3]), Rf)))
+        for c in range(3):
+            wrench[i, c], wrench[i, 3 + c] = f[c], tau[c]
+        J = joint_jacobians[i]
+        for s in range(2):
+            o = (placement[i, s, 0, 3], placement[i, s, 1, 3], placement[i, s, 2, 3])
+            out = jacobian[i, s]
+            for col in range(nv):
+                if columns[s, col]:
+                    w = (J[3, col], J[4, col], J[5, col])
+                    lin = _add((J[0, col], J[1, col], J[2, col]), _cross(w, o))
+                    for c in range(3):
+                        out[c, col], out[3 + c, col] = lin[c], w[c]
+                else:
+                    for c in range(6):
+                        out[c, col] = 0.0
+
+
 # ---------------------------------------------------------------------------- frames
 
 @_jit
@@ -605,6 +655,60 @@ def frame_geometry(x, i, cfg, px, py):
 
 
 @_jit
+def frame_moments(x, i, cfg, out, st, tau):
+    """§6 of frame ``i`` whose loads are in ``out`` (``force``, ``cop``, ``free_moment``, ``shift``):
+    the residual ``τ_O − Σ (P × F + M_free)``, the joint moments ``τ0 − Σ J_footᵀ (F, (P − o) × F + M_free)``
+    (mapped to the coordinates, ``τ_c = Φ'ᵀ τ``, on converted models), and the total wrench. A frame
+    whose results are not all finite becomes ``INVALID`` with zero loads. Writes state ``st`` (or
+    ``INVALID``) and returns it; ``tau`` (nv,) is scratch."""
+    force, cop, free, shift, jm = out.force, out.cop, out.free_moment, out.shift, out.joint_moments
+    nv = tau.shape[0]
+    tau_O = (x.wrench[i, 3], x.wrench[i, 4], x.wrench[i, 5])
+    o0 = (x.placement[i, 0, 0, 3], x.placement[i, 0, 1, 3], x.placement[i, 0, 2, 3])
+    o1 = (x.placement[i, 1, 0, 3], x.placement[i, 1, 1, 3], x.placement[i, 1, 2, 3])
+    feet_moment = (0.0, 0.0, 0.0)
+    tau[:] = x.tau0[i]
+    for side in range(2):
+        F = (force[i, side, 0], force[i, side, 1], force[i, side, 2])
+        if not (F[0] != 0.0 or F[1] != 0.0 or F[2] != 0.0):
+            continue  # an unloaded foot: no force, no moment (its CoP is NaN)
+        P = (cop[i, side, 0], cop[i, side, 1], cop[i, side, 2])
+        Mf = (free[i, side, 0], free[i, side, 1], free[i, side, 2])
+        feet_moment = _add(feet_moment, _add(_cross(P, F), Mf))
+        if cfg.joint_moments:  # τ0 − J_footᵀ (F, (P − o) × F + M_free)
+            mo = _add(_cross(_sub(P, o0 if side == 0 else o1), F), Mf)
+            Jm = x.jacobian[i, side]
+            for col in range(nv):
+                tau[col] -= (F[0] * Jm[0, col] + F[1] * Jm[1, col] + F[2] * Jm[2, col]
+                             + mo[0] * Jm[3, col] + mo[1] * Jm[4, col] + mo[2] * Jm[5, col])
+    res = _sub(tau_O, feet_moment)
+    out.residual[i, 0], out.residual[i, 1], out.residual[i, 2] = res
+    if cfg.joint_moments:
+        if cfg.source.shape[0] == 0:  # free-flyer models: generalised forces on v
+            jm[i] = tau
+        else:  # τ_c = Φ'ᵀ τ
+            jm[i] = 0.0
+            for j in range(cfg.source.shape[0]):
+                jm[i, cfg.source[j]] += x.slopes[i, j] * tau[j]
+    # ---- frames whose dynamics overflow: INVALID with zero loads
+    finite = (np.isfinite(force[i]).all() and np.isfinite(free[i]).all() and np.isfinite(out.residual[i]).all()
+              and np.isfinite(shift[i]).all() and np.isfinite(x.wrench[i]).all()
+              and (not cfg.joint_moments or np.isfinite(jm[i]).all()))
+    if not finite:
+        st = INVALID
+        force[i], cop[i], free[i] = 0.0, math.nan, 0.0
+        out.residual[i], shift[i], out.projected[i] = 0.0, 0.0, False
+        out.a[i], out.k[i], out.energy[i] = math.nan, math.nan, math.nan
+        if cfg.joint_moments:
+            jm[i] = 0.0
+    for c in range(3):
+        out.total_force[i, c] = x.wrench[i, c] if finite else 0.0
+        out.total_moment[i, c] = x.wrench[i, 3 + c] if finite else 0.0
+    out.state[i] = st
+    return st
+
+
+@_jit
 def _scratch(cfg, nv):
     K = cfg.local.shape[1] - 2
     nsel = cfg.weights.shape[0]
@@ -678,48 +782,34 @@ def solve_frames(x, cfg, out):
             for c in range(3):
                 force[i, single, c], cop[i, single, c], free[i, single, c] = f[c], p_cop[c], m_free[c]
         # ---- §6: residual and joint moments
-        feet_moment = (0.0, 0.0, 0.0)
-        tau[:] = x.tau0[i]
-        for side in range(2):
-            F = (force[i, side, 0], force[i, side, 1], force[i, side, 2])
-            if not (F[0] != 0.0 or F[1] != 0.0 or F[2] != 0.0):
-                continue  # an unloaded foot: no force, no moment (its CoP is NaN)
-            P = (cop[i, side, 0], cop[i, side, 1], cop[i, side, 2])
-            Mf = (free[i, side, 0], free[i, side, 1], free[i, side, 2])
-            feet_moment = _add(feet_moment, _add(_cross(P, F), Mf))
-            if cfg.joint_moments:  # τ0 − J_footᵀ (F, (P − o) × F + M_free)
-                mo = _add(_cross(_sub(P, o0 if side == 0 else o1), F), Mf)
-                Jm = x.jacobian[i, side]
-                for col in range(nv):
-                    tau[col] -= (F[0] * Jm[0, col] + F[1] * Jm[1, col] + F[2] * Jm[2, col]
-                                 + mo[0] * Jm[3, col] + mo[1] * Jm[4, col] + mo[2] * Jm[5, col])
-        res = _sub(tau_O, feet_moment)
-        out.residual[i, 0], out.residual[i, 1], out.residual[i, 2] = res
-        if cfg.joint_moments:
-            if cfg.source.shape[0] == 0:  # free-flyer models: generalised forces on v
-                jm[i] = tau
-            else:  # τ_c = Φ'ᵀ τ
-                jm[i] = 0.0
-                for j in range(cfg.source.shape[0]):
-                    jm[i, cfg.source[j]] += x.slopes[i, j] * tau[j]
-        # ---- frames whose dynamics overflow: INVALID with zero loads
-        finite = (np.isfinite(force[i]).all() and np.isfinite(free[i]).all() and np.isfinite(out.residual[i]).all()
-                  and np.isfinite(shift[i]).all() and np.isfinite(x.wrench[i]).all()
-                  and (not cfg.joint_moments or np.isfinite(jm[i]).all()))
-        if not finite:
-            st = INVALID
-            force[i], cop[i], free[i] = 0.0, math.nan, 0.0
-            out.residual[i], shift[i], out.projected[i] = 0.0, 0.0, False
-            out.a[i], out.k[i], out.energy[i] = math.nan, math.nan, math.nan
-            if cfg.joint_moments:
-                jm[i] = 0.0
-        for c in range(3):
-            out.total_force[i, c] = x.wrench[i, c] if finite else 0.0
-            out.total_moment[i, c] = x.wrench[i, 3 + c] if finite else 0.0
-        out.state[i] = st
+        st = frame_moments(x, i, cfg, out, st, tau)
         if contact and st != DOUBLE:  # continuity: the share this frame ends with
             cfg.contact_state[0] = 1.0 if st == SINGLE_LEFT else 0.0 if st == SINGLE_RIGHT else math.nan
             cfg.contact_state[1] = math.nan
+
+
+@_jit
+def phase_continuity(x, cfg, out):
+    """Continuity "phase" (§9) on double-support frames already solved by :func:`solve_frames`:
+    each solved frame's left force moved to its whole-phase target share ``x.continuity[i]``
+    (:func:`cfmest.method.phases.continuous_share`, kind 2), then §6 again (:func:`frame_moments`).
+    ``out`` holds those frames' outputs and is updated in place: the same numbers as
+    :func:`solve_frames` with ``contact_options[4] = 2`` gives on these frames, without its search
+    again (the search does not depend on the target)."""
+    tau = np.empty(x.tau0.shape[1])
+    up = cfg.up
+    for i in range(x.wrench.shape[0]):
+        if out.state[i] != DOUBLE or not math.isfinite(out.a[i]):
+            continue  # not double support, or unsolved: no share to move
+        f = (x.wrench[i, 0], x.wrench[i, 1], x.wrench[i, 2])
+        fL = (out.force[i, 0, 0], out.force[i, 0, 1], out.force[i, 0, 2])
+        M = (out.cop[i, 0, 0], out.cop[i, 0, 1], out.cop[i, 0, 2])
+        N = (out.cop[i, 1, 0], out.cop[i, 1, 1], out.cop[i, 1, 2])
+        moved = (out.shift[i, 0], out.shift[i, 1], out.shift[i, 2])
+        fL, fR, moved = continuous_share(fL, f, M, N, moved, up, x.continuity[i], 2.0, cfg.contact_state)
+        for c in range(3):
+            out.force[i, 0, c], out.force[i, 1, c], out.shift[i, c] = fL[c], fR[c], moved[c]
+        frame_moments(x, i, cfg, out, DOUBLE, tau)
 
 
 @_jit
