@@ -13,8 +13,9 @@ One frame (docs/method.md):
 6. joint moments with the estimated loads (§6).
 
 The estimator makes the Pinocchio calls of each frame (:meth:`Estimator.frame_inputs`:
-one RNEA, whose root joint force is the total ground wrench, and one pass of the joint
-Jacobians) and hands them, with its constant :attr:`Estimator.settings`, to the compiled
+one RNEA, whose root joints' forces are the total ground wrench, and one pass of the joint
+Jacobians), has them turned into the kernel's inputs (:func:`cfmest.method.kernel.pinocchio_inputs`)
+and hands those, with its constant :attr:`Estimator.settings`, to the compiled
 kernel (:func:`cfmest.method.kernel.solve_frames`), which does steps 2–6: the one
 implementation of the method. :meth:`Estimator.step` does one frame (a controller's call:
 no look-ahead, buffers allocated once); :meth:`Estimator.estimate` does a whole motion in
@@ -230,7 +231,7 @@ class Estimator:
     """
 
     #: frames whose Pinocchio results :meth:`estimate` buffers before each kernel call (two buffers)
-    block_frames = 256
+    block_frames = 1024
 
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
         model.require_feet()
@@ -581,15 +582,16 @@ class Estimator:
                 b = buffers[k % 2]
                 if len(jobs) == 2:  # this buffer's previous block must be done
                     collect(jobs.pop(0))
-                for j, i in enumerate(idx):
+                for j, i in enumerate(idx.tolist()):
                     self._dynamics(Q[i], V[i], A[i], b, j, fetch)
+                direct = idx[-1] - idx[0] == len(idx) - 1  # consecutive frames: slices, and the kernel writes their rows
+                rows_of = slice(idx[0], idx[-1] + 1) if direct else idx
                 if not fetch:
-                    b.placement[:len(idx)] = placement[idx]
-                b.velocity[:len(idx)] = V[idx]
-                b.continuity[:len(idx)] = np.nan if continuity is None else continuity[idx]
+                    b.placement[:len(idx)] = placement[rows_of]
+                b.velocity[:len(idx)] = V[rows_of]
+                b.continuity[:len(idx)] = np.nan if continuity is None else continuity[rows_of]
                 if C is not None:
-                    b.slopes[:len(idx)] = m.cmap.own_derivatives(C[idx])
-                direct = idx[-1] - idx[0] == len(idx) - 1  # consecutive frames: the kernel writes their rows
+                    b.slopes[:len(idx)] = m.cmap.own_derivatives(C[rows_of])
                 target = Outputs(*(x[idx[0]:idx[-1] + 1] for x in rows)) if direct else None
                 jobs.append((worker.submit(self._run, b, len(idx), target), idx, b, direct))
             for job in jobs:
@@ -620,15 +622,16 @@ class Estimator:
         """Mode "contact" over a motion: the feet's placements of every frame first (forward kinematics)
         and the rest heights from them (``contact.rest = "motion"``), then the one batched path
         (:meth:`_estimate`): continuity "none"/"causal" one pass, frame for frame what :meth:`step`
-        returns; "phase": the per-frame shares, then the kernel again on the double-support frames with
-        the whole-phase targets (:func:`cfmest.method.phases.phase_targets`)."""
+        returns; "phase": the per-frame shares, then the double-support frames' shares moved to their
+        whole-phase targets (:func:`cfmest.method.phases.phase_targets`,
+        :func:`cfmest.method.kernel.phase_continuity`)."""
         cont = self.config.continuity
         n = len(time)
         valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
         placement = None
         if self.config.contact.rest == "motion" and not self._primed:
             placement = np.full((n, 2, 4, 4), np.nan)
-            for i in valid:
+            for i in valid.tolist():
                 self._kinematics(Q[i], placement[i])
             heights = point_heights(self.model, placement[valid])
             self._rest[:] = rest_heights(self.model, heights=heights)
