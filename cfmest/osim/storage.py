@@ -47,6 +47,9 @@ PathLike = str | os.PathLike
 
 #: tables with at least this many values are formatted by the compiled writer (cfmest.osim.floats)
 COMPILED_FORMAT_MIN = 20_000
+#: data blocks of at least this many bytes (~20 000 numbers) are parsed by the compiled reader
+#: (cfmest.osim.floats), smaller ones by float() cell by cell, without loading the compiler
+COMPILED_PARSE_MIN = 400_000
 
 #: Header keys that describe the file layout; they are not kept in ``Table.header``
 #: because they would go stale (the writer recomputes them). Compared lower-case.
@@ -260,12 +263,15 @@ class Table:
 # ---------------------------------------------------------------------------
 
 
-def _read_text(path: str) -> str:
-    """The file's text with newlines normalised to ``\\n`` (UTF-8, Latin-1 fallback)."""
+def _read_bytes(path: str) -> bytes:
     try:
-        raw = Path(path).read_bytes()
+        return Path(path).read_bytes()
     except OSError as exc:
         raise InputError(f"cannot read file: {exc.strerror or exc}", path=path) from None
+
+
+def _decode(raw: bytes, path: str) -> str:
+    """The text of ``raw`` with newlines normalised to ``\\n`` (UTF-8, Latin-1 fallback)."""
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -355,11 +361,20 @@ def _parse_header(lines: list[str], path: str) -> _Header:
     return hdr
 
 
+def _endheader_index(lines: list[str]) -> int | None:
+    return next((i for i, line in enumerate(lines) if line.strip().lower() == "endheader"), None)
+
+
+def _labels_index(lines: list[str], end: int) -> int | None:
+    """Index of the column labels: the first line after ``endheader`` that is not blank."""
+    return next((i for i in range(end + 1, len(lines)) if lines[i].strip()), None)
+
+
 def _find_endheader(lines: list[str], path: str) -> int:
     """Index of the ``endheader`` line, or raise naming where it was expected."""
-    for i, line in enumerate(lines):
-        if line.strip().lower() == "endheader":
-            return i
+    end = _endheader_index(lines)
+    if end is not None:
+        return end
     for i, line in enumerate(lines):
         tokens = line.split()
         if tokens and tokens[0].lower() == "time":
@@ -404,38 +419,17 @@ def _bad_cell(cells: list[str], linenos: list[int], labels: list[str], path: str
     raise AssertionError("no bad cell found")  # pragma: no cover
 
 
-def _parse_rows_fast(lines: list[str], start: int, ncols: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """The data lines parsed by NumPy's C reader when they are plainly well formed (the same
-    values as :func:`float` cell by cell); None otherwise, for :func:`_parse_rows` to find and name
-    the fault."""
-    data = lines[start:]
-    linenos = [start + i + 1 for i, line in enumerate(data) if line and not line.isspace()]
-    if not linenos or any("_" in line for line in data):
-        return None
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # e.g. "input contained no data"
-            values = np.loadtxt(data, dtype=np.float64, comments=None, ndmin=2)
-    except (ValueError, UserWarning):
-        return None
-    if values.shape != (len(linenos), ncols) or not np.isfinite(values).all():
-        return None
-    return values, np.asarray(linenos, dtype=np.int64)
-
-
 def _parse_rows(
     lines: list[str], start: int, labels: list[str], path: str
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Parse the data lines from index ``start``.
+    """Parse the data lines from index ``start``, cell by cell with :func:`float`, and name
+    the first fault.
 
     Returns:
         ``(values, linenos)``: an ``(N, len(labels))`` float array and the
         1-based line number of each row.
     """
     ncols = len(labels)
-    fast = _parse_rows_fast(lines, start, ncols)
-    if fast is not None:
-        return fast
     cells: list[str] = []
     linenos: list[int] = []
     suspicious = False
@@ -499,6 +493,43 @@ def _count_mismatches(hdr: _Header, n_rows: int, n_labels: int, path: str) -> li
     return out
 
 
+#: the bytes of the ``endheader`` line, the blank lines after it and the column labels' line
+_HEAD_END = re.compile(
+    rb"(?:\A|\n|\r)[ \t]*endheader[ \t]*(?:\r\n|\r|\n)(?:[ \t]*(?:\r\n|\r|\n))*"
+    rb"[ \t]*[^ \t\r\n][^\r\n]*(?:\r\n|\r|\n)",
+    re.IGNORECASE,
+)
+
+
+def _read_compiled(raw: bytes, path: str):
+    """``(lines, rows)`` for a file whose data block is large and plainly well formed: the text
+    lines up to the column labels and the rows parsed by the compiled reader
+    (:func:`cfmest.osim.floats.parse_rows`, values bit for bit those of :func:`float`); None
+    otherwise (a small block, or anything the compiled reader does not take), for the text
+    reader.
+
+    The data block is found in the bytes (line breaks are the same bytes in UTF-8 and Latin-1,
+    and an ASCII block decodes alike in both), and the text reader's view of the lines before it
+    must agree: the first ``endheader`` line, the labels on the last line. Every row must have as
+    many cells as there are labels. Errors are those of the text reader: only a NUL byte before
+    the data can be found here, and it is reported as the text reader reports it.
+    """
+    if len(raw) < COMPILED_PARSE_MIN:
+        return None
+    m = _HEAD_END.search(raw)
+    if m is None or len(raw) - m.end() < COMPILED_PARSE_MIN:
+        return None
+    start = m.end()
+    lines = _decode(raw[:start], path).split("\n")[:-1]  # the text ends with the labels' line break
+    end = _endheader_index(lines)
+    if end is None or _labels_index(lines, end) != len(lines) - 1:
+        return None
+    from .floats import parse_rows
+
+    rows = parse_rows(raw, len(lines[-1].split()), start, first_line=len(lines) + 1)
+    return None if rows is None else (lines, rows)
+
+
 def read_storage(path: PathLike) -> Table:
     """Read an OpenSim storage file (``.sto``/``.mot``).
 
@@ -519,17 +550,25 @@ def read_storage(path: PathLike) -> Table:
             ``nColumns``/``datacolumns`` disagree with the data.
     """
     spath = os.fspath(path)
-    lines = _read_text(spath).split("\n")
+    raw = _read_bytes(spath)
+    compiled = _read_compiled(raw, spath)
+    if compiled is None:
+        lines = _decode(raw, spath).split("\n")
+    else:
+        lines, rows = compiled
     if not any(line.strip() for line in lines):
         raise InputError("empty file", path=spath, line=1)
     end = _find_endheader(lines, spath)
     hdr = _parse_header(lines[:end], spath)
-    label_idx = next((i for i in range(end + 1, len(lines)) if lines[i].strip()), None)
+    label_idx = _labels_index(lines, end)
     if label_idx is None:
         raise InputError("no column labels after 'endheader'", path=spath, line=end + 1)
     labels = lines[label_idx].split()
     columns = _check_labels(labels, label_idx + 1, spath)
-    values, linenos = _parse_rows(lines, label_idx + 1, labels, spath)
+    if compiled is None:
+        values, linenos = _parse_rows(lines, label_idx + 1, labels, spath)
+    else:
+        values, linenos = rows.values, rows.lines
     if values.shape[0] == 0:
         raise InputError("no data rows after the column labels", path=spath, line=label_idx + 1)
     _check_time(values[:, 0], linenos, spath)
