@@ -227,6 +227,16 @@ def test_undecided_cells_are_rare_on_realistic_data():
     assert got.values.tobytes() == values.tobytes()
 
 
+def test_long_decimals_are_decided_between_their_truncations():
+    """Cells of 20 to 30 significant digits (``%.25g``, ``%.19e``...) are decided from their first
+    19 digits and the next integer up, nearly always."""
+    rng = np.random.default_rng(5)
+    values = rng.normal(size=4000) * 10.0 ** rng.integers(-40, 40, size=4000)
+    cells = ["%.25g" % v for v in values[:2000].tolist()] + ["%.19e" % v for v in values[2000:].tolist()]
+    got = _assert_exact(cells)
+    assert got.undecided < 1e-3 * len(cells)
+
+
 def test_most_cells_are_decided_by_the_double_double_path():
     """17-digit cells with ``w > 2^53`` need the double-double product: they are still decided."""
     rng = np.random.default_rng(7)
@@ -312,7 +322,7 @@ def test_arrays_are_sized_to_the_rows():
     assert got.values.shape == (20004, 1) and got.lines[-1] == 20004 and got.values[-1, 0] == 3.0
     body = "1\n" * 2000 + ("0." + "1" * 100000 + "\n") * 3
     got = parse_rows(body.encode(), 1)
-    assert got.values.shape == (2003, 1) and got.undecided == 3
+    assert got.values.shape == (2003, 1) and got.values[-1, 0] == float("0." + "1" * 100000)
     for a in (got.values, got.lines):
         assert a.base is None or a.base.size < 2 * a.size
 

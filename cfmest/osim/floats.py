@@ -55,8 +55,10 @@ it *undecided* for ``float`` to convert afterwards:
    10^14 of arbitrary decimals; repr's digits are never halfway) and the cell is undecided.
 5. The double is scaled by ``2^b`` (two normal factors: exact for a normal result). A result
    below ``2^-1021`` (subnormal or next to it, where the spacing of doubles is not 53 bits'),
-   above the largest double, ``|q| > 360``, or a cell with a non-zero digit beyond ``w`` is
-   undecided.
+   above the largest double, or ``|q| > 360`` is undecided.
+6. A cell with non-zero digits beyond ``w`` (more than 18–19 significant digits) lies strictly
+   between ``w 10^q`` and ``(w + 1) 10^q``: when both are decided and give the same double,
+   so does the cell (rounding is monotone); otherwise it is undecided.
 
 Undecided cells are converted by ``float`` from their bytes; a non-finite result makes the block
 "not well formed" (the caller's slower reader names the cell).
@@ -474,13 +476,16 @@ def _parse_block(buf, pos, stop, first_line, ncols, HI, LO, S1, S2, P10F):
             decided = True
             if w == 0:
                 x = 0.0
-            elif w <= _TWO53 and -22 <= q <= 22:  # Clinger: one correctly rounded operation on exact operands
+            elif w <= _TWO53 and -22 <= q <= 22 and not inexact:  # Clinger: one rounding, exact operands
                 x = float(w) * P10F[q] if q >= 0 else float(w) / P10F[-q]
             elif -_K0 <= q <= _K0:
                 x, decided = _nearest(w, q, HI, LO, S1, S2)
+                if inexact and decided:  # the value lies strictly between w 10^q and (w + 1) 10^q
+                    x1, decided = _nearest(w + 1, q, HI, LO, S1, S2)
+                    decided = decided and x1 == x
             else:  # far below the least subnormal or above the largest double
                 x, decided = 0.0, False
-            if inexact or not decided:
+            if not decided:
                 if 3 * n_und == und.shape[0]:
                     grown_und = np.empty(2 * und.shape[0], np.int64)
                     grown_und[: und.shape[0]] = und
@@ -513,6 +518,16 @@ class ParsedRows:
     values: np.ndarray
     lines: np.ndarray
     undecided: int
+
+
+def load_reader() -> float:
+    """Load the compiled reader (from Numba's disk cache; compiled on a first run) and return the
+    seconds it took: once per process, which the first :func:`parse_rows` otherwise pays."""
+    import time
+
+    t0 = time.perf_counter()
+    parse_rows(b"0\n", 1)
+    return time.perf_counter() - t0
 
 
 def parse_rows(data: bytes, ncols: int, start: int = 0, first_line: int = 1) -> ParsedRows | None:
