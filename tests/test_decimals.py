@@ -301,7 +301,7 @@ def test_rows_and_line_numbers_match_the_text_reader(block, first_line):
     got = parse_rows((prefix + text).encode("ascii"), ncols, start=len(prefix), first_line=first_line)
     lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     rows = [(i + first_line, line.split()) for i, line in enumerate(lines) if line.split()]
-    if not rows:
+    if not rows or not all(math.isfinite(float(c)) for _, cells in rows for c in cells):
         assert got is None
         return
     assert got is not None
