@@ -287,8 +287,9 @@ def cmd_estimate(args) -> int:
         from ..errors import InputError
 
         raise InputError("--trial applies to .b3d files and OpenCap session folders", args.model)
-    from ..osim.storage import read_storage  # noqa: F401 (imported before the reading is timed)
+    from ..osim.storage import load_compiled_reader
 
+    t_load = load_compiled_reader(args.motion)  # imports and compiled code before the reading is timed
     t0 = time.perf_counter()
     motion = _read_motion(args.motion)
     t_read = time.perf_counter() - t0
@@ -322,6 +323,7 @@ def cmd_estimate(args) -> int:
     run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
     run.timings["reading_s"] += t_read  # the motion was read above, before the model
     run.timings["setup_s"] = t_setup - t_read  # model loaded or converted, loads read
+    run.timings["startup_s"] += t_load  # the compiled reader loaded, once per process
     if exo is not None:  # the device joints' torques with the estimated loads, exo_<joint>_moment in _id.sto
         from dataclasses import replace as _replace
 

@@ -38,6 +38,7 @@ __all__ = [
     "atomic_write_text",
     "check_output_folder",
     "format_storage",
+    "load_compiled_reader",
     "prepare_output_folder",
     "read_storage",
     "write_storage",
@@ -528,6 +529,20 @@ def _read_compiled(raw: bytes, path: str):
 
     rows = parse_rows(raw, len(lines[-1].split()), start, first_line=len(lines) + 1)
     return None if rows is None else (lines, rows)
+
+
+def load_compiled_reader(path: PathLike) -> float:
+    """Load the compiled reader if ``path`` is large enough to be read by it; returns the seconds
+    it took (0 otherwise, or when it is already loaded). For callers that time the reading apart
+    from the start-up: loading compiled code is once per process, not per file."""
+    try:
+        if os.path.getsize(path) < COMPILED_PARSE_MIN:
+            return 0.0
+    except OSError:
+        return 0.0  # read_storage names the problem
+    from .floats import load_reader
+
+    return load_reader()
 
 
 def read_storage(path: PathLike) -> Table:
