@@ -325,6 +325,9 @@ def test_arrays_are_sized_to_the_rows():
     assert got.values.shape == (2003, 1) and got.values[-1, 0] == float("0." + "1" * 100000)
     for a in (got.values, got.lines):
         assert a.base is None or a.base.size < 2 * a.size
+    body = "\n" * 5000 + "1 2 3\n" * 10  # blank lines first: the guess is capped by what can fit
+    got = parse_rows(body.encode(), 3)
+    assert got.values.shape == (10, 3) and got.lines[0] == 5001 and got.values.base is None
 
 
 # =============================================================================== 3. storage files

@@ -418,15 +418,17 @@ def _scan_number(buf, pos, stop):
 
 
 @_jit
-def _row_estimate(buf, pos, stop):
+def _row_estimate(buf, pos, stop, ncols):
     """Rows to allocate for ``buf[pos:stop]``: its length over the mean line length of its first
-    4 KiB, with 10 % to spare."""
+    4 KiB, with 10 % to spare, and no more than fit (a row takes at least ``2 ncols`` bytes with
+    its line break)."""
     end = min(stop, pos + 4096)
     breaks = 0
     for j in range(pos, end):
         if buf[j] == 10 or buf[j] == 13:
             breaks += 1
-    return (stop - pos) * (breaks + 1) // max(end - pos, 1) * 11 // 10 + 16
+    guess = (stop - pos) * (breaks + 1) // max(end - pos, 1) * 11 // 10 + 16
+    return min(guess, (stop - pos + 1) // (2 * ncols) + 1)
 
 
 @_jit
@@ -435,7 +437,7 @@ def _parse_block(buf, pos, stop, first_line, ncols, HI, LO, S1, S2, P10F):
 
     Returns ``(status, values, lines, nrows, undecided, n_undecided)``: ``values`` flat, row
     after row; ``undecided`` holds ``(flat index, start, end)`` of each cell left to ``float()``."""
-    cap = _row_estimate(buf, pos, stop)
+    cap = _row_estimate(buf, pos, stop, ncols)
     values = np.empty(cap * ncols)
     lines = np.empty(cap, np.int64)
     und = np.empty(3 * 16, np.int64)

@@ -533,8 +533,8 @@ def _read_compiled(raw: bytes, path: str):
 
 def load_compiled_reader(path: PathLike) -> float:
     """Load the compiled reader if ``path`` is large enough to be read by it; returns the seconds
-    it took (0 otherwise, or when it is already loaded). For callers that time the reading apart
-    from the start-up: loading compiled code is once per process, not per file."""
+    it took (0 for a smaller file, next to nothing once loaded). For callers that time the reading
+    apart from the start-up: loading compiled code is once per process, not per file."""
     try:
         if os.path.getsize(path) < COMPILED_PARSE_MIN:
             return 0.0
