@@ -21,7 +21,6 @@ import struct
 import tempfile
 import warnings
 from decimal import Decimal, localcontext
-from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -208,8 +207,8 @@ def test_near_halfway_decimals_of_every_length():
 def test_exact_ties_are_left_to_float_and_go_to_even():
     """A decimal exactly halfway between two doubles must never be decided by the compiled
     rounding test (it cannot tell a tie from a near-tie): each is undecided, float() rounds it."""
-    ties = ["9007199254740993", "9007199254740995", "18014398509481990", "0.5000000000000000555111512312578270211815834045410156250000"[:21]]
-    got = _assert_exact(ties[:3])
+    ties = ["9007199254740993", "9007199254740995", "18014398509481990"]  # 2^53 + 1, 2^53 + 3, 2^54 + 6
+    got = _assert_exact(ties)
     assert got.undecided == 3
     halfway = _halfway_strings()
     got = _assert_exact(halfway)
@@ -266,7 +265,7 @@ def test_refused_cells(cell):
     assert parse_rows(("1\n" + cell + "\n").encode("utf-8"), 1) is None
 
 
-@pytest.mark.parametrize("text", ["1 2\n3\n", "1 2\n3 4 5\n", "1 2 3\n", "1\n", "", "\n \t\n", "1 2\n3 4\n5"[:-2] + "x\n"])
+@pytest.mark.parametrize("text", ["1 2\n3\n", "1 2\n3 4 5\n", "1 2 3\n", "1\n", "", "\n \t\n", "1 2\n3 x\n"])
 def test_rows_of_the_wrong_length_or_none_are_refused(text):
     assert parse_rows(text.encode(), 2) is None
 

@@ -31,9 +31,10 @@ one digit more, still reading back to the same double. Not-finite values are wri
 **Reading** (:func:`parse_rows`). ``float`` (David Gay's correctly rounded ``strtod``) reads a
 decimal exactly but at ~0.3 µs a cell, besides cutting the text into Python strings; NumPy's C
 reader is no faster (~0.35 µs a value). Here one compiled pass over the bytes of a block of rows
-(~45 ns a value for repr's 17 digits) cuts the cells and converts each ``±w 10^q`` (``w`` its first 18–19 significant digits, an integer below 2^63;
-``q`` from the decimal point and the exponent) to the nearest double, ties to even, or leaves
-it *undecided* for ``float`` to convert afterwards:
+(~45 ns a value for repr's 17 digits) cuts the cells and converts each ``±w 10^q`` (``w`` its
+first 18–19 significant digits, an integer below 2^63; ``q`` from the decimal point and the
+exponent) to the nearest double, ties to even, or leaves it *undecided* for ``float`` to
+convert afterwards:
 
 1. ``w = 0``: ``±0.0``.
 2. ``w <= 2^53`` and ``|q| <= 22`` (Clinger's fast path): ``w`` and ``10^|q|`` are exact
