@@ -44,7 +44,7 @@ import time as _time
 import warnings
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 import pinocchio as pin
@@ -162,6 +162,20 @@ class FrameEstimate:
     joint_moments: np.ndarray | None = None
     placement: np.ndarray | None = None
 
+    @classmethod
+    def _of(cls, *values) -> "FrameEstimate":
+        """A FrameEstimate of all its fields in order, without the frozen ``__init__``'s one
+        ``object.__setattr__`` per field (``Estimator.step``, once per controller tick); equal to
+        ``FrameEstimate(*values)``."""
+        obj = object.__new__(cls)
+        obj.__dict__.update(zip(_FRAME_FIELDS, values))
+        return obj
+
+
+_FRAME_FIELDS = tuple(f.name for f in fields(FrameEstimate))
+#: the support state of each kernel state code
+_SUPPORT = {int(s): s for s in Support}
+
 
 @dataclass(frozen=True)
 class Estimate:
@@ -252,6 +266,11 @@ class Estimator:
         self._joint_ids = tuple(foot.joint_id for foot in self._feet)
         pm = model.model
         self._roots = [j for j in range(1, pm.njoints) if pm.parents[j] == 0]
+        # a free-flyer root transmits its whole spatial force as its generalised force (S = identity):
+        # data.f[root] is tau0[idx_v:idx_v + 6] bit for bit, copied from there (one wrapper call fewer)
+        root = pm.joints[self._roots[0]]
+        self._free_root = (root.idx_v if len(self._roots) == 1 and root.shortname() == "JointModelFreeFlyer"
+                           else None)
         # the velocity columns of the joints that support each foot joint (kernel.pinocchio_inputs)
         self._foot_columns = np.zeros((2, model.nv), np.bool_)
         for s, jid in enumerate(self._joint_ids):
@@ -362,7 +381,10 @@ class Estimator:
         :func:`cfmest.method.kernel.pinocchio_inputs` turns them into the kernel's inputs."""
         model, data, oMi, forces, roots = self.model.model, self._data, self._oMi, self._forces, self._roots
         b.tau0[j] = pin.rnea(model, data, q, v, a)
-        if len(roots) == 1:  # one tree (the usual case), without a loop
+        if self._free_root is not None:  # a free flyer: its force is its generalised force
+            k = self._free_root
+            b.root_force[j, 0] = b.tau0[j, k:k + 6]
+        elif len(roots) == 1:  # one tree (the usual case), without a loop
             b.root_force[j, 0] = forces[roots[0]].vector
         else:
             for k, r in enumerate(roots):
@@ -448,10 +470,10 @@ class Estimator:
             o = _outputs(1, self._nc, self.config.joint_moments)  # fresh arrays: the result owns them
             kernel.solve_frames(b.inputs, self.settings, o)
             placement = b.placement[0].copy()
-        return FrameEstimate(float(time), Support(int(o.state[0])), o.force[0], o.cop[0], o.free_moment[0],
-                             float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
-                             o.total_moment[0], bool(o.projected[0]), o.shift[0],
-                             o.joint_moments[0] if self.config.joint_moments else None, placement)
+        return FrameEstimate._of(float(time), _SUPPORT[int(o.state[0])], o.force[0], o.cop[0], o.free_moment[0],
+                                 float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
+                                 o.total_moment[0], bool(o.projected[0]), o.shift[0],
+                                 o.joint_moments[0] if self.config.joint_moments else None, placement)
 
     def step_coordinates(self, c, cd, cdd, time: float = float("nan")) -> FrameEstimate:
         """:meth:`step` from the model's own (OpenSim) coordinates, in :attr:`Model.coordinates` order,
