@@ -293,3 +293,26 @@ def test_runs_on_free_flyer_human(human):
     assert e.state == Support.DOUBLE and np.all(np.isfinite(e.force))
     np.testing.assert_allclose(e.force.sum(0), e.total_force, rtol=1e-9)
     assert 0 < e.force[0, 1] < e.total_force[1] and 0 < e.force[1, 1] < e.total_force[1]
+
+
+def test_step_result_is_an_ordinary_frozen_frame_estimate(human):
+    """step builds its FrameEstimate without the frozen __init__ (FrameEstimate._of): the same
+    object as the constructor makes, still frozen, and replace() works on it."""
+    import dataclasses
+
+    import pinocchio as pin
+
+    from cfmest.method.estimator import FrameEstimate
+
+    q = pin.neutral(human.model)
+    e = Estimator(human).step(q, np.zeros(human.nv), np.zeros(human.nv), time=0.5)
+    values = [getattr(e, f.name) for f in dataclasses.fields(FrameEstimate)]
+    ref = FrameEstimate(*values)
+    assert type(e) is FrameEstimate and vars(e).keys() == vars(ref).keys()
+    for f in dataclasses.fields(FrameEstimate):
+        a, b = getattr(e, f.name), getattr(ref, f.name)
+        assert a is b, f.name
+    assert e.time == 0.5 and e.state.label in ("double", "left", "right", "flight")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        e.time = 1.0
+    assert dataclasses.replace(e, time=2.0).time == 2.0
