@@ -5,29 +5,46 @@ exactly (David Gay's shortest round-trip digits) at ~0.5–1 µs per number, whi
 numbers per frame of ``cfmest estimate`` costs more than the estimate itself. This module does
 the same conversion in compiled code, per number:
 
-1. ``x = m 2^e`` (``frexp``); its neighbours are half an ulp away (a quarter below a power of
-   two), so a decimal reads back as ``x`` when it lies strictly inside
-   ``(x − ulp⁻/2, x + ulp/2)``;
-2. ``V = x · 10^(16 − E)`` with ``E = ⌊log10 x⌋`` (corrected so that ``10^16 ≤ V < 10^17``) in
-   double-double arithmetic (Dekker's exact product of ``m`` with a two-double ``10^k``, tabled
-   exactly from rationals): ~104 bits, enough to place ``V`` and that interval among the integers;
-3. for ``n`` digits the candidate is ``V`` rounded (half to even) to a multiple of ``10^(17−n)``;
-   the least ``n`` whose candidate lies inside the interval (by more than ``1e-7`` of a unit of
-   the 17th digit; ``n = 17`` always does) is the shortest round-trip decimal, and the nearest
-   one of that length: ``repr``'s digits;
+1. from the bits, ``x = M 2^(e−52)`` with an integer ``M ∈ [2^52, 2^53)`` (a subnormal's
+   mantissa shifted up by ``s`` bits, ``s = 0`` otherwise); its neighbours are half an ulp away
+   (``2^(s−1)`` units of ``M``; a quarter ulp below a power of two), so a decimal reads back as
+   ``x`` when it lies strictly inside ``(x − ulp⁻/2, x + ulp/2)``;
+2. ``V = M · S(e)`` with ``S(e) = 2^(e−52) 10^k``, ``k = 16 − ⌊e log10 2⌋``, so that
+   ``10^16 ≤ V < 2·10^17`` (``D = 17`` or ``18`` digits): one table entry per binary exponent,
+   a two-double ``S`` tabled exactly from rationals, and Dekker's exact product of ``M`` with
+   it: ~104 bits, enough to place ``V`` and that interval (``S/2`` units of ``V`` either side)
+   among the integers;
+3. for ``n`` digits the candidate is ``V`` rounded (half to even) to a multiple of
+   ``10^(D−n)``; it reads back when it lies inside the interval (by more than ``1e-7`` of a
+   unit of the 17th digit). Each half of the interval is under 11 units of ``V`` (22 when
+   ``D = 18``) while the 15-digit multiples are 100 (1000) apart, so at most one decimal of 15
+   or fewer digits reads back, and it is then the 15-digit candidate: when that one reads
+   back, its digits without the trailing zeros are the shortest. Else the 16-digit candidate, or, below a power of two
+   (the interval reaches twice as far up as down), the 16-digit decimal above ``V`` when the
+   nearest one lies below the interval; else 17 digits, which always read back. The result
+   is the shortest round-trip decimal and the nearest one of that length: ``repr``'s digits.
+   A subnormal's interval is wider: its length is found by bisection over ``n = 1 … 17``;
 4. the digits are laid out as ``repr`` does (positional for decimal exponents −4 ≤ ``E`` < 16,
    else ``d.ddde±XX``; ``1.0``, ``-0.0``).
 
-Exact halfway cases (a decimal exactly between two doubles, common among integers near
-``10^16``) are decided as reading does: to the even neighbour. The only departure from ``repr``:
-a decimal within ``1e-7`` of a unit of the 17th digit of halfway when ``V`` is not exact
-(``1e23``, some integers above ``10^17``; never seen among numbers of ordinary magnitude) gets
-one digit more, still reading back to the same double. Not-finite values are written as
-``nan``/``inf``/``-inf``; an empty cell where asked (``blank_nan``).
+Exact halfway cases (a decimal exactly between two doubles) are decided as reading does: to the
+even neighbour. When ``V`` is exact (``0 ≤ k ≤ 22``, a product without rounding) the halfway
+test is exact; above ``10^17`` (``k < 0``, integers where ties are common: ``1e23``, ``1.11e22``)
+a candidate within the margin of a bound is tested exactly in integers: it is halfway when
+``odd(c) 5^-k`` is the odd numerator ``H`` of the bound ``H 2^t`` and the powers of two agree.
+The only departure from ``repr``: a decimal within ``1e-7`` of a unit of the 17th digit of
+halfway without being halfway gets more digits, still reading back to the same double (none in
+10^7 random doubles of every kind; the tests compare with ``repr``). Not-finite values are
+written as ``nan``/``inf``/``-inf``; an empty cell where asked (``blank_nan``).
+
+:func:`format_rows` writes a table of doubles; :func:`format_table` a table whose columns are
+doubles (:class:`Numbers`) or words from a short list (:class:`Words`: a support state, a flag),
+in one compiled pass.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
@@ -35,7 +52,8 @@ from numba import njit
 
 _jit = njit(cache=True, nogil=True)
 
-_K0 = 360  #: the table holds 10^k for k in [-_K0, _K0]
+_K0 = 360  #: the table of powers of ten holds 10^k for k in [-_K0, _K0]
+_E2_MIN, _E2_MAX = -1074, 1023  #: binary exponents of the doubles (of their leading bit)
 
 
 def _powers_of_ten():
@@ -54,8 +72,27 @@ def _powers_of_ten():
     return hi, lo, b
 
 
-_HI, _LO, _B = _powers_of_ten()
-_P10 = np.array([10 ** i for i in range(18)], np.int64)
+def _floor_log10_pow2(e: int) -> int:
+    """``⌊e log10 2⌋`` exactly (2^e is a power of ten only for e = 0)."""
+    if e == 0:
+        return 0
+    return len(str(2 ** e)) - 1 if e > 0 else -len(str(2 ** -e))
+
+
+def _scales():
+    """Per binary exponent ``e`` (index ``e − _E2_MIN``): ``k = 16 − ⌊e log10 2⌋`` and
+    ``S = 2^(e−52) 10^k`` as a two-double ``(hi, lo)`` (a power of two times the tabled ``10^k``:
+    exact scaling)."""
+    hi10, lo10, b10 = _powers_of_ten()
+    e2 = np.arange(_E2_MIN, _E2_MAX + 1)
+    k = np.array([16 - _floor_log10_pow2(int(e)) for e in e2], np.int64)
+    i = k + _K0
+    return k, np.ldexp(hi10[i], b10[i] + e2 - 52), np.ldexp(lo10[i], b10[i] + e2 - 52)
+
+
+_K, _SH, _SL = _scales()
+_P10 = np.array([10 ** i for i in range(19)], np.int64)
+_P5 = np.array([5 ** i for i in range(24)], np.int64)  #: 5^j < 2^55 (an odd H < 2^55 = 5^j odd(c))
 
 
 @_jit
@@ -75,122 +112,185 @@ def _two_prod(a, b):
 
 
 @_jit
-def _scaled(m, ea, k, HI, LO, B):
-    """``m 2^ea 10^k`` as a double-double (``m`` in [0.5, 1)), and whether it is exact."""
-    i = k + 360
-    p, err = _two_prod(m, HI[i])
-    exact = err == 0.0 and LO[i] == 0.0
-    err += m * LO[i]
-    s = p + err
-    t = err - (s - p)
-    return math.ldexp(s, ea + B[i]), math.ldexp(t, ea + B[i]), exact
-
-
-@_jit
-def _candidate(n, Vi, frac, w_up, w_down, exact, m, P10):
-    """The ``n``-digit candidate ``q`` (``V`` rounded half to even to a multiple of ``10^(17−n)``)
-    and whether it reads back (``n = 17`` always does)."""
-    P = P10[17 - n]
+def _nearest(Vi, frac, P):
+    """``V = Vi + frac`` rounded half to even to a multiple of ``P``, divided by ``P``."""
     q = Vi // P
     r = (Vi - q * P) + frac
     half = 0.5 * P
     if r > half or (r == half and q % 2 == 1):
         q += 1
-    if n == 17:
-        return q, True
-    d = float(q * P - Vi) - frac
+    return q
+
+
+@_jit
+def _inside(c, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
+    """Whether the decimal ``c`` (in units of ``V``) reads back: inside ``(V − w_down, V + w_up)``."""
+    d = float(c - Vi) - frac
     if exact and (d == w_up or d == -w_down):  # exactly halfway: ties go to the even neighbour
-        return q, math.ldexp(m, 53) % 2.0 == 0.0
-    return q, -w_down + 1e-7 < d < w_up - 1e-7
-
-
-@_jit
-def _shortest(x, HI, LO, B, P10):
-    """``(digits, n, decpt)``: the shortest round-trip decimal of ``x > 0`` as an integer of ``n``
-    digits and the position of the decimal point (``x ≈ 0.digits × 10^decpt``)."""
-    m, ea = math.frexp(x)
-    E = int(math.floor(math.log10(x)))
-    for _ in range(3):  # 10^16 <= V < 10^17
-        vh, vl, exact = _scaled(m, ea, 16 - E, HI, LO, B)
-        if vh >= 1e17:
-            E += 1
-        elif vh < 1e16:
-            E -= 1
+        return even
+    if -w_down + margin < d < w_up - margin:
+        return True
+    if exact or k >= 0:
+        return False
+    # within the margin of a bound and V not exact (k < 0: x an integer above 10^16): the decimal
+    # c 10^-k may be exactly halfway H 2^t (H odd) to a neighbour, i.e. odd(c) 5^-k = H and the
+    # powers of two agree
+    if abs(d - w_up) <= margin:
+        H, t = 2 * M + 1, E2 - 53
+    elif abs(d + w_down) <= margin:
+        if w_down < w_up:  # below a power of two: a quarter ulp
+            H, t = 4 * M - 1, E2 - 54
         else:
-            break
-    k = 16 - E
-    # half-gaps to the neighbours, in units of V (a quarter ulp below a power of two)
-    e_ulp = max(ea, -1021) - 53
-    up_h, up_l, _ = _scaled(0.5, e_ulp, k, HI, LO, B)
-    w_up = up_h + up_l
-    w_down = w_up * (0.5 if (m == 0.5 and ea > -1021) else 1.0)
-    Vi = np.int64(math.floor(vh))
-    frac = (vh - math.floor(vh)) + vl
-    while frac < 0.0:
-        Vi -= 1
-        frac += 1.0
-    while frac >= 1.0:
-        Vi += 1
-        frac -= 1.0
-    # the least n whose candidate reads back (monotone in n): most numbers need 15 to 17 digits,
-    # so try 15, then 16 and 17 upwards or a bisection of 1..14 downwards
-    q15, ok15 = _candidate(15, Vi, frac, w_up, w_down, exact, m, P10)
-    if ok15:
-        best_q, best_n = q15, 15
-        lo_n, hi_n = 1, 14
-        while lo_n <= hi_n:
-            n = (lo_n + hi_n) // 2
-            q, ok = _candidate(n, Vi, frac, w_up, w_down, exact, m, P10)
-            if ok:
-                best_q, best_n = q, n
-                hi_n = n - 1
-            else:
-                lo_n = n + 1
+            H, t = 2 * M - 1, E2 - 53
     else:
-        best_q, ok16 = _candidate(16, Vi, frac, w_up, w_down, exact, m, P10)
-        best_n = 16
-        if not ok16:
-            best_q, _ = _candidate(17, Vi, frac, w_up, w_down, exact, m, P10)
-            best_n = 17
-    decpt = E + 1
-    if best_q == P10[best_n]:  # rounded up to 10^n: one digit, the point one further
-        best_q, best_n, decpt = np.int64(1), 1, decpt + 1
-    while best_n > 1 and best_q % 10 == 0:
-        best_q //= 10
-        best_n -= 1
-    return best_q, best_n, decpt
+        return False
+    j = -k
+    if j >= _P5.size:
+        return False
+    a = 0
+    while c % 2 == 0:
+        c //= 2
+        a += 1
+    return a + j == t and c <= H // _P5[j] and c * _P5[j] == H and even
 
 
 @_jit
-def _put_int(buf, pos, value, ndig):
-    for i in range(ndig - 1, -1, -1):
-        buf[pos + i] = 48 + value % 10
-        value //= 10
-    return pos + ndig
+def _shortest(bits):
+    """``(digits, n, decpt)``: the shortest round-trip decimal of the positive finite nonzero
+    double of bit pattern ``bits`` as an integer of ``n`` digits and the position of the decimal
+    point (``x ≈ 0.digits × 10^decpt``)."""
+    eb = np.int64(bits >> np.uint64(52))
+    f = np.int64(bits & np.uint64(0xFFFFFFFFFFFFF))
+    s = 0
+    if eb == 0:  # subnormal: shift the mantissa up to 53 bits
+        M = f
+        while M < (np.int64(1) << 52):
+            M <<= 1
+            s += 1
+        E2 = -1022 - s
+    else:
+        M = f | (np.int64(1) << 52)
+        E2 = eb - 1023
+    i = E2 + 1074
+    mf = float(M)
+    p, err = _two_prod(mf, _SH[i])  # V = p + err, p an integer (V >= 10^16 > 2^53)
+    exact = err == 0.0 and _SL[i] == 0.0
+    err += mf * _SL[i]
+    fl = math.floor(err)
+    Vi = np.int64(p) + np.int64(fl)
+    frac = err - fl
+    # half-gaps to the neighbours, in units of V (a quarter ulp below a power of two)
+    w_up = 0.5 * _SH[i] if s == 0 else math.ldexp(0.5 * _SH[i], s)
+    w_down = 0.5 * w_up if (f == 0 and eb > 1) else w_up
+    even = f % 2 == 0
+    if Vi >= _P10[17]:
+        D, margin = 18, 1e-6
+    else:
+        D, margin = 17, 1e-7
+    k = _K[i]
+    decpt = D - k
+    if s == 0:
+        P = _P10[D - 15]
+        q = _nearest(Vi, frac, P)
+        n = 15
+        if not _inside(q * P, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
+            P = _P10[D - 16]
+            q = _nearest(Vi, frac, P)
+            n = 16
+            if not _inside(q * P, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
+                if w_down < w_up and float(q * P - Vi) - frac < 0.0 and \
+                        _inside((q + 1) * P, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
+                    q += 1  # below a power of two: the nearest 16 digits fell below the interval
+                else:
+                    q = _nearest(Vi, frac, _P10[D - 17])
+                    n = 17
+    else:  # the least n whose candidate reads back (monotone in n; 17 always does)
+        q = _nearest(Vi, frac, _P10[D - 17])
+        n = 17
+        lo_n, hi_n = 1, 16
+        while lo_n <= hi_n:
+            m = (lo_n + hi_n) // 2
+            P = _P10[D - m]
+            c = _nearest(Vi, frac, P)
+            if _inside(c * P, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
+                q, n = c, m
+                hi_n = m - 1
+            else:
+                lo_n = m + 1
+    if q == _P10[n]:  # rounded up to 10^n: one digit, the point one further
+        q, n, decpt = np.int64(1), 1, decpt + 1
+    # the trailing zeros off (q > 0: its leading digit stays)
+    if q % 100000000 == 0:
+        q //= 100000000
+        n -= 8
+    if q % 10000 == 0:
+        q //= 10000
+        n -= 4
+    if q % 100 == 0:
+        q //= 100
+        n -= 2
+    if q % 10 == 0:
+        q //= 10
+        n -= 1
+    return q, n, decpt
+
+
+#: the two digits of 0..99 as ASCII
+_PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8).copy()
 
 
 @_jit
-def _write(x, buf, pos, blank_nan, HI, LO, B, P10):
-    """Write ``repr(x)`` into ``buf`` at ``pos``; returns the new position."""
-    if not math.isfinite(x):
-        if math.isnan(x):
+def _put_int(buf, end, q, n):
+    """The ``n`` last digits of ``q`` (leading zeros included) ending before ``end``, two at a time."""
+    while n >= 2:
+        r = q % 100
+        q //= 100
+        buf[end - 1] = _PAIRS[2 * r + 1]
+        buf[end - 2] = _PAIRS[2 * r]
+        end -= 2
+        n -= 2
+    if n:
+        buf[end - 1] = 48 + q % 10
+
+
+@_jit
+def _put_digits(buf, pos, q, n, point):
+    """The ``n`` digits of ``q`` at ``pos``, with a decimal point after the first ``point``
+    when ``0 < point < n``; returns the new position."""
+    if 0 < point < n:
+        _put_int(buf, pos + n + 1, q, n)
+        for t in range(point):  # the digits before the point one place back, then the point
+            buf[pos + t] = buf[pos + t + 1]
+        buf[pos + point] = 46
+        return pos + n + 1
+    _put_int(buf, pos + n, q, n)
+    return pos + n
+
+
+@_jit
+def _write(bits, buf, pos, blank_nan):
+    """Write ``repr`` of the double of bit pattern ``bits`` into ``buf`` at ``pos``; returns the
+    new position."""
+    negative = (bits >> np.uint64(63)) != 0
+    bits &= np.uint64(0x7FFFFFFFFFFFFFFF)
+    if bits >= np.uint64(0x7FF0000000000000):  # not finite
+        if bits > np.uint64(0x7FF0000000000000):
             if blank_nan:
                 return pos
             buf[pos], buf[pos + 1], buf[pos + 2] = 110, 97, 110
             return pos + 3
-        if x < 0:
+        if negative:
             buf[pos] = 45
             pos += 1
         buf[pos], buf[pos + 1], buf[pos + 2] = 105, 110, 102
         return pos + 3
-    if x < 0 or (x == 0.0 and math.copysign(1.0, x) < 0):
+    if negative:
         buf[pos] = 45
         pos += 1
-        x = -x
-    if x == 0.0:
+    if bits == 0:
         buf[pos], buf[pos + 1], buf[pos + 2] = 48, 46, 48
         return pos + 3
-    q, n, decpt = _shortest(x, HI, LO, B, P10)
+    q, n, decpt = _shortest(bits)
     if -4 < decpt <= 16:  # positional
         if decpt <= 0:
             buf[pos], buf[pos + 1] = 48, 46
@@ -198,68 +298,141 @@ def _write(x, buf, pos, blank_nan, HI, LO, B, P10):
             for _ in range(-decpt):
                 buf[pos] = 48
                 pos += 1
-            return _put_int(buf, pos, q, n)
+            return _put_digits(buf, pos, q, n, n)
         if decpt >= n:
-            pos = _put_int(buf, pos, q, n)
+            pos = _put_digits(buf, pos, q, n, n)
             for _ in range(decpt - n):
                 buf[pos] = 48
                 pos += 1
             buf[pos], buf[pos + 1] = 46, 48
             return pos + 2
-        P = P10[n - decpt]
-        pos = _put_int(buf, pos, q // P, decpt)
-        buf[pos] = 46
-        return _put_int(buf, pos + 1, q % P, n - decpt)
-    P = P10[n - 1]
-    buf[pos] = 48 + q // P
-    pos += 1
-    if n > 1:
-        buf[pos] = 46
-        pos = _put_int(buf, pos + 1, q % P, n - 1)
+        return _put_digits(buf, pos, q, n, decpt)
+    pos = _put_digits(buf, pos, q, n, 1)
     exp = decpt - 1
     buf[pos] = 101
     buf[pos + 1] = 45 if exp < 0 else 43
     pos += 2
     exp = abs(exp)
-    return _put_int(buf, pos, exp, 3 if exp >= 100 else 2)
+    return _put_digits(buf, pos, exp, 3 if exp >= 100 else 2, 3)
+
+
+#: longest text of a double: ``-2.2250738585072014e-308``
+_NUMBER_WIDTH = 24
 
 
 @_jit
-def _format_rows(values, sep, blank_nan, HI, LO, B, P10):
-    n, m = values.shape
-    buf = np.empty(n * (m * 26 + 1), np.uint8)
+def _format_table(bits, codes, kind, col, sep, word_start, word_len, word_bytes, width):
+    """Rows of cells separated by ``sep``, each row ended by a newline. Output column ``c`` is
+    ``bits[:, col[c]]`` as a double (``kind[c]`` 0; 1: NaN as an empty cell) or the word
+    ``codes[:, col[c]]`` (``kind[c]`` 2: bytes ``word_start``, ``word_len`` of ``word_bytes``);
+    ``width`` bounds the length of a row."""
+    n = max(bits.shape[0], codes.shape[0])
+    buf = np.empty(n * width, np.uint8)
     pos = 0
     for i in range(n):
-        for j in range(m):
-            if j:
+        for c in range(kind.size):
+            if c:
                 buf[pos] = sep
                 pos += 1
-            pos = _write(values[i, j], buf, pos, blank_nan, HI, LO, B, P10)
+            if kind[c] == 2:
+                w = codes[i, col[c]]
+                start = word_start[w]
+                for t in range(word_len[w]):
+                    buf[pos + t] = word_bytes[start + t]
+                pos += word_len[w]
+            else:
+                pos = _write(bits[i, col[c]], buf, pos, kind[c] == 1)
         buf[pos] = 10
         pos += 1
     return buf[:pos]
+
+
+@dataclass(frozen=True)
+class Numbers:
+    """Columns of doubles, ``values`` (N,) or (N, m); ``blank_nan``: NaN as an empty cell."""
+
+    values: np.ndarray
+    blank_nan: bool = False
+
+
+@dataclass(frozen=True)
+class Words:
+    """A column of words: row ``i`` holds ``words[codes[i]]``."""
+
+    codes: np.ndarray
+    words: tuple
 
 
 #: rows formatted per thread (the compiled formatter releases the GIL)
 CHUNK_ROWS = 4096
 
 
-def format_rows(values, sep: str = "\t", blank_nan: bool = False) -> str:
+def format_table(columns, sep: str = ",", threads: int = 2) -> str:
+    """Rows of :class:`Numbers` and :class:`Words` columns as text: every double as ``repr``
+    writes it, ``sep`` between cells, a newline after each row; one compiled pass, large tables
+    in chunks of :data:`CHUNK_ROWS` rows on ``threads`` threads.
+
+    Raises:
+        ValueError: When the columns differ in length or a code is not an index of its words.
+    """
+    blocks, kinds, cols, word_cols = [], [], [], []
+    words: list[bytes] = []
+    width, n_num, rows = 1, 0, None
+    for column in columns:
+        if isinstance(column, Words):
+            codes = np.asarray(column.codes)
+            encoded = [str(w).encode("utf-8") for w in column.words]
+            if codes.size and (codes.min() < 0 or codes.max() >= len(encoded)):
+                raise ValueError(f"a code outside 0..{len(encoded) - 1} (the words of the column)")
+            word_cols.append(codes.astype(np.int64).reshape(-1) + len(words))
+            kinds.append(2)
+            cols.append(len(word_cols) - 1)
+            words += encoded
+            width += max(map(len, encoded), default=0) + 1
+            n = codes.size
+        else:
+            v = np.asarray(column.values, np.float64)
+            v = v.reshape(len(v), -1)
+            blocks.append(v)
+            for j in range(v.shape[1]):
+                kinds.append(1 if column.blank_nan else 0)
+                cols.append(n_num + j)
+            n_num += v.shape[1]
+            width += (_NUMBER_WIDTH + 1) * v.shape[1]
+            n = v.shape[0]
+        if rows is not None and n != rows:
+            raise ValueError(f"columns of {rows} and {n} rows")
+        rows = n
+    rows = rows or 0
+    if not kinds:
+        return "\n" * rows
+    values = np.ascontiguousarray(np.column_stack(blocks) if blocks else np.empty((rows, 0)))
+    bits = values.view(np.uint64)
+    codes = np.ascontiguousarray(np.column_stack(word_cols) if word_cols else np.empty((rows, 0), np.int64))
+    lengths = np.array([len(w) for w in words], np.int64)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    word_bytes = np.frombuffer(b"".join(words) or b"\0", np.uint8)
+    kind, col = np.array(kinds, np.int64), np.array(cols, np.int64)
+
+    def chunk(s):
+        return _format_table(bits[s:s + CHUNK_ROWS], codes[s:s + CHUNK_ROWS], kind, col, ord(sep), starts,
+                             lengths, word_bytes, width).tobytes()
+
+    if rows <= CHUNK_ROWS or threads <= 1:
+        parts = [chunk(s) for s in range(0, rows, CHUNK_ROWS)]
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            parts = list(pool.map(chunk, range(0, rows, CHUNK_ROWS)))
+    return b"".join(parts).decode("utf-8")
+
+
+def format_rows(values, sep: str = "\t", blank_nan: bool = False, threads: int = 2) -> str:
     """Rows of doubles as text: each value as ``repr`` writes it, ``sep`` between values, a
     newline after each row (``blank_nan``: NaN as an empty cell). Large tables are formatted in
-    chunks of :data:`CHUNK_ROWS` rows by two threads."""
-    values = np.ascontiguousarray(np.atleast_2d(np.asarray(values, np.float64)))
+    chunks of :data:`CHUNK_ROWS` rows on ``threads`` threads."""
+    values = np.atleast_2d(np.asarray(values, np.float64))
     if values.size == 0:
         return "\n" * values.shape[0]
-
-    def chunk(rows):
-        return _format_rows(rows, ord(sep), blank_nan, _HI, _LO, _B, _P10).tobytes()
-
-    n = values.shape[0]
-    if n <= CHUNK_ROWS:
-        return chunk(values).decode("ascii")
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        parts = list(pool.map(chunk, [values[s:s + CHUNK_ROWS] for s in range(0, n, CHUNK_ROWS)]))
-    return b"".join(parts).decode("ascii")
+    return format_table([Numbers(values, blank_nan)], sep, threads)
