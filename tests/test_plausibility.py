@@ -148,6 +148,43 @@ def test_flags_in_outputs_and_strict_json(biped, tmp_path):
     assert summary["flags"]["other_contact"] == sum(c == "other_contact" for c in col) > 0
 
 
+
+def test_flag_labels_join_the_raised_flags_in_order():
+    from cfmest.app.flags import FLAGS, FrameFlags
+
+    rng = np.random.default_rng(0)
+    n = 300
+    masks = {name: rng.random(n) < 0.3 for name in FLAGS}
+    flags = FrameFlags(masks, np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n))
+    expected = ["|".join(name for name in FLAGS if masks[name][i]) for i in range(n)]
+    assert flags.labels() == expected
+    codes, words = flags.label_codes()
+    assert [words[c] for c in codes] == expected and len(set(words)) == len(words)
+
+
+def test_states_and_grf_rows_are_repr_of_the_estimate(biped):
+    """_states.csv and _grf.csv of a flagged run, row by row from the estimate with Python's repr."""
+    from cfmest.app.grf_table import COLUMNS, grf_csv, grf_rows
+    from cfmest.app.outputs import states_csv
+
+    run, _ = _run(biped, sit_to_stand(biped))
+    e, labels = run.estimate, run.flags.labels()
+    assert any(labels) and not all(labels)
+    names = {0: "flight", 1: "left", 2: "right", 3: "double", -1: "invalid"}
+
+    def cells(values):
+        return ["" if math.isnan(v) else repr(v) for v in np.asarray(values, float).tolist()]
+
+    states = ["time,state,a,k,energy,residual_x,residual_y,residual_z,projected,flags"] + [
+        ",".join([repr(float(e.time[i])), names[int(e.state[i])], *cells([e.a[i], e.k[i], e.energy[i], *e.residual[i]]),
+                  str(int(e.projected[i])), labels[i]]) for i in range(len(e))]
+    assert states_csv(run).split("\n") == states + [""]
+    rows = grf_rows(run)
+    grf = [",".join(COLUMNS)] + [
+        ",".join([repr(float(e.time[i])), foot, names[int(e.state[i])], *cells(rows[2 * i + k]), labels[i]])
+        for i in range(len(e)) for k, foot in enumerate(("left", "right"))]
+    assert grf_csv(run).split("\n") == grf + [""]
+
 def test_hull_distance_against_a_square():
     from cfmest.app.flags import hull_distance
 

@@ -79,11 +79,18 @@ class FrameFlags:
 
     def labels(self) -> list[str]:
         """Per frame: the reasons separated by ``|`` ("" when none)."""
-        out = [[] for _ in range(len(self))]
-        for name in FLAGS:
-            for i in np.flatnonzero(self.masks[name]):
-                out[i].append(name)
-        return ["|".join(r) for r in out]
+        codes, words = self.label_codes()
+        return [words[c] for c in codes.tolist()]
+
+    def label_codes(self) -> tuple[np.ndarray, tuple[str, ...]]:
+        """``(codes, words)``: frame ``i``'s :meth:`labels` entry is ``words[codes[i]]`` (one word
+        per combination of flags that occurs)."""
+        bits = np.zeros(len(self), np.int64)
+        for j, name in enumerate(FLAGS):
+            bits |= np.asarray(self.masks[name], bool).astype(np.int64) << j
+        combos, codes = np.unique(bits, return_inverse=True)
+        words = tuple("|".join(name for j, name in enumerate(FLAGS) if b >> j & 1) for b in combos.tolist())
+        return codes.reshape(-1), words
 
     def counts(self) -> dict[str, int]:
         """``{flag: frames}`` for the flags raised at least once."""

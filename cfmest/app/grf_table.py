@@ -13,11 +13,15 @@ with ``m`` the model's mass, ``g`` the magnitude of its gravity and ``h`` its he
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..method.support import Support
 from ..model.height import model_height
+
+if TYPE_CHECKING:
+    from ..osim.floats import Words
 
 COLUMNS = ("time_s", "foot", "support", "force_x_N", "force_y_N", "force_z_N", "cop_x_m", "cop_y_m", "cop_z_m",
            "free_moment_Nm", "force_x_BW", "force_y_BW", "force_z_BW", "free_moment_BWh", "flags")
@@ -64,24 +68,36 @@ def grf_rows(run, norm: Normalisation | None = None) -> np.ndarray:
     return np.stack(blocks, 1).reshape(2 * len(e), -1)  # (N, 2, 11) → frame-major rows
 
 
+def support_words(state) -> "Words":
+    """The support-state column: each frame's :class:`Support` label (its number when not a state)."""
+    from ..osim.floats import Words
+
+    labels = {int(s): s.label for s in Support}
+    return Words.of(np.asarray(state, np.int64), lambda v: labels.get(v, str(v)))
+
+
+def flag_words(run, n: int) -> "Words":
+    """The flags column: per frame its plausibility flags separated by ``|`` ("" when none)."""
+    from ..osim.floats import Words
+
+    if run.flags is None:
+        return Words(np.zeros(n, np.int64), ("",))
+    return Words(*run.flags.label_codes())
+
+
 def grf_csv(run, norm: Normalisation | None = None) -> str:
     """The text of ``<stem>_grf.csv`` (an empty cell where a value is not defined)."""
-    from ..osim.floats import format_rows
+    from ..osim.floats import Numbers, Words, format_table
 
     e = run.estimate
     n = len(e)
-    header = ",".join(COLUMNS)
+    header = ",".join(COLUMNS) + "\n"
     if not n:
-        return header + "\n"
-    labels = run.flags.labels() if run.flags is not None else [""] * n
-    state_names = {int(s): s.label for s in Support}
-    times = format_rows(np.asarray(e.time, float)[:, None]).split("\n")
-    values = format_rows(grf_rows(run, norm), ",", blank_nan=True).split("\n")
-    lines = [header]
-    for i in range(n):
-        head = f"{times[i]},"
-        tail = f",{labels[i]}"
-        st = state_names.get(int(e.state[i]), str(int(e.state[i])))
-        for k, side in enumerate(FEET):
-            lines.append(f"{head}{side},{st},{values[2 * i + k]}{tail}")
-    return "\n".join(lines) + "\n"
+        return header
+    state, flags = support_words(e.state), flag_words(run, n)
+    return header + format_table([  # frame-major rows: each frame's left foot, then its right
+        Numbers(np.repeat(np.asarray(e.time, float), 2)),
+        Words(np.tile(np.arange(len(FEET)), n), FEET),
+        Words(np.repeat(state.codes, 2), state.words),
+        Numbers(grf_rows(run, norm), blank_nan=True),
+        Words(np.repeat(flags.codes, 2), flags.words)], ",")

@@ -23,7 +23,7 @@ from ..method.support import Support
 from ..osim.loads import ExternalForce, ExternalLoads, format_external_loads, read_measured_loads
 from ..osim.storage import Table, atomic_write_text, format_storage, prepare_output_folder
 from .events import detect_events, events_csv, events_summary
-from .grf_table import Normalisation, grf_csv
+from .grf_table import Normalisation, flag_words, grf_csv, support_words
 from .inverse_dynamics import generalized_force_table
 from .pipeline import SHORT, SIDES, EstimationRun, compare, measured_at_frames
 
@@ -86,19 +86,16 @@ def id_table(run: EstimationRun) -> Table:
 def states_csv(run: EstimationRun) -> str:
     """Per frame: time, support state, ``a``, ``k``, ``E``, the residual moment, projected, flags
     (an empty cell where a value is not defined)."""
-    from ..osim.floats import format_rows
+    from ..osim.floats import Numbers, Words, format_table
 
     e = run.estimate
-    n = len(e)
-    labels = run.flags.labels() if run.flags is not None else [""] * n
-    state_names = {int(s): s.label for s in Support}
-    if n:
-        times = format_rows(np.asarray(e.time, float)[:, None]).split("\n")
-        values = format_rows(np.column_stack([e.a, e.k, e.energy, e.residual]), ",", blank_nan=True).split("\n")
-    lines = ["time,state,a,k,energy,residual_x,residual_y,residual_z,projected,flags"]
-    lines += [f"{times[i]},{state_names[int(e.state[i])]},{values[i]},{int(e.projected[i])},{labels[i]}"
-              for i in range(n)]
-    return "\n".join(lines) + "\n"
+    header = "time,state,a,k,energy,residual_x,residual_y,residual_z,projected,flags\n"
+    if not len(e):
+        return header
+    return header + format_table([
+        Numbers(np.asarray(e.time, float)), support_words(e.state),
+        Numbers(np.column_stack([e.a, e.k, e.energy, e.residual]), blank_nan=True),
+        Words.of(np.asarray(e.projected).astype(np.int64)), flag_words(run, len(e))], ",")
 
 
 def summary(run: EstimationRun, report=None, report_matched=None, events: dict | None = None,

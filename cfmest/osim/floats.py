@@ -362,6 +362,12 @@ class Words:
     codes: np.ndarray
     words: tuple
 
+    @classmethod
+    def of(cls, values, name=str) -> "Words":
+        """Row ``i`` holds ``name(values[i])``; ``name`` is called once per distinct value."""
+        distinct, codes = np.unique(np.asarray(values).reshape(-1), return_inverse=True)
+        return cls(codes.reshape(-1), tuple(name(v) for v in distinct.tolist()))
+
 
 #: rows formatted per thread (the compiled formatter releases the GIL)
 CHUNK_ROWS = 4096
