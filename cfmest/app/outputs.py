@@ -229,18 +229,15 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
 
             loads = measured_body_loads(run.model, measured, run.state.time)
             figs[f"{stem}_moments.png"] = moments_figure(run, coordinate_forces_with_loads(run.model, run.state, loads))
-    from concurrent.futures import ThreadPoolExecutor
-
-    jobs = {f"{stem}_cfm.mot": lambda: _storage_text(cfm_table(run), stem + "_cfm.mot"),
-            f"{stem}_cfm.xml": lambda: format_external_loads(external_loads(run, f"{stem}_cfm.mot")),
-            f"{stem}_states.csv": lambda: states_csv(run),
-            f"{stem}_grf.csv": lambda: grf_csv(run, norm),
-            f"{stem}_events.csv": lambda: events_csv(ev_est + (ev_meas or []))}
+    # each table is formatted in one compiled call on both cores (cfmest.osim.floats): one after
+    # the other, as running them side by side would only put four threads on two cores
+    texts = {f"{stem}_cfm.mot": _storage_text(cfm_table(run), stem + "_cfm.mot"),
+             f"{stem}_cfm.xml": format_external_loads(external_loads(run, f"{stem}_cfm.mot")),
+             f"{stem}_states.csv": states_csv(run),
+             f"{stem}_grf.csv": grf_csv(run, norm),
+             f"{stem}_events.csv": events_csv(ev_est + (ev_meas or []))}
     if run.estimate.joint_moments is not None:
-        jobs[f"{stem}_id.sto"] = lambda: _storage_text(id_table(run), stem + "_id.sto")
-    with ThreadPoolExecutor(max_workers=2) as pool:  # the number formatting is compiled and releases the GIL
-        futures = {name: pool.submit(job) for name, job in jobs.items()}
-        texts = {name: f.result() for name, f in futures.items()}
+        texts[f"{stem}_id.sto"] = _storage_text(id_table(run), stem + "_id.sto")
     timings = dict(run.timings, writing_s=_time.perf_counter() - t0)  # formatting; the files follow at once
     texts[f"{stem}_summary.json"] = summary_json(summary(dataclasses.replace(run, timings=timings), report,
                                                          report_m, events_summary(ev_est, ev_meas, threshold),
