@@ -159,3 +159,12 @@ def test_table_refuses_mismatched_columns_and_bad_codes():
         format_table([Words(np.array([0, 2]), ("a", "b"))])
     with pytest.raises(ValueError, match="code"):
         format_table([Words(np.array([-1]), ("a", "b"))])
+
+
+@pytest.mark.parametrize("values", [[3, -1, 3, 7, -1], [10 ** 12, -5, 10 ** 12], [True, False, True],
+                                    ["b", "a", "b"], [0.5, 0.25, 0.5], []])
+def test_words_of_values(values):
+    """Words.of: one word per distinct value (counted for short integer ranges, else sorted)."""
+    w = Words.of(np.array(values), lambda v: f"<{v}>")
+    assert len(set(w.words)) == len(w.words)
+    assert [w.words[c] for c in w.codes] == [f"<{v}>" for v in np.array(values).tolist()]

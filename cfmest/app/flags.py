@@ -88,9 +88,10 @@ class FrameFlags:
         bits = np.zeros(len(self), np.int64)
         for j, name in enumerate(FLAGS):
             bits |= np.asarray(self.masks[name], bool).astype(np.int64) << j
-        combos, codes = np.unique(bits, return_inverse=True)
-        words = tuple("|".join(name for j, name in enumerate(FLAGS) if b >> j & 1) for b in combos.tolist())
-        return codes.reshape(-1), words
+        present = np.bincount(bits, minlength=1 << len(FLAGS)) > 0  # the combinations that occur
+        index = np.cumsum(present) - 1
+        words = tuple("|".join(name for j, name in enumerate(FLAGS) if b >> j & 1) for b in np.flatnonzero(present))
+        return index[bits], words
 
     def counts(self) -> dict[str, int]:
         """``{flag: frames}`` for the flags raised at least once."""

@@ -11,21 +11,27 @@ the same conversion in compiled code, per number:
    ``x`` when it lies strictly inside ``(x − ulp⁻/2, x + ulp/2)``;
 2. ``V = M · S(e)`` with ``S(e) = 2^(e−52) 10^k``, ``k = 16 − ⌊e log10 2⌋``, so that
    ``10^16 ≤ V < 2·10^17`` (``D = 17`` or ``18`` digits): one table entry per binary exponent,
-   a two-double ``S`` tabled exactly from rationals, and Dekker's exact product of ``M`` with
-   it: ~104 bits, enough to place ``V`` and that interval (``S/2`` units of ``V`` either side)
-   among the integers;
+   a two-double ``S`` tabled exactly from rationals, and the exact product of ``M`` with it
+   (a fused multiply-add gives the rounding error of a product): ~104 bits, enough to place
+   ``V`` and that interval (``S/2`` units of ``V`` either side) among the integers;
 3. for ``n`` digits the candidate is ``V`` rounded (half to even) to a multiple of
    ``10^(D−n)``; it reads back when it lies inside the interval (by more than ``1e-7`` of a
    unit of the 17th digit). Each half of the interval is under 11 units of ``V`` (22 when
    ``D = 18``) while the 15-digit multiples are 100 (1000) apart, so at most one decimal of 15
    or fewer digits reads back, and it is then the 15-digit candidate: when that one reads
-   back, its digits without the trailing zeros are the shortest. Else the 16-digit candidate, or, below a power of two
-   (the interval reaches twice as far up as down), the 16-digit decimal above ``V`` when the
-   nearest one lies below the interval; else 17 digits, which always read back. The result
-   is the shortest round-trip decimal and the nearest one of that length: ``repr``'s digits.
-   A subnormal's interval is wider: its length is found by bisection over ``n = 1 … 17``;
+   back, its digits without the trailing zeros are the shortest. A 15-digit decimal is a
+   16-digit one too, so the 16-digit candidate is tried first (below a power of two, where the
+   interval reaches twice as far up as down, also the 16-digit decimal above ``V`` when the
+   nearest one lies below the interval): when none reads back, 17 digits, which always do (as
+   for most computed values); else the 15-digit candidate if it reads back, else the 16-digit
+   decimal. The result is the shortest round-trip decimal and the nearest one of that length:
+   ``repr``'s digits. A subnormal's interval is wider: its length is found by bisection over
+   ``n = 1 … 17``;
 4. the digits are laid out as ``repr`` does (positional for decimal exponents −4 ≤ ``E`` < 16,
-   else ``d.ddde±XX``; ``1.0``, ``-0.0``).
+   else ``d.ddde±XX``; ``1.0``, ``-0.0``), eight at a time as pairs from a table.
+
+The integer arithmetic is unsigned and the divisors constants where it matters (a division by
+a constant is a multiplication; Python's floor division of signed integers is not).
 
 Exact halfway cases (a decimal exactly between two doubles) are decided as reading does: to the
 even neighbour. When ``V`` is exact (``0 ≤ k ≤ 22``, a product without rounding) the halfway
@@ -48,9 +54,13 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
+from llvmlite import ir as _ir
 from numba import njit
+from numba.core import types as _types
+from numba.extending import intrinsic
 
 _jit = njit(cache=True, nogil=True)
+_inline = njit(cache=True, nogil=True, inline="always")  #: inlined where called: constants propagate
 
 _K0 = 360  #: the table of powers of ten holds 10^k for k in [-_K0, _K0]
 _E2_MIN, _E2_MAX = -1074, 1023  #: binary exponents of the doubles (of their leading bit)
@@ -95,31 +105,34 @@ _P10 = np.array([10 ** i for i in range(19)], np.int64)
 _P5 = np.array([5 ** i for i in range(24)], np.int64)  #: 5^j < 2^55 (an odd H < 2^55 = 5^j odd(c))
 
 
-@_jit
-def _split(a):
-    c = 134217729.0 * a  # 2^27 + 1
-    big = c - a
-    h = c - big
-    return h, a - h
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a b + c`` rounded once (LLVM's fused multiply-add: the instruction, or libm's ``fma``)."""
+    def codegen(context, builder, signature, args):
+        d = _ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], _ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+    return _types.float64(_types.float64, _types.float64, _types.float64), codegen
 
 
-@_jit
+@_inline
 def _two_prod(a, b):
+    """``(p, e)`` with ``p + e = a b`` exactly (``p`` the rounded product)."""
     p = a * b
-    a1, a2 = _split(a)
-    b1, b2 = _split(b)
-    return p, ((a1 * b1 - p) + a1 * b2 + a2 * b1) + a2 * b2
+    return p, _fma(a, b, -p)
 
 
-@_jit
+@_inline
 def _nearest(Vi, frac, P):
-    """``V = Vi + frac`` rounded half to even to a multiple of ``P``, divided by ``P``."""
-    q = Vi // P
-    r = (Vi - q * P) + frac
+    """``V = Vi + frac`` rounded half to even to a multiple of ``P``, divided by ``P`` (``Vi > 0``;
+    unsigned: a constant ``P`` divides by multiplication)."""
+    u, p = np.uint64(Vi), np.uint64(P)
+    q = u // p
+    r = float(np.int64(u - q * p)) + frac
     half = 0.5 * P
-    if r > half or (r == half and q % 2 == 1):
-        q += 1
-    return q
+    if r > half or (r == half and q % np.uint64(2) == np.uint64(1)):
+        q += np.uint64(1)
+    return np.int64(q)
 
 
 @_jit
@@ -152,6 +165,44 @@ def _inside(c, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
         c //= 2
         a += 1
     return a + j == t and c <= H // _P5[j] and c * _P5[j] == H and even
+
+
+@_inline
+def _normal(Vi, frac, w_up, w_down, exact, even, margin, k, M, E2, P15):
+    """``(q, n)`` of a normal double (``P15 = 10^(D−15)``). A 15-digit decimal is a 16-digit one
+    too, so when no 16-digit decimal reads back (the nearest, or below a power of two the one
+    above ``V``), 17 digits it is (as for most computed values); else the 15-digit candidate
+    when it reads back, else that 16-digit decimal."""
+    P16 = P15 // 10
+    q = _nearest(Vi, frac, P16)
+    if not _inside(q * P16, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
+        if not (w_down < w_up and float(np.int64(q * P16 - Vi)) - frac < 0.0 and
+                _inside((q + 1) * P16, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2)):
+            return _nearest(Vi, frac, P16 // 10), 17
+        q += 1  # below a power of two: the nearest 16 digits fell below the interval
+    c = _nearest(Vi, frac, P15)
+    if _inside(c * P15, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
+        return c, 15
+    return q, 16
+
+
+@_inline
+def _strip_zeros(q, n):
+    """``q > 0`` of ``n`` digits without its trailing zeros (its leading digit stays)."""
+    u = np.uint64(q)
+    if u % np.uint64(100000000) == np.uint64(0):
+        u //= np.uint64(100000000)
+        n -= 8
+    if u % np.uint64(10000) == np.uint64(0):
+        u //= np.uint64(10000)
+        n -= 4
+    if u % np.uint64(100) == np.uint64(0):
+        u //= np.uint64(100)
+        n -= 2
+    if u % np.uint64(10) == np.uint64(0):
+        u //= np.uint64(10)
+        n -= 1
+    return np.int64(u), n
 
 
 @_jit
@@ -190,20 +241,10 @@ def _shortest(bits):
     k = _K[i]
     decpt = D - k
     if s == 0:
-        P = _P10[D - 15]
-        q = _nearest(Vi, frac, P)
-        n = 15
-        if not _inside(q * P, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
-            P = _P10[D - 16]
-            q = _nearest(Vi, frac, P)
-            n = 16
-            if not _inside(q * P, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
-                if w_down < w_up and float(q * P - Vi) - frac < 0.0 and \
-                        _inside((q + 1) * P, Vi, frac, w_up, w_down, exact, even, margin, k, M, E2):
-                    q += 1  # below a power of two: the nearest 16 digits fell below the interval
-                else:
-                    q = _nearest(Vi, frac, _P10[D - 17])
-                    n = 17
+        if D == 17:
+            q, n = _normal(Vi, frac, w_up, w_down, exact, even, margin, k, M, E2, 100)
+        else:
+            q, n = _normal(Vi, frac, w_up, w_down, exact, even, margin, k, M, E2, 1000)
     else:  # the least n whose candidate reads back (monotone in n; 17 always does)
         q = _nearest(Vi, frac, _P10[D - 17])
         n = 17
@@ -217,21 +258,10 @@ def _shortest(bits):
                 hi_n = m - 1
             else:
                 lo_n = m + 1
-    if q == _P10[n]:  # rounded up to 10^n: one digit, the point one further
-        q, n, decpt = np.int64(1), 1, decpt + 1
-    # the trailing zeros off (q > 0: its leading digit stays)
-    if q % 100000000 == 0:
-        q //= 100000000
-        n -= 8
-    if q % 10000 == 0:
-        q //= 10000
-        n -= 4
-    if q % 100 == 0:
-        q //= 100
-        n -= 2
-    if q % 10 == 0:
-        q //= 10
-        n -= 1
+    if n < 16 or s:  # (a 16- or 17-digit result ends in no zero: a shorter one would read back)
+        if q == _P10[n]:  # rounded up to 10^n: one digit, the point one further
+            q, n, decpt = np.int64(1), 1, decpt + 1
+        q, n = _strip_zeros(q, n)
     return q, n, decpt
 
 
@@ -239,21 +269,43 @@ def _shortest(bits):
 _PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8).copy()
 
 
-@_jit
+@_inline
+def _put_pair(buf, end, r):
+    buf[end - 1] = _PAIRS[2 * r + 1]
+    buf[end - 2] = _PAIRS[2 * r]
+
+
+@_inline
 def _put_int(buf, end, q, n):
-    """The ``n`` last digits of ``q`` (leading zeros included) ending before ``end``, two at a time."""
+    """The ``n`` last digits of ``q ≥ 0`` (leading zeros included) ending before ``end``: blocks
+    of 8 as four pairs from two independent halves, then pairs (unsigned: division by a constant
+    is a multiplication, without Python's floor correction)."""
+    u = np.uint64(q)
+    while n >= 8:
+        h = u // np.uint64(100000000)
+        lo = u - h * np.uint64(100000000)
+        a = lo // np.uint64(10000)
+        b = lo - a * np.uint64(10000)
+        a1 = a // np.uint64(100)
+        b1 = b // np.uint64(100)
+        _put_pair(buf, end, b - b1 * np.uint64(100))
+        _put_pair(buf, end - 2, b1)
+        _put_pair(buf, end - 4, a - a1 * np.uint64(100))
+        _put_pair(buf, end - 6, a1)
+        u = h
+        end -= 8
+        n -= 8
     while n >= 2:
-        r = q % 100
-        q //= 100
-        buf[end - 1] = _PAIRS[2 * r + 1]
-        buf[end - 2] = _PAIRS[2 * r]
+        h = u // np.uint64(100)
+        _put_pair(buf, end, u - h * np.uint64(100))
+        u = h
         end -= 2
         n -= 2
     if n:
-        buf[end - 1] = 48 + q % 10
+        buf[end - 1] = np.uint64(48) + u % np.uint64(10)
 
 
-@_jit
+@_inline
 def _put_digits(buf, pos, q, n, point):
     """The ``n`` digits of ``q`` at ``pos``, with a decimal point after the first ``point``
     when ``0 < point < n``; returns the new position."""
@@ -365,7 +417,15 @@ class Words:
     @classmethod
     def of(cls, values, name=str) -> "Words":
         """Row ``i`` holds ``name(values[i])``; ``name`` is called once per distinct value."""
-        distinct, codes = np.unique(np.asarray(values).reshape(-1), return_inverse=True)
+        values = np.asarray(values).reshape(-1)
+        if values.dtype.kind in "iu" and values.size:  # integers of a short range: counted, not sorted
+            v = values.astype(np.int64)
+            lo, hi = int(v.min()), int(v.max())
+            if hi - lo < 4 * v.size + 1024:
+                present = np.bincount(v - lo, minlength=hi - lo + 1) > 0
+                index = np.cumsum(present) - 1
+                return cls(index[v - lo], tuple(name(int(d)) for d in np.flatnonzero(present) + lo))
+        distinct, codes = np.unique(values, return_inverse=True)
         return cls(codes.reshape(-1), tuple(name(v) for v in distinct.tolist()))
 
 
@@ -412,7 +472,8 @@ def format_table(columns, sep: str = ",", threads: int = 2) -> str:
     rows = rows or 0
     if not kinds:
         return "\n" * rows
-    values = np.ascontiguousarray(np.column_stack(blocks) if blocks else np.empty((rows, 0)))
+    values = np.ascontiguousarray(blocks[0] if len(blocks) == 1 else np.column_stack(blocks) if blocks
+                                  else np.empty((rows, 0)))
     bits = values.view(np.uint64)
     codes = np.ascontiguousarray(np.column_stack(word_cols) if word_cols else np.empty((rows, 0), np.int64))
     lengths = np.array([len(w) for w in words], np.int64)
@@ -422,7 +483,7 @@ def format_table(columns, sep: str = ",", threads: int = 2) -> str:
 
     def chunk(s):
         return _format_table(bits[s:s + CHUNK_ROWS], codes[s:s + CHUNK_ROWS], kind, col, ord(sep), starts,
-                             lengths, word_bytes, width).tobytes()
+                             lengths, word_bytes, width)
 
     if rows <= CHUNK_ROWS or threads <= 1:
         parts = [chunk(s) for s in range(0, rows, CHUNK_ROWS)]
@@ -431,7 +492,8 @@ def format_table(columns, sep: str = ",", threads: int = 2) -> str:
 
         with ThreadPoolExecutor(max_workers=threads) as pool:
             parts = list(pool.map(chunk, range(0, rows, CHUNK_ROWS)))
-    return b"".join(parts).decode("utf-8")
+    # the text straight from the buffers: one copy to join them, one to decode (none for one chunk)
+    return str(parts[0], "utf-8") if len(parts) == 1 else b"".join(parts).decode("utf-8")
 
 
 def format_rows(values, sep: str = "\t", blank_nan: bool = False, threads: int = 2) -> str:
