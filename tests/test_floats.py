@@ -168,3 +168,36 @@ def test_words_of_values(values):
     w = Words.of(np.array(values), lambda v: f"<{v}>")
     assert len(set(w.words)) == len(w.words)
     assert [w.words[c] for c in w.codes] == [f"<{v}>" for v in np.array(values).tolist()]
+
+
+def test_tables():
+    """⌊e log10 2⌋ by 78913 / 2^18 against the digits of 2^e; the two-double powers of ten against
+    exact rationals."""
+    from fractions import Fraction
+
+    for e in range(floats._E2_MIN, floats._E2_MAX + 1):
+        exact = len(str(2 ** e)) - 1 if e > 0 else (0 if e == 0 else -len(str(2 ** -e)))
+        assert floats._floor_log10_pow2(e) == exact, e
+    hi, lo, b = floats._powers_of_ten()
+    for i, k in enumerate(range(-floats._K0, floats._K0 + 1)):
+        m = Fraction(10) ** k / Fraction(2) ** int(b[i])
+        assert 1 <= m < 2 and hi[i] == float(m) and lo[i] == float(m - Fraction(hi[i])), k
+
+
+def test_head_goes_before_the_rows():
+    v = np.arange(10000.0).reshape(-1, 2) / 3
+    text = format_rows(v, head="name\nendheader\n")
+    assert text == "name\nendheader\n" + format_rows(v) and format_rows(np.empty((0, 2)), head="h\n") == "h\n"
+
+
+def test_threads_in_a_forked_child():
+    """A child forked after the parent used the pool gets a pool of its own (the parent's threads
+    do not run in it)."""
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    v = np.random.default_rng(1).normal(size=(3 * floats.CHUNK_ROWS, 3))
+    expected = format_rows(v)  # the parent's pool exists now
+    with mp.get_context("fork").Pool(1) as pool:
+        assert pool.apply_async(format_rows, (v,)).get(timeout=60) == expected

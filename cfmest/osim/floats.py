@@ -11,7 +11,7 @@ the same conversion in compiled code, per number:
    ``x`` when it lies strictly inside ``(x − ulp⁻/2, x + ulp/2)``;
 2. ``V = M · S(e)`` with ``S(e) = 2^(e−52) 10^k``, ``k = 16 − ⌊e log10 2⌋``, so that
    ``10^16 ≤ V < 2·10^17`` (``D = 17`` or ``18`` digits): one table entry per binary exponent,
-   a two-double ``S`` tabled exactly from rationals, and the exact product of ``M`` with it
+   a two-double ``S`` tabled by exact integer arithmetic, and the exact product of ``M`` with it
    (a fused multiply-add gives the rounding error of a product): ~104 bits, enough to place
    ``V`` and that interval (``S/2`` units of ``V`` either side) among the integers;
 3. for ``n`` digits the candidate is ``V`` rounded (half to even) to a multiple of
@@ -50,8 +50,9 @@ in one compiled pass.
 from __future__ import annotations
 
 import math
+import os
+import threading
 from dataclasses import dataclass
-from fractions import Fraction
 
 import numpy as np
 from llvmlite import ir as _ir
@@ -67,26 +68,28 @@ _E2_MIN, _E2_MAX = -1074, 1023  #: binary exponents of the doubles (of their lea
 
 
 def _powers_of_ten():
-    """``(hi, lo, b)`` with ``10^k ≈ (hi + lo) 2^b``, ``hi ∈ [1, 2)``, to ~2^-106, for ``k ∈ [−K0, K0]``."""
+    """``(hi, lo, b)`` with ``10^k ≈ (hi + lo) 2^b``, ``hi ∈ [1, 2)``, to ~2^-106, for ``k ∈ [−K0, K0]``:
+    ``hi`` the double nearest ``m = 10^k 2^-b`` and ``lo`` the one nearest ``m − hi``, both by
+    Python's division of integers (correctly rounded)."""
     n = 2 * _K0 + 1
     hi, lo, b = np.empty(n), np.empty(n), np.empty(n, np.int64)
     for i, k in enumerate(range(-_K0, _K0 + 1)):
-        exact = Fraction(10) ** k
-        e = exact.numerator.bit_length() - exact.denominator.bit_length()
-        m = exact / (Fraction(2) ** e)
-        if m < 1:
+        num, den = (10 ** k, 1) if k >= 0 else (1, 10 ** -k)
+        e = num.bit_length() - den.bit_length()
+        N, D = (num, den << e) if e >= 0 else (num << -e, den)
+        if N < D:  # m < 1
             e -= 1
-            m *= 2
-        h = float(m)
-        hi[i], lo[i], b[i] = h, float(m - Fraction(h)), e
+            N, D = (num, den << e) if e >= 0 else (num << -e, den)
+        h = N / D
+        hn = int(h * 2 ** 52)  # h = hn 2^-52 exactly
+        hi[i], lo[i], b[i] = h, (N * 2 ** 52 - hn * D) / (D * 2 ** 52), e
     return hi, lo, b
 
 
-def _floor_log10_pow2(e: int) -> int:
-    """``⌊e log10 2⌋`` exactly (2^e is a power of ten only for e = 0)."""
-    if e == 0:
-        return 0
-    return len(str(2 ** e)) - 1 if e > 0 else -len(str(2 ** -e))
+def _floor_log10_pow2(e):
+    """``⌊e log10 2⌋`` for ``|e| ≤ 1650`` (78913 / 2^18 ≈ log10 2; exact over that range, the tests
+    compare it with the digits of ``2^e``)."""
+    return (e * 78913) >> 18
 
 
 def _scales():
@@ -95,7 +98,7 @@ def _scales():
     exact scaling)."""
     hi10, lo10, b10 = _powers_of_ten()
     e2 = np.arange(_E2_MIN, _E2_MAX + 1)
-    k = np.array([16 - _floor_log10_pow2(int(e)) for e in e2], np.int64)
+    k = 16 - _floor_log10_pow2(e2.astype(np.int64))
     i = k + _K0
     return k, np.ldexp(hi10[i], b10[i] + e2 - 52), np.ldexp(lo10[i], b10[i] + e2 - 52)
 
@@ -373,14 +376,12 @@ _NUMBER_WIDTH = 24
 
 
 @_jit
-def _format_table(bits, codes, kind, col, sep, word_start, word_len, word_bytes, width):
-    """Rows of cells separated by ``sep``, each row ended by a newline. Output column ``c`` is
-    ``bits[:, col[c]]`` as a double (``kind[c]`` 0; 1: NaN as an empty cell) or the word
-    ``codes[:, col[c]]`` (``kind[c]`` 2: bytes ``word_start``, ``word_len`` of ``word_bytes``);
-    ``width`` bounds the length of a row."""
+def _format_table(bits, codes, kind, col, sep, word_start, word_len, word_bytes, buf, pos):
+    """Rows of cells separated by ``sep``, each row ended by a newline, written into ``buf`` from
+    ``pos``; returns the end. Output column ``c`` is ``bits[:, col[c]]`` as a double (``kind[c]``
+    0; 1: NaN as an empty cell) or the word ``codes[:, col[c]]`` (``kind[c]`` 2: bytes
+    ``word_start``, ``word_len`` of ``word_bytes``)."""
     n = max(bits.shape[0], codes.shape[0])
-    buf = np.empty(n * width, np.uint8)
-    pos = 0
     for i in range(n):
         for c in range(kind.size):
             if c:
@@ -396,7 +397,19 @@ def _format_table(bits, codes, kind, col, sep, word_start, word_len, word_bytes,
                 pos = _write(bits[i, col[c]], buf, pos, kind[c] == 1)
         buf[pos] = 10
         pos += 1
-    return buf[:pos]
+    return pos
+
+
+def _close_up(buf, starts, ends) -> int:
+    """Move the pieces ``buf[starts[i]:ends[i]]`` (in order; the first one stays) next to each
+    other, in place (``memmove``: overlapping moves, no copy); returns the length."""
+    import ctypes
+
+    address, pos = buf.ctypes.data, int(ends[0])
+    for start, end in zip(starts[1:].tolist(), ends[1:].tolist()):
+        ctypes.memmove(address + pos, address + start, end - start)
+        pos += end - start
+    return pos
 
 
 @dataclass(frozen=True)
@@ -433,10 +446,11 @@ class Words:
 CHUNK_ROWS = 4096
 
 
-def format_table(columns, sep: str = ",", threads: int = 2) -> str:
-    """Rows of :class:`Numbers` and :class:`Words` columns as text: every double as ``repr``
-    writes it, ``sep`` between cells, a newline after each row; one compiled pass, large tables
-    in chunks of :data:`CHUNK_ROWS` rows on ``threads`` threads.
+def format_table(columns, sep: str = ",", threads: int = 2, head: str = "") -> str:
+    """``head``, then rows of :class:`Numbers` and :class:`Words` columns as text: every double as
+    ``repr`` writes it, ``sep`` between cells, a newline after each row; one compiled pass, large
+    tables in chunks of :data:`CHUNK_ROWS` rows on ``threads`` threads, all into one buffer that
+    is decoded once.
 
     Raises:
         ValueError: When the columns differ in length or a code is not an index of its words.
@@ -470,8 +484,8 @@ def format_table(columns, sep: str = ",", threads: int = 2) -> str:
             raise ValueError(f"columns of {rows} and {n} rows")
         rows = n
     rows = rows or 0
-    if not kinds:
-        return "\n" * rows
+    if not kinds or not rows:
+        return head + "\n" * rows
     values = np.ascontiguousarray(blocks[0] if len(blocks) == 1 else np.column_stack(blocks) if blocks
                                   else np.empty((rows, 0)))
     bits = values.view(np.uint64)
@@ -480,27 +494,48 @@ def format_table(columns, sep: str = ",", threads: int = 2) -> str:
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     word_bytes = np.frombuffer(b"".join(words) or b"\0", np.uint8)
     kind, col = np.array(kinds, np.int64), np.array(cols, np.int64)
+    head_bytes = head.encode("utf-8")
+    # chunk i is written from h + i CHUNK_ROWS width (room for its longest rows), then the chunks
+    # are closed up and decoded once: no copy of the text but the string itself
+    buf = np.empty(len(head_bytes) + rows * width, np.uint8)
+    buf[:len(head_bytes)] = np.frombuffer(head_bytes, np.uint8)
+    first = np.arange(0, rows, CHUNK_ROWS, dtype=np.int64)
+    offsets = len(head_bytes) + first * width
 
-    def chunk(s):
+    def chunk(i):
+        s = first[i]
         return _format_table(bits[s:s + CHUNK_ROWS], codes[s:s + CHUNK_ROWS], kind, col, ord(sep), starts,
-                             lengths, word_bytes, width)
+                             lengths, word_bytes, buf, offsets[i])
 
-    if rows <= CHUNK_ROWS or threads <= 1:
-        parts = [chunk(s) for s in range(0, rows, CHUNK_ROWS)]
+    if len(first) == 1 or threads <= 1:
+        ends = [chunk(i) for i in range(len(first))]
     else:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            parts = list(pool.map(chunk, range(0, rows, CHUNK_ROWS)))
-    # the text straight from the buffers: one copy to join them, one to decode (none for one chunk)
-    return str(parts[0], "utf-8") if len(parts) == 1 else b"".join(parts).decode("utf-8")
+        ends = list(_pool(threads).map(chunk, range(len(first))))
+    total = _close_up(buf, offsets, np.array(ends, np.int64))
+    return str(buf[:total], "utf-8")
 
 
-def format_rows(values, sep: str = "\t", blank_nan: bool = False, threads: int = 2) -> str:
-    """Rows of doubles as text: each value as ``repr`` writes it, ``sep`` between values, a
-    newline after each row (``blank_nan``: NaN as an empty cell). Large tables are formatted in
-    chunks of :data:`CHUNK_ROWS` rows on ``threads`` threads."""
+_POOLS: dict = {}
+_POOLS_LOCK = threading.Lock()
+
+
+def _pool(threads: int):
+    """This process's pool of ``threads`` worker threads (made once; again in a forked child,
+    where the parent's threads do not run)."""
+    key = (os.getpid(), threads)
+    with _POOLS_LOCK:
+        if key not in _POOLS:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _POOLS[key] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="cfmest-floats")
+        return _POOLS[key]
+
+
+def format_rows(values, sep: str = "\t", blank_nan: bool = False, threads: int = 2, head: str = "") -> str:
+    """``head``, then rows of doubles as text: each value as ``repr`` writes it, ``sep`` between
+    values, a newline after each row (``blank_nan``: NaN as an empty cell). Large tables are
+    formatted in chunks of :data:`CHUNK_ROWS` rows on ``threads`` threads."""
     values = np.atleast_2d(np.asarray(values, np.float64))
     if values.size == 0:
-        return "\n" * values.shape[0]
-    return format_table([Numbers(values, blank_nan)], sep, threads)
+        return head + "\n" * values.shape[0]
+    return format_table([Numbers(values, blank_nan)], sep, threads, head)

@@ -682,7 +682,7 @@ def format_storage(table: Table, *, version: int = 1) -> str:
     if values.size >= COMPILED_FORMAT_MIN:
         from .floats import format_rows
 
-        return "\n".join(head) + "\n" + format_rows(values, "\t")
+        return format_rows(values, "\t", head="\n".join(head) + "\n")  # the header in the same buffer
     body = ["\t".join(map(repr, row)) for row in values.tolist()]
     return "\n".join(head + body) + "\n"
 
