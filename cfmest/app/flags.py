@@ -79,11 +79,19 @@ class FrameFlags:
 
     def labels(self) -> list[str]:
         """Per frame: the reasons separated by ``|`` ("" when none)."""
-        out = [[] for _ in range(len(self))]
-        for name in FLAGS:
-            for i in np.flatnonzero(self.masks[name]):
-                out[i].append(name)
-        return ["|".join(r) for r in out]
+        codes, words = self.label_codes()
+        return [words[c] for c in codes.tolist()]
+
+    def label_codes(self) -> tuple[np.ndarray, tuple[str, ...]]:
+        """``(codes, words)``: frame ``i``'s :meth:`labels` entry is ``words[codes[i]]`` (one word
+        per combination of flags that occurs)."""
+        bits = np.zeros(len(self), np.int64)
+        for j, name in enumerate(FLAGS):
+            bits |= np.asarray(self.masks[name], bool).astype(np.int64) << j
+        present = np.bincount(bits, minlength=1 << len(FLAGS)) > 0  # the combinations that occur
+        index = np.cumsum(present) - 1
+        words = tuple("|".join(name for j, name in enumerate(FLAGS) if b >> j & 1) for b in np.flatnonzero(present))
+        return index[bits], words
 
     def counts(self) -> dict[str, int]:
         """``{flag: frames}`` for the flags raised at least once."""
