@@ -219,3 +219,37 @@ def test_free_flyer_observer_on_the_generic_human(gait_adjusted, walk, human):
     ref = Estimate.stack([est.step(hm.q[i], hm.v[i], hm.a[i], None, hm.time[i]) for i in range(len(hm))])
     late = slice(100, None)  # after the filters' start-up
     assert np.mean(np.abs(e.total_force[late] - ref.total_force[late])) < 15.0
+
+
+def test_no_compiled_code_is_loaded_inside_the_control_loop():
+    """The observer loads every compiled kernel it uses when it is made: in a fresh process, 600
+    samples (past the ~0.26 s after which the bandwidths first adapt) load none (a load is a
+    ~5 ms tick: it was the one slow tick of examples/controller_loop.py)."""
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np, pinocchio as pin, numba
+from cfmest.model.human import generic_human, HumanMotion, lowest_sole_heights
+from cfmest.motion import sensors as S
+model = generic_human(1.75, 70.0)
+n, rate = 600, 1000.0
+t = np.arange(n) / rate
+q = np.tile(pin.neutral(model.model), (n, 1)); v = np.zeros((n, model.nv)); a = np.zeros((n, model.nv))
+j = model.model.joints[model.model.getJointId("right_hip_Z")]
+w = 2 * np.pi
+q[:, j.idx_q], v[:, j.idx_v], a[:, j.idx_v] = 0.1 * np.sin(w * t), 0.1 * w * np.cos(w * t), -0.1 * w * w * np.sin(w * t)
+q[:, 1] = 1.0
+q[:, 1] -= lowest_sole_heights(model, q[:1]).min()
+mount = S.ImuMount("middle_pelvis", np.eye(3), [-0.12, 0.0, 0.0])
+hw = S.synthesise(model, HumanMotion(t, q, v, a), mount, S.SensorNoise(), seed=0)
+obs = S.ImuStateObserver(model, mount, 1.0 / rate, S.ObserverConfig(), hw.base_position[0])
+disp = {k: f for k, f in vars(S).items() if isinstance(f, numba.core.registry.CPUDispatcher)}
+before = {k: len(f.overloads) for k, f in disp.items()}
+for i in range(n):
+    obs.update(hw.angles[i], hw.imu(i), hw.velocities[i], hw.time[i])
+loaded = [k for k, f in disp.items() if len(f.overloads) != before[k]]
+print("LOADED", loaded)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "LOADED []" in out, out

@@ -890,6 +890,10 @@ class ImuStateObserver:
         except (InputError, ModelError, np.linalg.LinAlgError, ValueError):
             pass
         _kalman_bandwidths(np.ones(6), np.ones(6), 1.0, 1.0, self.dt, 1.0, 0.5, 2.0)  # every ~10 ms only
+        # the band power of a bandwidth update: only once the filter has settled (~0.26 s of samples)
+        f = self._fit_h
+        _band_power(np.zeros(f.channels), np.zeros(f.channels), f._sos, np.zeros((f._sos.shape[0], 2, f.channels)),
+                    np.zeros(f.channels), 0.0)
 
     @property
     def momentum_cutoff(self) -> np.ndarray:
