@@ -454,7 +454,7 @@ class Estimator:
         coordinate map is not recoverable from ``q``)."""
         m = self.model
         q, v, a = self._arrays(q, v, a)
-        if math.isnan(q @ self._zeros_q + (v + a) @ self._zeros_v):  # a NaN or inf reading: flagged, not raised
+        if math.isnan(q.dot(self._zeros_q) + v.dot(self._zeros_v) + a.dot(self._zeros_v)):  # NaN or inf: flagged, not raised
             return self._invalid(time)
         with self._lock:
             b = self._one
