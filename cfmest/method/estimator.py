@@ -244,7 +244,8 @@ class Estimator:
         settings: the kernel's constant inputs (:data:`cfmest.method.kernel.Settings`).
     """
 
-    #: frames whose Pinocchio results :meth:`estimate` buffers before each kernel call (two buffers)
+    #: at most this many frames' Pinocchio results are buffered before each kernel call of
+    #: :meth:`estimate` (two buffers; short motions go in ~8 blocks of at least 128 frames)
     block_frames = 1024
 
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
@@ -568,8 +569,9 @@ class Estimator:
         C = None
         if m.cmap is not None:
             C = self.coordinates_from_q(Q) if c_all is None else np.asarray(c_all, float)
-        blocks = [valid[s:s + self.block_frames] for s in range(0, len(valid), self.block_frames)]
-        size = min(self.block_frames, max(len(valid), 1))
+        # at most block_frames a block, and at least ~8 blocks on a short motion (the kernel starts early)
+        size = max(1, min(self.block_frames, max(128, -(-len(valid) // 8)), len(valid)))
+        blocks = [valid[s:s + size] for s in range(0, len(valid), size)]
         buffers = [_Buffers(self, size) for _ in range(min(len(blocks), 2))]
         done = [n - len(valid)]
         kept: list[tuple[np.ndarray, FrameInputs]] = []

@@ -43,6 +43,8 @@ from .contact import contact_feet
 from .phases import continuous_share
 
 _jit = njit(cache=True, error_model="numpy", nogil=True)
+#: inlined where called (Numba IR): a call that passes the frame's named tuples costs ~1 µs a frame
+_inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
 
 #: support states, as :class:`cfmest.method.support.Support`
 FLIGHT, SINGLE_LEFT, SINGLE_RIGHT, DOUBLE, INVALID = 0, 1, 2, 3, -1
@@ -654,7 +656,7 @@ def frame_geometry(x, i, cfg, px, py):
     return f, tau_O, (heel0, toe0, o0), (heel1, toe1, o1), low0, low1, planted, p_axis, T, tau_ref, sx, sy
 
 
-@_jit
+@_inline
 def frame_moments(x, i, cfg, out, st, tau):
     """§6 of frame ``i`` whose loads are in ``out`` (``force``, ``cop``, ``free_moment``, ``shift``):
     the residual ``τ_O − Σ (P × F + M_free)``, the joint moments ``τ0 − Σ J_footᵀ (F, (P − o) × F + M_free)``
