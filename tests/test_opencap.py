@@ -176,3 +176,18 @@ def test_the_tutorial_runs_on_a_session(tmp_path, monkeypatch, capsys):
         vertical = est.foot(side)[0] @ up
         assert np.allclose(cfm.column(f"ground_force_{c}_vy"), vertical, rtol=0, atol=1e-4), side
     assert max(np.max(est.foot(sd)[0] @ up) for sd in ("left", "right")) > 0.5 * ns["model"].total_mass * 9.81
+
+
+@pytest.mark.parametrize("name, side", [
+    ("calcn_r", "right"), ("toes_l", "left"), ("R.Heel", "right"), ("L_Toe", "left"), ("rHeel", "right"),
+    ("RHeel", "right"), ("LFoot", "left"), ("RHEE", "right"), ("LHEE", "left"), ("RCAL", "right"),
+    ("LTOE", "left"), ("LMT5", "left"), ("RANK", "right"), ("RightFoot", "right"), ("left_foot", "left"),
+    ("LUMBAR", None), ("ROOT", None), ("RADIUS", None), ("Lumbar", None), ("ribs", None), ("Rajagopal", None),
+    ("pelvis", None), ("LOWERBACK", None),
+])
+def test_side_of_names(name, side):
+    """A body's or marker's side from its name: suffixes, separators, CamelCase and Plug-in-Gait capitals
+    before a foot role; names that merely start with R or L name no side."""
+    from cfmest.model.feet import side_of
+
+    assert side_of(name) == side

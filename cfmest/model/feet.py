@@ -71,9 +71,15 @@ class FootGeometry:
         return cls(d["body"], d["heel"], d["toe"], d["sole"])
 
 
+#: a leading side letter glued to the rest: ``rHeel``; ``RHeel``/``RFoot`` (the rest in CamelCase); or a
+#: Plug-in-Gait style capital before a foot or ankle role (``RHEE``, ``LCAL``, ``RTOE``, ``LMT5``, ``RANK``),
+#: not before any capital (``LUMBAR``, ``ROOT`` name no side)
+_GLUED = r"(?=[A-Z][a-z]|HEE|CAL|TOE|MT\d|MET|ANK|FOO|FT\b|MMAL|LMAL)"
 _SIDE_PATTERNS = {
-    "right": (re.compile(r"(^|[._\-\s])(r|right)([._\-\s]|$)", re.I), re.compile(r"^r(?=[A-Z])")),
-    "left": (re.compile(r"(^|[._\-\s])(l|left)([._\-\s]|$)", re.I), re.compile(r"^l(?=[A-Z])")),
+    "right": (re.compile(r"(^|[._\-\s])(r|right)([._\-\s]|$)", re.I), re.compile(r"^r(?=[A-Z])"),
+              re.compile(r"^R" + _GLUED)),
+    "left": (re.compile(r"(^|[._\-\s])(l|left)([._\-\s]|$)", re.I), re.compile(r"^l(?=[A-Z])"),
+             re.compile(r"^L" + _GLUED)),
 }
 
 
