@@ -1,7 +1,6 @@
 """Total wrench and inverse dynamics: physics identities and OpenSim 4.6's own inverse dynamics."""
 import numpy as np
 import pinocchio as pin
-import pytest
 
 from cfmest.method.dynamics import inverse_dynamics, rnea_root_wrench, total_wrench
 from cfmest.app.inverse_dynamics import run_inverse_dynamics

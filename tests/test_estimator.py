@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from reference.central_axis import central_axis, wrench_at_cop
+from reference.central_axis import central_axis
 from cfmest.model.convert import convert, to_urdf_string
 from reference.ddcs import ddcs
 from cfmest.method.dynamics import inverse_dynamics
@@ -247,7 +247,6 @@ def test_invariance_translation_converted_model(gait_adjusted, walk):
 
 def test_mirror_symmetry(tmp_path, walk):
     """A mirrored model with mirrored names gives mirrored estimates, left and right exchanged."""
-    import json
 
     from mirror import S, mirror_sidecar, mirror_urdf, swap
 

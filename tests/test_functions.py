@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 
 from cfmest.osim.functions import (Composite, Constant, Linear, Multiplier, NaturalCubicSpline, PiecewiseLinear,
                               Polynomial, SimmSpline, function_from_dict, function_from_xml)
-from opensim_ref import HAVE_OPENSIM, function_values, requires_opensim
+from opensim_ref import function_values, requires_opensim
 
 import xml.etree.ElementTree as ET
 

@@ -15,13 +15,13 @@ from cfmest.app.pipeline import measured_at_frames
 from cfmest.method.support import Support
 from cfmest.method.weights import factors_to_weights
 from conftest import GAIT, need
-from opensim_ref import HAVE_OPENSIM, inverse_dynamics, requires_opensim
+from opensim_ref import inverse_dynamics, requires_opensim
 
 RRA = f"{GAIT}/subject01_walk1_RRA_full_Kinematics_q.sto"
 STEM = "subject01_walk1_RRA_full_Kinematics_q"
 
 COLUMNS = ["time"] + [f"{p}{s}{ax}" for s in "rl" for p, ax in
-                      [(f"ground_force_", "_vx"), ("ground_force_", "_vy"), ("ground_force_", "_vz"),
+                      [("ground_force_", "_vx"), ("ground_force_", "_vy"), ("ground_force_", "_vz"),
                        ("ground_force_", "_px"), ("ground_force_", "_py"), ("ground_force_", "_pz"),
                        ("ground_torque_", "_x"), ("ground_torque_", "_y"), ("ground_torque_", "_z")]]
 

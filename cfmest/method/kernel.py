@@ -736,7 +736,7 @@ def solve_frames(x, cfg, out):
     px, py, JL, JR, tau0s, tab, c_tmp, d_tmp = _scratch(cfg, nv)
     tau = np.empty(nv)
     nsole = (cfg.n_local[0] - 2, cfg.n_local[1] - 2)
-    force, cop, free, shift, jm = out.force, out.cop, out.free_moment, out.shift, out.joint_moments
+    force, cop, free, shift = out.force, out.cop, out.free_moment, out.shift
     contact = cfg.contact_options[0] != 0.0
     for i in range(n):
         # ---- §1–3: the feet, the central axis and the support state

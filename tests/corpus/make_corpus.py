@@ -40,7 +40,7 @@ def _coordinate(name, lo, hi, default=0.0):
 
 
 def _axis(name, axis, coordinate=None):
-    fn = (f'<LinearFunction name="function"><coefficients>1 0</coefficients></LinearFunction>' if coordinate else "")
+    fn = ('<LinearFunction name="function"><coefficients>1 0</coefficients></LinearFunction>' if coordinate else "")
     return (f'\t\t\t\t\t\t<TransformAxis name="{name}"><coordinates>{coordinate or ""}</coordinates>'
             f'<axis>{axis}</axis>{fn}</TransformAxis>\n')
 
