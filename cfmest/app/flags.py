@@ -34,8 +34,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
+from ..method.contact import foot_placements
 from ..method.support import ground_basis
 from ..method.support import Support
 
@@ -121,20 +121,6 @@ def sole_points(model, placement: np.ndarray) -> np.ndarray:
     local = np.stack([np.vstack([p, np.repeat(p[-1:], K - len(p), 0)]) for p in local])  # (2, K, 3)
     R, t = placement[..., :3, :3], placement[..., :3, 3]
     return np.swapaxes(R @ np.swapaxes(local, 1, 2), -1, -2) + t[:, :, None, :]  # R p + t
-
-
-def foot_placements(model, q: np.ndarray) -> np.ndarray:
-    """World placements (N, 2, 4, 4) of the foot joints over configurations ``q`` (N, nq), for
-    results that do not carry them (one forward-kinematics pass per frame)."""
-    pm, data = model.model, model.model.createData()
-    ids = [model.feet[s].joint_id for s in ("left", "right")]
-    q = np.atleast_2d(np.asarray(q, float))
-    out = np.full((len(q), 2, 4, 4), np.nan)
-    for i, qi in enumerate(np.asarray(q, float)):
-        if np.isfinite(qi).all():
-            pin.forwardKinematics(pm, data, qi)
-            out[i, 0], out[i, 1] = data.oMi[ids[0]].np, data.oMi[ids[1]].np
-    return out
 
 
 def hull_distance(points: np.ndarray, s: np.ndarray) -> np.ndarray:

@@ -269,7 +269,8 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
             raise InputError("a plain GRF file needs the motion's kinematics to assign its plates to the feet "
                              "(pass q)", loads_xml)
         from ..method.support import ground_basis
-        from ..app.flags import foot_placements, sole_points
+        from ..app.flags import sole_points
+        from ..method.contact import foot_placements
 
         B = np.stack(ground_basis(up))
         soles2 = sole_points(model, foot_placements(model, q)) @ B.T

@@ -103,7 +103,7 @@ def progression_direction(run) -> tuple[np.ndarray, str]:
     frame, projected on the ground; ``(e1, "ground x")`` of the ground basis when they travel less
     than 0.2 m (a treadmill, a movement in place)."""
     from ..method.support import ground_basis
-    from .flags import foot_placements
+    from ..method.contact import foot_placements
 
     up = np.asarray(run.model.up, float)
     q = run.state.q

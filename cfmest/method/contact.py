@@ -114,16 +114,19 @@ def point_heights(model, placement: np.ndarray) -> np.ndarray:
 
 
 def foot_placements(model, q: np.ndarray) -> np.ndarray:
-    """The feet's joint placements (N, 2, 4, 4) over frames ``q`` (non-finite frames NaN)."""
-    m, d = model.model, model.model.createData()
-    ids = [model.feet[s].joint_id for s in ("left", "right")]
-    q = np.asarray(q, float)
+    """The feet's joint placements (N, 2, 4, 4) over configurations ``q`` (N, nq): one forward
+    kinematics pass per frame, on Pinocchio data of its own (safe beside other threads); frames with a
+    non-finite entry are NaN."""
+    m = model.model
+    d = m.createData()
+    oMi = d.oMi
+    left, right = model.feet["left"].joint_id, model.feet["right"].joint_id
+    q = np.atleast_2d(np.asarray(q, float))
     out = np.full((len(q), 2, 4, 4), np.nan)
-    for i, qi in enumerate(q):
-        if np.isfinite(qi).all():
-            pin.forwardKinematics(m, d, qi)
-            for k, jid in enumerate(ids):
-                out[i, k] = d.oMi[jid].homogeneous
+    for i in np.flatnonzero(np.isfinite(q).all(axis=1)).tolist():
+        pin.forwardKinematics(m, d, q[i])
+        out[i, 0] = oMi[left].np
+        out[i, 1] = oMi[right].np
     return out
 
 
