@@ -53,7 +53,7 @@ from ..errors import InputError, ModelError
 from ..model.model import Model
 from ..osim.functions import Linear
 from . import kernel
-from .contact import ContactConfig, flat_stance, foot_points, point_heights, rest_heights
+from .contact import ContactConfig, flat_stance, foot_placements, foot_points, point_heights, rest_heights
 from .kernel import FrameInputs, Outputs, Settings
 from .phases import ContinuityConfig, causal_gain, phase_targets
 from .support import Support, SupportConfig, ground_basis
@@ -368,13 +368,6 @@ class Estimator:
         return G
 
     # ------------------------------------------------------------------ the Pinocchio calls
-    def _kinematics(self, q, placement):
-        """The foot joints' world placements at ``q`` into ``placement`` (2, 4, 4): forward kinematics only."""
-        pin.forwardKinematics(self.model.model, self._data, q)
-        (left, right), oMi = self._joint_ids, self._oMi
-        placement[0] = oMi[left].np
-        placement[1] = oMi[right].np
-
     def _dynamics(self, q, v, a, b: "_Buffers", j: int, placements: bool = True):
         """The Pinocchio calls of one frame into row ``j`` of ``b``'s Pinocchio results: one RNEA (the
         root joints' spatial forces, eq. 1) and one pass of the joint Jacobians (with the placements of
@@ -406,7 +399,7 @@ class Estimator:
         """The kernel's inputs of the first ``n`` rows of ``b``: its total wrench and foot Jacobians
         from its Pinocchio results (:meth:`_dynamics`; :func:`cfmest.method.kernel.pinocchio_inputs`),
         the rest as set."""
-        x = FrameInputs(*(arr[:n] for arr in b.inputs))
+        x = b.inputs if n == len(b.wrench) else FrameInputs(*(arr[:n] for arr in b.inputs))
         kernel.pinocchio_inputs(b.root_force[:n], b.root_placement[:n], b.joint_jacobians[:n], x.placement,
                                 self._foot_columns, x.wrench, x.jacobian)
         return x
@@ -461,15 +454,14 @@ class Estimator:
             b = self._one
             self._dynamics(q, v, a, b, 0)
             b.velocity[0] = v
-            kernel.pinocchio_inputs(b.root_force, b.root_placement, b.joint_jacobians, b.placement,
-                                    self._foot_columns, b.wrench, b.jacobian)
+            x = self._inputs(b, 1)
             if m.cmap is not None:
                 b.slopes[0] = m.cmap.own_derivatives(self.coordinates_from_q(q) if c is None else np.asarray(c, float))
             if self._contact_options[4] != 0.0:  # mode "contact": streaming continuity (cfmest.method.phases)
                 b.continuity[0] = causal_gain(time - self._last_time, self.config.continuity.time_constant)
                 self._last_time = time
             o = _outputs(1, self._nc, self.config.joint_moments)  # fresh arrays: the result owns them
-            kernel.solve_frames(b.inputs, self.settings, o)
+            kernel.solve_frames(x, self.settings, o)
             placement = b.placement[0].copy()
         return FrameEstimate._of(float(time), _SUPPORT[int(o.state[0])], o.force[0], o.cop[0], o.free_moment[0],
                                  float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
@@ -654,9 +646,7 @@ class Estimator:
         valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
         placement = None
         if self.config.contact.rest == "motion" and not self._primed:
-            placement = np.full((n, 2, 4, 4), np.nan)
-            for i in valid.tolist():
-                self._kinematics(Q[i], placement[i])
+            placement = foot_placements(self.model, Q)
             heights = point_heights(self.model, placement[valid])
             self._rest[:] = rest_heights(self.model, heights=heights)
             self._contact_options[1] = 0.0
@@ -678,13 +668,12 @@ class Estimator:
             with np.errstate(divide="ignore", invalid="ignore"):
                 share = (first.force[:, 0] @ self.model.up) / fu
             # only frames with a target change (double support); the others are the first pass's
+            # (phase_targets sets them on double-support frames only, whose inputs were kept)
             targets = phase_targets(time, first.state, share, cont.time_constant)
-            rows = np.flatnonzero(np.isfinite(targets))
-            if not len(rows):
+            sel = np.flatnonzero(np.isfinite(targets[frames]))
+            if not len(sel):
                 return first
-            if not np.isin(rows, frames).all():  # pragma: no cover - targets are set on double support only
-                raise AssertionError("mode 'contact': a whole-phase target outside double support")
-            sel = np.searchsorted(frames, rows)
+            rows = frames[sel]
             x = FrameInputs(*(arr[sel] for arr in x))._replace(continuity=targets[rows])
             jm = first.joint_moments if first.joint_moments is not None else np.empty((n, 0))
             o = Outputs(*((jm if name == "joint_moments" else getattr(first, name))[rows] for name in Outputs._fields))
