@@ -640,32 +640,26 @@ def _scan_number(buf, pos, stop):
     w = 0
     q = 0
     inexact = False
-    first = pos
-    while pos < stop:
-        d = np.int64(buf[pos]) - 48
+    seen = point = False
+    while pos < stop:  # the digits, with at most one decimal point among them
+        c = buf[pos]
+        if c == 46 and not point:
+            point = True
+            pos += 1
+            continue
+        d = np.int64(c) - 48
         if d < 0 or d > 9:
             break
-        if w <= _W19:
+        seen = True
+        if w <= _W19:  # kept: each kept digit after the point is a power of ten less
             w = w * 10 + d
-        else:
-            q += 1
+            if point:
+                q -= 1
+        else:  # dropped: each dropped digit before the point is a power of ten more
+            if not point:
+                q += 1
             inexact = inexact or d != 0
         pos += 1
-    seen = pos > first
-    if pos < stop and buf[pos] == 46:
-        pos += 1
-        first = pos
-        while pos < stop:
-            d = np.int64(buf[pos]) - 48
-            if d < 0 or d > 9:
-                break
-            if w <= _W19:
-                w = w * 10 + d
-                q -= 1
-            else:
-                inexact = inexact or d != 0
-            pos += 1
-        seen = seen or pos > first
     if not seen:
         return pos, w, q, neg, inexact, False
     if pos < stop and (buf[pos] == 101 or buf[pos] == 69):
