@@ -46,15 +46,20 @@ import threading
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import CfmestError, InputError
+
+if TYPE_CHECKING:
+    from .job import TrialJob
 
 #: manifest columns and options naming the options of ``cfmest estimate`` (value options)
 VALUE_OPTIONS = {"weights": "--weights", "grid": "--grid", "flight_force": "--flight-force",
                  "ground_height": "--ground-height", "cutoff": "--cutoff", "filter": "--filter",
                  "filter_order": "--filter-order", "feet": "--feet", "exo": "--exo"}
 #: ... and the switches
-SWITCH_OPTIONS = {"no_plots": "--no-plots", "allow_missing_coordinates": "--allow-missing-coordinates"}
+SWITCH_OPTIONS = {"no_plots": "--no-plots", "allow_missing_coordinates": "--allow-missing-coordinates",
+                  "b3d_accelerations": "--b3d-accelerations"}
 OPTIONS = tuple(VALUE_OPTIONS) + tuple(SWITCH_OPTIONS)
 TRIAL_COLUMNS = ("name", "model", "motion", "measured")
 STATUSES = ("done", "failed", "skipped")
@@ -74,6 +79,7 @@ class Trial:
         options: sorted ``(option, value)`` pairs, option names of :data:`OPTIONS`; a switch's
             value is ``"true"``; file-valued options hold absolute paths.
         where: ``(manifest path, line)`` the trial came from, for error messages.
+        trial: the trial of a ``.b3d`` model (whose ``motion`` is the file itself).
     """
 
     name: str
@@ -82,13 +88,21 @@ class Trial:
     measured: str | None = None
     options: tuple = ()
     where: tuple = ()
+    trial: str | None = None
+
+    @property
+    def is_b3d(self) -> bool:
+        return Path(self.model).suffix.lower() == ".b3d"
 
     def option(self, name: str, default=None):
         return dict(self.options).get(name, default)
 
     def argv(self) -> list[str]:
         """The ``cfmest estimate`` command line of this trial (output folder ``-o`` a placeholder)."""
-        out = ["estimate", self.model, self.motion, "-o", "."]
+        if self.is_b3d:
+            out = ["estimate", self.model, "-o", "."] + (["--trial", self.trial] if self.trial else [])
+        else:
+            out = ["estimate", self.model, self.motion, "-o", "."]
         if self.measured:
             out += ["--measured", self.measured]
         for k, v in self.options:
@@ -175,18 +189,24 @@ def read_manifest(path, options: dict | None = None) -> tuple[Trial, ...]:
         if len(cells) != len(cols):
             raise InputError(f"{len(cells)} cells for {len(cols)} columns", mpath, lineno)
         d = dict(zip(cols, cells))
-        for c in ("model", "motion"):
-            if not d[c]:
-                raise InputError(f"empty {c!r} cell", mpath, lineno)
+        if not d["model"]:
+            raise InputError("empty 'model' cell", mpath, lineno)
+        model = _abs(d["model"], base)
         opts = dict(batch)
         for k in OPTIONS:
             if d.get(k, ""):
                 opts[k] = _option_value(k, d[k], base, mpath, lineno)
         # an empty cell keeps the batch's value; a switch's "false" turns it off for the row
+        measured = _abs(d["measured"], base) if d.get("measured") else None
+        if Path(model).suffix.lower() == ".b3d" or Path(model).is_dir():  # its own trials: 'motion' names one, or all
+            trials += _own_trials(model, d["motion"] or None, d.get("name") or "", measured, _canonical(opts),
+                                  (str(mpath), lineno))
+            continue
+        if not d["motion"]:
+            raise InputError("empty 'motion' cell", mpath, lineno)
         motion = _abs(d["motion"], base)
         name = d.get("name") or Path(motion).stem
-        trials.append(Trial(name=_check_name(name, mpath, lineno), model=_abs(d["model"], base), motion=motion,
-                            measured=_abs(d["measured"], base) if d.get("measured") else None,
+        trials.append(Trial(name=_check_name(name, mpath, lineno), model=model, motion=motion, measured=measured,
                             options=_canonical(opts), where=(str(mpath), lineno)))
     if not trials:
         raise InputError("the manifest has a header but no trial", mpath)
@@ -194,9 +214,39 @@ def read_manifest(path, options: dict | None = None) -> tuple[Trial, ...]:
     return tuple(trials)
 
 
+def _own_trials(source: str, trial: str | None, name: str, measured: str | None, options: tuple,
+                where: tuple) -> list[Trial]:
+    """The trials of a ``.b3d`` file or an OpenCap session folder (every one, or the one named ``trial``), named
+    ``name/<trial>`` (``name`` empty: ``<trial>``; with ``trial`` given, ``name`` itself when given)."""
+    from .job import b3d_jobs, session_jobs
+
+    line = where[1] if len(where) > 1 else None
+    if measured and trial is None:
+        raise InputError("a 'measured' cell compares one trial: name it in the 'motion' cell", where[0], line)
+    if Path(source).suffix.lower() == ".b3d":
+        if measured:
+            raise InputError("--measured does not apply to a .b3d file (its own ground forces are compared)",
+                             where[0], line)
+        pairs = [(j.trial, source, j.trial) for j in b3d_jobs(source, ".", trial=trial)]
+    else:
+        _, jobs = session_jobs(source, ".", trial=trial)
+        pairs = [(j.name, j.motion, None) for j in jobs]
+        source = jobs[0].model
+    out = []
+    for tname, motion, b3d_trial in pairs:
+        full = name if (name and trial is not None) else "/".join(x for x in (name, tname) if x)
+        out.append(Trial(name=_check_name(full, where[0], line), model=source, motion=motion, measured=measured,
+                         options=options, where=where, trial=b3d_trial))
+    return out
+
+
 def discover(root, models: str = "*/*.osim", motions: str = "*.mot", measured: str | None = None,
              options: dict | None = None) -> tuple[Trial, ...]:
     """The trials of a folder of subjects: one model per subject folder, many motions.
+
+    A ``.b3d`` file or an OpenCap session folder that ``models`` matches (e.g. ``*/*.b3d``, or ``*``
+    for a folder of sessions) brings its own trials, named ``<its path relative to root, less a
+    .b3d suffix>/<trial>``.
 
     Args:
         root: the dataset folder.
@@ -217,9 +267,20 @@ def discover(root, models: str = "*/*.osim", motions: str = "*.mot", measured: s
     root = Path(root)
     if not root.is_dir():
         raise InputError("the dataset folder does not exist" if not root.exists() else "not a folder", root)
-    found = sorted(p for p in root.glob(models) if p.is_file())
-    if not found:
+    from .opencap import is_session
+
+    matched = sorted(root.glob(models))
+    found = [p for p in matched if p.is_file() and p.suffix.lower() != ".b3d"]
+    own = [p for p in matched if (p.is_file() and p.suffix.lower() == ".b3d") or (p.is_dir() and is_session(p))]
+    if not found and not own:
         raise InputError(f"no model matches {models!r}", root)
+    batch = _batch_options(options)
+    opts = _canonical(batch)
+    trials = []
+    for p in own:
+        rel = p.relative_to(root)
+        trials += _own_trials(str(p.resolve()), None, (rel.with_suffix("") if p.is_file() else rel).as_posix(), None,
+                              opts, (str(root), None))
     by_folder: dict[Path, list[Path]] = {}
     for p in found:
         by_folder.setdefault(p.parent, []).append(p)
@@ -228,9 +289,6 @@ def discover(root, models: str = "*/*.osim", motions: str = "*.mot", measured: s
             raise InputError(f"{len(ms)} models match {models!r} in one folder ({', '.join(m.name for m in ms)}): "
                              "one model per subject folder (narrow the glob)", folder)
     tail = motions.rsplit("*", 1)[-1] if "*" in motions else ""
-    batch = _batch_options(options)
-    opts = _canonical(batch)
-    trials = []
     for folder, (model,) in sorted(by_folder.items()):
         for mot in sorted(p for p in folder.glob(motions) if p.is_file() and p != model):
             rel = mot.relative_to(folder)
@@ -354,13 +412,6 @@ def estimate_namespace(trial: Trial):
     return ns
 
 
-def _settings(ns, model):
-    """(filter spec, estimator config) of parsed estimate arguments for ``model`` (as ``cfmest estimate``)."""
-    from .cli import estimator_config, filter_spec, resolve_weights  # the estimate command's own reading
-
-    return filter_spec(ns), resolve_weights(model, estimator_config(ns))
-
-
 # ---------------------------------------------------------------------- keys and records
 def file_digest(path) -> str:
     """``sha256`` of a file's contents (``"missing"`` when it cannot be read)."""
@@ -407,6 +458,8 @@ def trial_key(trial: Trial, digests: dict | None = None) -> str:
         return digests[p]
 
     files = {"model": d(trial.model), "motion": d(trial.motion)}
+    if trial.trial is not None:
+        files["trial"] = trial.trial  # a .b3d file's trial
     if trial.measured:
         files["measured"] = d(trial.measured)
         for i, p in enumerate(_loads_files(trial.measured)):
@@ -496,15 +549,15 @@ def convert_model(source: str, feet: str | None, dest: str) -> str:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _load_model(ref: ModelRef, ns):
-    """``(model, model with --exo)`` of a trial, from this thread's cache."""
+def _load_model(ref: ModelRef, feet: str | None):
+    """A trial's model (without ``--exo``: the trial job merges it), from this thread's cache."""
     from ..model.model import Model
+    from .job import load_model
 
     cache = getattr(_LOCAL, "models", None)
     if cache is None:
         cache = _LOCAL.models = {}
-    exo = getattr(ns, "exo", None)
-    k = (ref.key, exo)
+    k = ref.key
     if k in cache:
         cache[k] = cache.pop(k)  # most recently used last
         return cache[k]
@@ -513,23 +566,13 @@ def _load_model(ref: ModelRef, ns):
     if ref.urdf != ref.source:  # the cached conversion of an .osim
         model = Model.from_urdf(ref.urdf)
         model.source = ref.source  # reports and errors name the user's model, as cfmest estimate does
-    elif ns.feet:
-        if Path(ref.source).suffix.lower() != ".osim":
-            raise InputError("--feet applies to .osim models; for a URDF, convert the .osim again with --feet",
-                             ref.source)
-        model = Model.load(ref.source, feet=ns.feet)
+        model.require_feet()
     else:
-        model = Model.load(ref.source)
-    model.require_feet()
-    full = model
-    if exo:
-        from ..model.exo import apply_exo
-
-        full = apply_exo(model, exo)
+        model = load_model(ref.source, feet)
     while len(cache) >= MODELS_PER_WORKER:
         cache.pop(next(iter(cache)))
-    cache[k] = (model, full)
-    return cache[k]
+    cache[k] = model
+    return model
 
 
 def _rss_mb() -> float:
@@ -596,35 +639,32 @@ def run_trial(trial: Trial, key: str, out: str, ref: ModelRef) -> tuple[dict, di
     return row, timing
 
 
-def _compute(trial: Trial, ref: ModelRef, folder: Path, phases: dict) -> dict:
-    from ..osim.storage import read_storage
-    from .outputs import write_outputs
-    from .pipeline import run_estimation
+def trial_job(trial: Trial, folder) -> TrialJob:
+    """The :class:`~cfmest.app.job.TrialJob` of a batch trial, its files written into ``folder``: the options
+    as ``cfmest estimate`` parses them (:func:`estimate_namespace`), the summary's command its ``argv``."""
+    from .job import EstimateOptions, TrialJob
 
-    t = _time.perf_counter()
     ns = estimate_namespace(trial)
-    if Path(trial.model).suffix.lower() == ".b3d":
-        raise InputError("cfmest batch takes .osim or .urdf models with motion files (a .b3d holds its own trials: "
-                         "cfmest estimate SUBJECT.b3d)", trial.model)
-    motion = read_storage(trial.motion)  # the motion before the model: a bad file fails fast
-    model, full = _load_model(ref, ns)
-    if ns.allow_missing_coordinates:
-        from ..motion.motion import with_defaults
+    return TrialJob(trial.model, None if trial.is_b3d else trial.motion, str(folder), trial.measured,
+                    trial=trial.trial, options=EstimateOptions.from_namespace(ns), argv=("cfmest", *trial.argv()))
 
-        motion = with_defaults(model, motion)
-    spec, config = _settings(ns, full)
-    phases["load_s"] = _time.perf_counter() - t
-    run = run_estimation(full, motion, config, spec, progress=False, ground_height=ns.ground_height)
-    phases["kinematics_s"] = run.timings.get("kinematics_s")
-    phases["estimation_s"] = run.timings.get("estimation_s")
+
+def _compute(trial: Trial, ref: ModelRef, folder: Path, phases: dict) -> dict:
+    """One trial's job (:func:`cfmest.app.job.compute_job` and :func:`~cfmest.app.job.write_job`), its model from
+    this worker's cache; ``phases`` gets its :class:`~cfmest.app.pipeline.StageTimes` and ``files_s`` (writing)."""
+    from dataclasses import asdict
+
+    from .job import compute_job, write_job
+
+    job = trial_job(trial, folder)
+    result = compute_job(job, model=lambda: _load_model(ref, job.options.feet))  # the motion is read first
     t = _time.perf_counter()
-    plots = not ns.no_plots
-    if plots:
+    if job.options.plots:
         with _PLOT_LOCK:
-            paths = write_outputs(run, folder, measured=trial.measured, plots=True)
+            paths = write_job(result)
     else:
-        paths = write_outputs(run, folder, measured=trial.measured, plots=False)
-    phases["write_s"] = _time.perf_counter() - t
+        paths = write_job(result)
+    phases.update(asdict(result.run.timings), files_s=_time.perf_counter() - t)
     summ = next(p for p in paths if p.name.endswith("_summary.json"))
     return summary_row(json.loads(summ.read_text()))
 
@@ -872,7 +912,7 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
         if options:
             extra = _batch_options(options)
             trials = tuple(Trial(t.name, t.model, t.motion, t.measured, _canonical({**extra, **dict(t.options)}),
-                                 t.where) for t in trials)
+                                 t.where, t.trial) for t in trials)
         _check_trials(list(trials), None)
     if not trials:
         raise InputError("no trial to run")
@@ -950,7 +990,7 @@ def _models(engine: _Engine, trials, out: Path, digests: dict) -> dict[str, Mode
     for t in trials:
         k = model_key(t, digests)
         if k not in by_key:
-            if Path(t.model).suffix.lower() == ".osim":
+            if Path(t.model).suffix.lower() == ".osim" and not t.is_b3d:
                 dest = out / WORK / "models" / k
                 by_key[k] = ModelRef(t.model, str(dest / "model.urdf"), k)
                 if not (dest / "model.urdf").is_file():

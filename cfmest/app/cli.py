@@ -21,6 +21,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import CfmestError
+from .job import DEFAULTS, MODES
 
 
 def _one_line_warnings():
@@ -31,28 +32,21 @@ def _one_line_warnings():
 
 
 def filter_spec(args, motion=None):
-    from ..motion.kinematics import FilterSpec
+    """The kinematics filter of parsed arguments (:func:`cfmest.app.job.filter_spec`, for the motion table when given)."""
+    from .job import EstimateOptions
+    from .job import filter_spec as job_filter_spec
 
-    if args.cutoff is None:  # not given: 6 Hz unless the motion is already smooth (cfmest.motion.smoothness)
-        from ..motion.smoothness import assess
-
-        verdict = assess(motion, args.motion) if motion is not None else None
-        if verdict is not None and verdict.smooth:
-            warnings.warn(f"{args.motion}: {verdict.reason}; not low-passed again (--cutoff HZ to filter)")
-            return FilterSpec(None, order=args.filter_order, method=args.filter)
-        return FilterSpec(6.0, order=args.filter_order, method=args.filter)
-    cutoff = None if args.cutoff == 0 else args.cutoff
-    return FilterSpec(cutoff, order=args.filter_order, method=args.filter)
+    return job_filter_spec(EstimateOptions.from_namespace(args), motion, getattr(args, "motion", "") or "")
 
 
 def _add_filter_args(p):
-    p.add_argument("--cutoff", type=_number(0.0), default=None, metavar="HZ",
+    p.add_argument("--cutoff", type=_number(0.0), default=DEFAULTS.cutoff, metavar="HZ",
                    help="low-pass cut-off for the coordinates before differentiation (Hz; 0 = none; default 6, "
                         "or none for a motion that is already smooth, e.g. RRA/CMC output, with a warning)")
-    p.add_argument("--filter", choices=("opensim", "butter"), default="opensim",
+    p.add_argument("--filter", choices=("opensim", "butter"), default=DEFAULTS.filter,
                    help="'opensim': OpenSim's scheme (reflective padding, Butterworth IIR forward-backward; default); "
                         "'butter': scipy sosfiltfilt")
-    p.add_argument("--filter-order", type=_whole(1, MAX_FILTER_ORDER), default=3,
+    p.add_argument("--filter-order", type=_whole(1, MAX_FILTER_ORDER), default=DEFAULTS.filter_order,
                    help=f"Butterworth order of one pass, 1 to {MAX_FILTER_ORDER} (default 3, OpenSim's)")
 
 
@@ -65,7 +59,8 @@ def _add_model_args(p, motion: bool = True):
 
 
 def _load_model(args):
-    """The model of ``args.model``, with the feet of ``--feet`` when given."""
+    """The model of ``args.model``, with the feet of ``--feet`` when given (:func:`cfmest.app.job.load_model`
+    without the feet check: ``cfmest convert`` and ``id`` take a model without feet)."""
     from ..errors import InputError
     from ..model.model import Model
 
@@ -202,229 +197,137 @@ def cmd_id(args) -> int:
 
 
 def estimator_config(args):
-    from ..method.estimator import EstimatorConfig
-    from ..method.support import SupportConfig
+    """The estimator settings of parsed arguments (:func:`cfmest.app.job.estimator_config`; factors unresolved)."""
+    from .job import EstimateOptions
+    from .job import estimator_config as job_config
 
-    weights = None
-    if getattr(args, "weights", None):
-        weights = _parse_weights(args.weights)
-    return EstimatorConfig(weights=weights, grid_points=args.grid,
-                           support=SupportConfig(flight_force=args.flight_force),
-                           mode=getattr(args, "mode", "paper"))
+    options = EstimateOptions.from_namespace(args)
+    if not hasattr(args, "mode"):  # cfmest calibrate fits the factors of the paper's energy, in the paper's mode
+        from dataclasses import replace
+
+        options = replace(options, mode="paper")
+    return job_config(options)
 
 
 def _parse_weights(text: str) -> dict:
-    """``name=w,name=w``, ``q0,q1,q2`` (the paper's factors), a JSON object ``{"name": w, ...}``, or a
-    JSON file from ``cfmest calibrate``; every weight finite and > 0."""
-    import json
-    import math
+    """``--weights`` (:func:`cfmest.app.job.parse_weights`)."""
+    from .job import parse_weights
 
-    from ..errors import InputError
-    from ..method.weights import check_weights
-
-    p = Path(text)
-    if p.suffix == ".json":
-        if not p.is_file():
-            raise InputError("--weights: no such file", p)
-        try:
-            d = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(f"not valid JSON ({exc})", p) from None
-        if not isinstance(d, dict) or "weights" not in d:
-            raise InputError("no 'weights' entry (expected a file written by cfmest calibrate)", p)
-        try:
-            return check_weights(d["weights"], "'weights' entry")
-        except InputError as exc:
-            raise InputError(exc.message, p) from None
-    if text.lstrip().startswith("{"):
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise InputError(f"--weights: {text!r} is not a valid JSON object ({exc})") from None
-        return check_weights(d, "--weights")
-    if "=" in text:
-        out = {}
-        for item in text.split(","):
-            name, _, val = item.partition("=")
-            try:
-                out[name.strip()] = float(val)
-            except ValueError:
-                raise InputError(f"--weights: {item!r} is not name=number") from None
-        return check_weights(out, "--weights")
-    try:
-        q0, q1, q2 = (float(x) for x in text.split(","))
-    except ValueError:
-        raise InputError(f"--weights: {text!r} is neither 'q0,q1,q2', 'name=w,...', a JSON object "
-                         "nor a calibration .json") from None
-    for name, x in (("q0", q0), ("q1", q1), ("q2", q2)):
-        if not math.isfinite(x) or x <= 0:
-            raise InputError(f"--weights: factor {name} = {x:g}; factors must be finite and > 0")
-    return {"__factors__": (q0, q1, q2)}
+    return parse_weights(text)
 
 
 def resolve_weights(model, config):
-    from dataclasses import replace
+    from .job import resolve_weights as job_resolve
 
-    from ..method.weights import factors_to_weights
+    return job_resolve(model, config)
 
-    if config.weights and "__factors__" in config.weights:
-        q0, q1, q2 = config.weights["__factors__"]
-        return replace(config, weights=factors_to_weights(model.coordinates, q0, q1, q2))
-    return config
+
+def _options(args):
+    """The :class:`~cfmest.app.job.EstimateOptions` of ``cfmest estimate``'s arguments; an option that does not
+    apply to the input is refused."""
+    from ..errors import InputError
+    from .job import EstimateOptions
+
+    b3d = Path(args.model).suffix.lower() == ".b3d"
+    if getattr(args, "b3d_accelerations", False) and not b3d:
+        raise InputError("--b3d-accelerations applies to .b3d files", args.model)
+    return EstimateOptions.from_namespace(args)
 
 
 def cmd_estimate(args) -> int:
-    if Path(args.model).suffix.lower() == ".b3d":  # issue 16: AddBiomechanics subject file
-        return _estimate_b3d(args)
-    if Path(args.model).is_dir():  # issue 16: an OpenCap session folder
-        return _estimate_session(args)
-    if args.motion is None:
-        from ..errors import InputError
+    """``cfmest estimate``: one :class:`~cfmest.app.job.TrialJob` (a session folder or a .b3d file: one per trial)."""
+    from ..errors import InputError
+    from .job import TrialJob, run_job
 
+    options = _options(args)
+    if Path(args.model).suffix.lower() == ".b3d":  # issue 16: AddBiomechanics subject file
+        return _estimate_b3d(args, options)
+    if Path(args.model).is_dir():  # issue 16: an OpenCap session folder
+        return _estimate_session(args, options)
+    if args.motion is None:
         raise InputError("a motion file is needed (only a .b3d file or an OpenCap session folder holds its own "
                          "motions)", args.model)
     if getattr(args, "trial", None):
-        from ..errors import InputError
-
         raise InputError("--trial applies to .b3d files and OpenCap session folders", args.model)
-    from ..osim.storage import load_compiled_reader
-
-    t_load = load_compiled_reader(args.motion)  # imports and compiled code before the reading is timed
-    t0 = time.perf_counter()
-    motion = _read_motion(args.motion)
-    t_read = time.perf_counter() - t0
-    loads = _read_loads(args.measured)
     _check_output(args.output)
-
-    from ..app.outputs import write_outputs
-    from ..app.pipeline import measured_at_frames, run_estimation
-
-    spec = filter_spec(args, motion)
-    config = estimator_config(args)
-    model = _load_model(args)
-    model.require_feet()
-    if not getattr(args, "feet", None):  # say where the feet came from when not from foot markers
-        from ..app.opencap import feet_source
-
-        note = feet_source(model)
-        if note:
-            warnings.warn(f"{args.model}: {note}", stacklevel=1)
-    motion = _complete_motion(model, motion, args)
-    exo = None
-    if args.exo:
-        from ..model.exo import Exoskeleton
-
-        exo = Exoskeleton(model, args.exo)
-        model = exo.model
-    config = resolve_weights(model, config)
-    if loads is not None and not loads.grf:  # check bodies, columns, time range before the long part
-        measured_at_frames(model, loads, motion.time)
-    t_setup = time.perf_counter() - t0
-    run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
-    run.timings["reading_s"] += t_read  # the motion was read above, before the model
-    run.timings["setup_s"] = t_setup - t_read  # model loaded or converted, loads read
-    run.timings["startup_s"] += t_load  # the compiled reader loaded, once per process
-    if exo is not None:  # the device joints' torques with the estimated loads, exo_<joint>_moment in _id.sto
-        from dataclasses import replace as _replace
-
-        run = _replace(run, device_moments=exo.device_moments(run.state, run.estimate))
-    t1 = time.perf_counter()
-    paths = write_outputs(run, args.output, measured=loads, plots=not args.no_plots)
+    job = TrialJob(args.model, args.motion, args.output, args.measured, options=options)
+    t0 = time.perf_counter()
+    result, paths = run_job(job, progress=not args.quiet)
     if not args.quiet:
-        tm = run.timings
-        print(f"{len(run.estimate)} frames: estimation {tm['estimation_s']:.2f} s ({tm['frames_per_s']:.0f} frames/s); "
-              f"reading {tm['reading_s']:.2f} s, filtering {tm['filtering_s']:.2f} s, flags {tm['flags_s']:.2f} s, "
-              f"writing {time.perf_counter() - t1:.2f} s; once per run: model {tm['setup_s']:.2f} s, start-up "
-              f"{tm['startup_s']:.2f} s (of which the kernel's {'compile' if tm['compile_s'] > 5 else 'load'} "
-              f"{tm['compile_s']:.2f} s). Wrote:")
-        _print_written(paths, run, loads)
+        tm = result.run.timings
+        writing = time.perf_counter() - t0 - sum((tm.reading_s, tm.setup_s, tm.startup_s, tm.filtering_s,
+                                                  tm.estimation_s, tm.flags_s))
+        print(f"{len(result.run.estimate)} frames: estimation {tm.estimation_s:.2f} s ({tm.frames_per_s:.0f} frames/s); "
+              f"reading {tm.reading_s:.2f} s, filtering {tm.filtering_s:.2f} s, flags {tm.flags_s:.2f} s, "
+              f"writing {max(writing, tm.writing_s):.2f} s; once per run: model {tm.setup_s:.2f} s, start-up "
+              f"{tm.startup_s:.2f} s (of which the kernel's {'compile' if tm.compile_s > 5 else 'load'} "
+              f"{tm.compile_s:.2f} s). Wrote:")
+        _print_written(paths, result)
     return 0
 
 
-def _print_written(paths, run, loads) -> None:
+def _print_written(paths, result) -> None:
     """The files written, and the comparison with the measured loads when there are some."""
     from ..app.pipeline import compare
 
     for p in paths:
         print(f"  {p}")
-    if loads is not None:
-        print(compare(run, loads, "raw").table())
+    if result.measured is not None:
+        print(compare(result.run, result.measured, "raw", mask=result.mask).table())
 
 
-def _estimate_session(args) -> int:
-    """``cfmest estimate SESSION_DIR -o OUT [--trial NAME]`` (:mod:`cfmest.app.opencap`): every trial (or the
-    one named) with the session's model, each trial's files in ``OUT/<trial>/``. Every motion is read and every
-    trial estimated before anything is written, so that bad input leaves no output."""
-    from ..app.opencap import feet_source, read_session
-    from ..errors import InputError
+def _compute_all(args, jobs, model) -> list:
+    """Every job computed (with one shared model) before any is written: bad input leaves no output."""
+    from .job import compute_job
 
-    session = read_session(args.model)
-    if args.motion is not None:
-        raise InputError("a session folder holds its own motions: give no motion file (choose a trial with --trial)",
-                         args.motion)
-    trials = (session.trial(args.trial),) if args.trial else session.trials
-    if args.measured and len(trials) > 1:
-        raise InputError(f"--measured compares one trial: choose it with --trial (trials: "
-                         f"{', '.join(t.name for t in trials)})", args.measured)
-    motions = [_read_motion(t.motion) for t in trials]  # every file checked before the long part
-    loads = _read_loads(args.measured)
-    _check_output(args.output)
+    return [compute_job(job, model=model, progress=not args.quiet) for job in jobs]
 
-    from ..app.outputs import write_outputs
-    from ..app.pipeline import measured_at_frames, run_estimation
 
-    config = estimator_config(args)
-    model = _load_model(argparse.Namespace(**{**vars(args), "model": str(session.model)}))
-    model.require_feet()
-    note = feet_source(model)
-    if note:
-        warnings.warn(f"{session.model}: {note}", stacklevel=1)
-    if args.exo:
-        from ..model.exo import apply_exo
+def _write_all(args, results) -> int:
+    from .job import write_job
 
-        model = apply_exo(model, args.exo)
-    config = resolve_weights(model, config)
-    motions = [_complete_motion(model, m, args) for m in motions]
-    if loads is not None and not loads.grf:
-        measured_at_frames(model, loads, motions[0].time)
-    runs = []
-    for trial, motion in zip(trials, motions):
-        spec = filter_spec(argparse.Namespace(**{**vars(args), "motion": str(trial.motion)}), motion)
-        runs.append(run_estimation(model, motion, config, spec, progress=not args.quiet,
-                                   ground_height=args.ground_height))
-    out = Path(args.output)
-    for trial, run in zip(trials, runs):
-        paths = write_outputs(run, out / trial.name, measured=loads, plots=not args.no_plots)
+    for result in results:
+        paths = write_job(result)
         if not args.quiet:
-            tm = run.timings
-            print(f"trial {trial.name}: {len(run.estimate)} frames, estimation {tm['estimation_s']:.2f} s "
-                  f"({tm['frames_per_s']:.0f} frames/s); wrote:")
-            _print_written(paths, run, loads)
+            tm = result.run.timings
+            compared = " compared with the file's ground forces" if result.job.is_b3d else ""
+            print(f"trial {result.run.stem}: {len(result.run.estimate)} frames{compared}, estimation "
+                  f"{tm.estimation_s:.2f} s ({tm.frames_per_s:.0f} frames/s); wrote:")
+            _print_written(paths, result)
     return 0
 
 
-def _estimate_b3d(args) -> int:
-    """``cfmest estimate SUBJECT.b3d -o OUT [--trial NAME]`` (:mod:`cfmest.backends.b3d`)."""
-    from ..backends.b3d import estimate_file
+def _estimate_session(args, options) -> int:
+    """``cfmest estimate SESSION_DIR -o OUT [--trial NAME]`` (:mod:`cfmest.app.opencap`): every trial (or the
+    one named) with the session's model, each trial's files in ``OUT/<trial>/`` (:func:`cfmest.app.job.session_jobs`).
+    Every trial is estimated before anything is written, so that bad input leaves no output."""
     from ..errors import InputError
+    from .job import load_model, session_jobs
+
+    if args.motion is not None:
+        raise InputError("a session folder holds its own motions: give no motion file (choose a trial with --trial)",
+                         args.motion)
+    session, jobs = session_jobs(args.model, args.output, options, args.trial, args.measured)
+    _check_output(args.output)
+    model = load_model(session.model, options.feet)  # once for every trial
+    return _write_all(args, _compute_all(args, jobs, model))
+
+
+def _estimate_b3d(args, options) -> int:
+    """``cfmest estimate SUBJECT.b3d -o OUT [--trial NAME]`` (:func:`cfmest.app.job.b3d_jobs`): every trial (or the
+    one named) from the file's own model, each trial's files in ``OUT/<trial>/``, compared with its plates."""
+    from ..errors import InputError
+    from .job import b3d_jobs, load_model
 
     if args.motion is not None:
         raise InputError("a .b3d file holds its own motion: give no motion file (choose a trial with --trial)",
                          args.motion)
-    for opt in ("measured", "exo"):
-        if getattr(args, opt, None):
-            raise InputError(f"--{opt} does not apply to a .b3d file (its own ground forces are compared)", args.model)
+    if args.measured:
+        raise InputError("--measured does not apply to a .b3d file (its own ground forces are compared)", args.model)
+    jobs = b3d_jobs(args.model, args.output, options, args.trial)
     _check_output(args.output)
-    config = estimator_config(args)
-    results = estimate_file(args.model, args.output, trial=args.trial, config=config, plots=not args.no_plots,
-                            feet=args.feet)
-    if not args.quiet:
-        for name, report, paths in results:
-            print(f"trial {name}: {report.n_frames} frames compared with the file's ground forces; wrote:")
-            for p in paths:
-                print(f"  {p}")
-            print(report.table())
-    return 0
+    model = load_model(args.model, options.feet)  # once for every trial
+    return _write_all(args, _compute_all(args, jobs, model))
 
 
 def cmd_demo(args) -> int:
@@ -588,34 +491,56 @@ def _finite(text: str) -> float:
 
 
 # ---------------------------------------------------------------------- compare and split (cfmest.app.compare)
+def _add_estimator_args(p):
+    """The estimator options of ``cfmest estimate`` (also ``split`` and ``compare``), defaults :data:`cfmest.app.job.DEFAULTS`."""
+    p.add_argument("--mode", choices=MODES, default=DEFAULTS.mode,
+                   help=f"'contact' (default {DEFAULTS.mode!r}): each foot's contact region from its kinematics and "
+                        "continuous load transfer through double support (docs/method.md §8-9); 'paper': Li et al. "
+                        "2023 as published")
+    p.add_argument("--weights", default=DEFAULTS.weights,
+                   help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
+                        "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
+                        "calibrate (default: the paper's 1,2.1,0.1)")
+    p.add_argument("--grid", type=_whole(3, 100_000), default=DEFAULTS.grid,
+                   help=f"grid points on the left sole for a, 3 to 100000 (default {DEFAULTS.grid})")
+    p.add_argument("--flight-force", type=_number(0.0), default=DEFAULTS.flight_force,
+                   help=f"flight below this vertical force (N, >= 0, default {DEFAULTS.flight_force:g})")
+
+
 def _compare_args(p):
-    """The filter and model options of ``cfmest estimate``, plus the flight force and μ."""
+    """The filter, model and estimator options of ``cfmest estimate``, plus μ."""
     _add_filter_args(p)
     _add_model_args(p)
-    p.add_argument("--flight-force", type=_number(0.0), default=20.0,
-                   help="flight below this vertical force (N, >= 0, default 20)")
+    _add_estimator_args(p)
     p.add_argument("--mu", type=_finite, default=0.8, help="friction coefficient of the qp method (> 0, default 0.8)")
 
 
-def _feet_model(args):
-    model = _load_model(args)
-    model.require_feet()
-    return model
+def _compare_inputs(args):
+    """``(options, model, motion table, filter, estimator config)`` of ``split`` and ``compare``: the motion read
+    first, the model with ``--feet``, the options, filter and settings as for one trial job (:mod:`cfmest.app.job`)."""
+    from .job import EstimateOptions, load_model
+    from .job import estimator_config as job_config
+    from .job import filter_spec as job_filter
+
+    options = EstimateOptions.from_namespace(args)
+    motion = _read_motion(args.motion)
+    model = load_model(args.model, options.feet)
+    motion = _complete_motion(model, motion, args)
+    return options, model, motion, job_filter(options, motion, args.motion), job_config(options, model)
 
 
-def _motion(model, args):
-    return _complete_motion(model, _read_motion(args.motion), args)
-
-
-def _compare_config(args):
+def _window(text):
     from ..errors import InputError
-    from ..method.estimator import EstimatorConfig
-    from ..method.support import SupportConfig
 
+    if not text:
+        return None
     try:
-        return EstimatorConfig(support=SupportConfig(flight_force=args.flight_force))
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
+        t0, t1 = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise InputError(f"--window: {text!r} is not T0:T1") from None
+    if not t0 < t1:
+        raise InputError(f"--window {text}: empty window")
+    return t0, t1
 
 
 def _check_mu(mu: float):
@@ -635,11 +560,10 @@ def cmd_compare(args) -> int:
     from ..app.compare import run_comparison, write_comparison
     from ..app.pipeline import Progress
 
-    model = _feet_model(args)
+    _, model, motion, spec, config = _compare_inputs(args)
     bar = Progress(not getattr(args, "quiet", False), "method runs")
-    cmp = run_comparison(model, _motion(model, args), measured, methods=args.methods, modes=modes,
-                         combined=combined, spec=filter_spec(args), config=_compare_config(args), mu=args.mu,
-                         progress=bar)
+    cmp = run_comparison(model, motion, measured, methods=args.methods, modes=modes, combined=combined, spec=spec,
+                         config=config, mu=args.mu, window=_window(args.window), progress=bar)
     bar.close()
     paths = write_comparison(cmp, args.output, plots=not args.no_plots)
     if not getattr(args, "quiet", False):
@@ -665,12 +589,13 @@ def cmd_split(args) -> int:
     from ..baselines import LABELS
     from ..method.support import Support
     from ..osim.storage import atomic_write_text
+    from .job import TrialJob, job_record
 
-    model = _feet_model(args)
-    run, dist = run_split(model, _motion(model, args), combined, args.method, filter_spec(args),
-                          _compare_config(args), args.mu)
+    options, model, motion, spec, config = _compare_inputs(args)
+    run, dist = run_split(model, motion, combined, args.method, spec, config, args.mu)
     # its own stem: never overwrite the files of cfmest estimate on the same motion in the same folder
-    run = dataclasses.replace(run, name=f"{run.stem}_split")
+    job = TrialJob(args.model, args.motion, args.output, args.measured, options=options)
+    run = dataclasses.replace(run, name=f"{run.stem}_split", job=job_record(job))
     paths = write_outputs(run, args.output, measured=measured, plots=False)
     out = Path(args.output)
     if not args.no_plots:
@@ -716,6 +641,8 @@ def add_compare_parser(subparsers):
                    help="loads whose summed wrench is split in split mode (default: --measured, its plates summed)")
     p.add_argument("--methods", default="all", help=f"comma-separated methods (default all available: {methods})")
     p.add_argument("--modes", default="kinematics,split", help="comma-separated modes (default kinematics,split)")
+    p.add_argument("--window", metavar="T0:T1", help="compare the frames in this time window only (s; the kinematics "
+                                                     "from the whole motion)")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--no-plots", action="store_true", help="do not write the figures")
     _compare_args(p)
@@ -794,21 +721,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--measured", metavar="LOADS", help="measured loads to compare with: an ExternalLoads XML (several "
                    "forces on one foot are summed) or a plain GRF .mot (each plate's stances go to the foot under "
                    "its centre of pressure; the assignment is printed)")
-    e.add_argument("--weights", help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
-                                     "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
-                                     "calibrate (default: the paper's 1,2.1,0.1)")
-    e.add_argument("--grid", type=_whole(3, 100_000), default=200,
-                   help="grid points on the left sole for a, 3 to 100000 (default 200)")
-    e.add_argument("--flight-force", type=_number(0.0), default=20.0,
-                   help="flight below this vertical force (N, >= 0, default 20)")
-    e.add_argument("--ground-height", type=_finite, default=None, metavar="M",
+    _add_estimator_args(e)
+    e.add_argument("--ground-height", type=_finite, default=DEFAULTS.ground_height, metavar="M",
                    help="height of the ground plane along the model's up axis (m; default: the model's, 0, unless "
                         "the feet never come within 0.1 m of it: then the lowest point the soles reach, with a warning)")
-    e.add_argument("--mode", choices=("contact", "paper"), default="contact",
-                   help="'contact' (default): each foot's contact region from its kinematics and continuous load "
-                        "transfer through double support (docs/method.md §8-9); 'paper': Li et al. 2023 as published")
     e.add_argument("--no-plots", action="store_true", help="do not write the figures")
-    e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the dynamics)")
+    e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the "
+                                                 "dynamics, its device moments in _id.sto)")
+    e.add_argument("--b3d-accelerations", action="store_true",
+                   help="a .b3d file: use its own velocities and accelerations (default: its coordinates filtered and "
+                        "differentiated like any motion)")
     _add_filter_args(e)
     _add_model_args(e)
     e.set_defaults(func=cmd_estimate)

@@ -380,7 +380,7 @@ def run_split(model: Model, motion, combined, method: str = "ddcs", spec: Filter
         ``(run, distribution)``: an :class:`~cfmest.app.pipeline.EstimationRun` whose estimate holds the
         split loads (for :func:`cfmest.app.outputs.write_outputs`), and the :class:`Distribution`.
     """
-    from ..app.pipeline import DEFAULT_FILTER, EstimationRun
+    from ..app.pipeline import DEFAULT_FILTER, EstimationRun, StageTimes
 
     spec = DEFAULT_FILTER if spec is None else spec
     names = parse_methods(method)
@@ -396,7 +396,7 @@ def run_split(model: Model, motion, combined, method: str = "ddcs", spec: Filter
     dist = distribute(make_distributor(method, est, mu=mu), ctxs)
     estimate = dist.to_estimate(model, ctxs)
     t2 = _time.perf_counter()
-    timings = {"kinematics_s": t1 - t0, "estimation_s": t2 - t1, "frames_per_s": len(state) / max(t2 - t1, 1e-12)}
+    timings = StageTimes(filtering_s=t1 - t0, estimation_s=t2 - t1, frames_per_s=len(state) / max(t2 - t1, 1e-12))
     run = EstimationRun(model, _motion_path(motion), state, estimate, est.config, spec, timings)
     return run, dist
 

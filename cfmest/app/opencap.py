@@ -75,6 +75,12 @@ def _listing(folder: Path) -> str:
     return ", ".join(names) if names else "nothing"
 
 
+def is_session(folder) -> bool:
+    """Whether ``folder`` has the layout of an OpenCap session (or is its ``OpenSimData`` folder)."""
+    root = _root(Path(folder))
+    return (root / MODEL_FOLDER).is_dir() and (root / KINEMATICS_FOLDER).is_dir()
+
+
 def read_session(folder) -> Session:
     """The model and trials of an OpenCap session folder (module docstring).
 

@@ -116,8 +116,10 @@ def summary(run: EstimationRun, report=None, report_matched=None, events: dict |
         "projected_frames": int(e.projected.sum()),
         "flags": run.flags.counts() if run.flags is not None else {},
         "ground": run.ground,
-        "timings": run.timings,
+        "timings": run.timings.to_dict(),
     }
+    if run.job:
+        out["job"] = run.job  # every option used, the inputs, cfmest version, command and time (cfmest.app.job)
     if normalisation is not None:
         out["normalisation"] = normalisation
     if events is not None:
@@ -193,12 +195,13 @@ def write_all(outdir, writers: dict, figures: dict | None = None) -> list[Path]:
     return [Path(outdir) / name for name in names]
 
 
-def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True) -> list[Path]:
+def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True, mask=None) -> list[Path]:
     """Write every output of ``cfmest estimate`` (see the CLI help); returns the paths written.
 
-    All of it is computed and formatted first (the time it takes is ``timings["writing_s"]`` in
+    All of it is computed and formatted first (the time it takes is ``timings.writing_s`` in
     the summary), then written all or nothing (:func:`write_all`). ``measured``: a
-    :class:`~cfmest.osim.loads.MeasuredLoads` (or its path) to compare with.
+    :class:`~cfmest.osim.loads.MeasuredLoads` (or its path) to compare with; ``mask``: (N,) the
+    frames compared (None: all).
     """
     t0 = _time.perf_counter()
     stem = run.stem
@@ -207,8 +210,8 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
     if measured is not None:
         measured = read_measured_loads(measured)
         raw = measured_at_frames(run.model, measured, run.state.time, q=run.state.q)
-        report = compare(run, measured, "raw", measured=raw)
-        report_m = compare(run, measured, "matched")
+        report = compare(run, measured, "raw", mask=mask, measured=raw)
+        report_m = compare(run, measured, "matched", mask=mask)
         meas, meas_cop = raw
     threshold = run.config.support.flight_force
     ev_est = detect_events(run.estimate.time, {s: run.estimate.foot(s)[0] for s in SIDES}, run.model.up,
@@ -238,7 +241,7 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
              f"{stem}_events.csv": events_csv(ev_est + (ev_meas or []))}
     if run.estimate.joint_moments is not None:
         texts[f"{stem}_id.sto"] = _storage_text(id_table(run), stem + "_id.sto")
-    timings = dict(run.timings, writing_s=_time.perf_counter() - t0)  # formatting; the files follow at once
+    timings = dataclasses.replace(run.timings, writing_s=_time.perf_counter() - t0)  # formatting; the files follow
     texts[f"{stem}_summary.json"] = summary_json(summary(dataclasses.replace(run, timings=timings), report,
                                                          report_m, events_summary(ev_est, ev_meas, threshold),
                                                          norm.to_dict()))

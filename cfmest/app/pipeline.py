@@ -1,8 +1,10 @@
-"""The end-to-end job behind ``cfmest estimate`` and ``cfmest demo``: files in, estimates and reports out.
+"""The estimation of one motion: model + motion in, estimate, flags and stage times out.
 
 :func:`run_estimation` (model + motion → :class:`EstimationRun`, by the batched path with
-progress), :func:`measured_at_frames` and :func:`compare` (against measured loads,
-:mod:`cfmest.app.metrics`); the outputs are written by :mod:`cfmest.app.outputs`.
+progress, timed stage by stage in :class:`StageTimes`), :func:`measured_at_frames` and
+:func:`compare` (against measured loads, :mod:`cfmest.app.metrics`). The trial job around it
+(reading, model, exoskeleton, outputs) is :mod:`cfmest.app.job`; the outputs are written by
+:mod:`cfmest.app.outputs`.
 """
 from __future__ import annotations
 
@@ -32,6 +34,34 @@ SHORT = {"left": "l", "right": "r"}
 
 
 @dataclass(frozen=True)
+class StageTimes:
+    """Seconds spent in each stage of one trial (``timings`` in ``<stem>_summary.json``).
+
+    Per run: ``reading_s`` (reading and checking the motion), ``setup_s`` (the model loaded or
+    converted, the exoskeleton merged, the measured loads read and checked), ``filtering_s``
+    (kinematics and their checks), ``estimation_s``, ``flags_s``, ``writing_s`` (formatting the
+    outputs; the files follow at once). Once per process: ``startup_s`` (the estimator built,
+    compiled code loaded and imports done), of which ``compile_s`` the kernel compiled or loaded
+    from its disk cache. ``frames_per_s`` is frames / ``estimation_s``.
+    """
+
+    reading_s: float = 0.0
+    setup_s: float = 0.0
+    startup_s: float = 0.0
+    compile_s: float = 0.0
+    filtering_s: float = 0.0
+    estimation_s: float = 0.0
+    flags_s: float = 0.0
+    writing_s: float = 0.0
+    frames_per_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+
+@dataclass(frozen=True)
 class EstimationRun:
     """One estimation: inputs, settings, the model state and the estimate."""
 
@@ -41,13 +71,15 @@ class EstimationRun:
     estimate: Estimate
     config: EstimatorConfig
     spec: FilterSpec
-    timings: dict = field(default_factory=dict)
+    timings: StageTimes = field(default_factory=StageTimes)
     flags: FrameFlags | None = None  #: plausibility flags per frame (:mod:`cfmest.app.flags`)
     ground: dict = field(default_factory=dict)  #: how the ground height was chosen
     name: str = ""  #: stem of the output files (default: the motion's); ``cfmest split`` uses ``<stem>_split``
     weights: dict = field(default_factory=dict)  #: the energy's weights used (``{coordinate: weight}``)
     #: torque about each device joint of an exoskeleton with the estimated loads, ``{joint: (N,)}`` (``--exo``)
     device_moments: dict = field(default_factory=dict)
+    #: the trial job that made the run (:func:`cfmest.app.job.job_record`: options, inputs, version, command, time)
+    job: dict = field(default_factory=dict)
 
     @property
     def stem(self) -> str:
@@ -99,8 +131,9 @@ def _estimate(est: Estimator, state, bar, motion_path: str) -> Estimate:
 
 def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
                    spec: FilterSpec = DEFAULT_FILTER, progress: bool = False,
-                   ground_height: float | None = None) -> EstimationRun:
-    """Kinematics → estimate over every frame of a motion (a file or a :class:`Table`), with the
+                   ground_height: float | None = None, motion_path: str | None = None) -> EstimationRun:
+    """Kinematics → estimate over every frame of a motion (a file, a :class:`Table`, or a
+    :class:`~cfmest.motion.motion.MotionState` whose derivatives are used as they are), with the
     plausibility flags, by the batched path (:meth:`~cfmest.method.estimator.Estimator.estimate`).
 
     Args:
@@ -108,12 +141,11 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
             the model's own (0 unless set), unless the feet never come within
             ``max_contact_height`` of it — then the lowest point the soles reach over the
             motion, with a warning (:func:`choose_ground`), and the motion is estimated again.
+        motion_path: how warnings and the summary name the motion (default: its file, else its name).
 
     Returns:
-        The run; its ``timings`` (s): ``reading_s`` (reading and checking the motion), ``startup_s`` (the estimator built, compiled
-        code loaded and imports done, once per process; of which ``compile_s`` the kernel compiled
-        or loaded from its disk cache), ``filtering_s`` (kinematics and their checks),
-        ``estimation_s``, ``flags_s``, and ``frames_per_s`` (frames / estimation_s).
+        The run; its ``timings`` (:class:`StageTimes`) fill every stage but ``setup_s`` and
+        ``writing_s`` (the trial job's, :mod:`cfmest.app.job`).
 
     Warns:
         One line when frames are flagged (:meth:`cfmest.app.flags.FrameFlags.summary_line`).
@@ -125,12 +157,18 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
     clock = _time.perf_counter
     t0 = clock()
     check_model_mass(model)
-    if isinstance(motion, Table):  # an in-memory table: its file, else its name
+    given = motion if isinstance(motion, MotionState) else None
+    if motion_path is not None:
+        pass
+    elif isinstance(motion, Table):  # an in-memory table: its file, else its name
         motion_path = motion.path or (motion.name.strip().replace("/", "_") or "motion")
+    elif given is not None:
+        motion_path = "motion"
     else:
         motion_path = str(motion)
-    table = motion if isinstance(motion, Table) else _read(motion)
-    check_motion_table(model, table)
+    if given is None:
+        table = motion if isinstance(motion, Table) else _read(motion)
+        check_motion_table(model, table)
     t_read = clock()
     if ground_height is not None:
         if not np.isfinite(ground_height) or abs(ground_height) > 100:
@@ -145,8 +183,11 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
     compile_s = est.warm_up()  # compiled code and imports: once per process, not per frame
     kinematics_warm_up()
     t_start = clock()
-    with np.errstate(over="ignore", invalid="ignore"):
-        state = motion_kinematics(model, table, spec)
+    if given is not None:
+        state = given
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            state = motion_kinematics(model, table, spec)
     check_motion_state(model, state, motion_path)
     t_est = clock()
     bar = Progress(progress)
@@ -172,10 +213,9 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
     line = flags.summary_line()
     if line:
         warnings.warn(f"{motion_path}: {line}", stacklevel=2)
-    timings = {"reading_s": t_read - t0, "startup_s": t_start - t_read, "compile_s": compile_s,
-               "filtering_s": t_est - t_start,
-               "estimation_s": estimation_s, "flags_s": flags_s,
-               "frames_per_s": len(state) / max(estimation_s, 1e-12)}
+    timings = StageTimes(reading_s=t_read - t0, startup_s=t_start - t_read, compile_s=compile_s,
+                         filtering_s=t_est - t_start, estimation_s=estimation_s, flags_s=flags_s,
+                         frames_per_s=len(state) / max(estimation_s, 1e-12))
     return EstimationRun(model, motion_path, state, estimate, est.config, spec, timings, flags, ground,
                          weights=dict(est.weights))
 

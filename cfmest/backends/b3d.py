@@ -10,7 +10,11 @@ residual norms the processing reported.
 :func:`read_trial` returns one trial as a :class:`B3dTrial`: the cfmest
 :class:`~cfmest.model.Model` of the file's own model, the
 :class:`~cfmest.motion.MotionState` from the file's own ``pos, vel, acc`` (no
-re-differentiation, no filter), and the measured loads per foot.
+re-differentiation, no filter), and the measured loads per foot. ``cfmest estimate
+SUBJECT.b3d`` estimates each trial as any other (:func:`cfmest.app.job.b3d_jobs`): its
+coordinates (:meth:`B3dTrial.table`) filtered and differentiated like any motion (the
+file's own accelerations only with ``--b3d-accelerations``), compared with the plates'
+loads (:meth:`B3dTrial.measured_loads`) over the assigned frames.
 
 Force plates are not feet: a plate may carry one foot, then the other. Each
 plate's load is given, frame by frame, to the foot whose sole segment (heel to
@@ -80,6 +84,36 @@ class B3dTrial:
     com_acc: np.ndarray
     mass: float
     dropped: tuple[int, ...]
+
+    def table(self):
+        """The trial's coordinates as a motion table (SI units: radians and metres), to be filtered and
+        differentiated like any motion (``cfmest estimate`` does, unless ``--b3d-accelerations``)."""
+        from ..osim.storage import Table
+
+        return Table(time=self.state.time, columns=tuple(self.model.coordinates), data=self.state.c,
+                     name=f"{Path(self.path).stem}_{self.name}", in_degrees=False, path=f"{self.path}:{self.name}")
+
+    def measured_loads(self):
+        """The per-foot loads from the plates as :class:`~cfmest.osim.loads.MeasuredLoads`, one force on
+        each foot body (the CoP held at the origin and the free torque zero while a foot is unloaded)."""
+        from ..osim.loads import (
+            ExternalForce,
+            ExternalLoads,
+            MeasuredLoads,
+            MeasuredWrench,
+        )
+
+        wrenches, forces = {}, []
+        for side in SIDES:
+            body = self.model.feet[side].geometry.body
+            f = np.asarray(self.force[side], float)
+            loaded = np.isfinite(self.cop[side]).all(axis=1)
+            p = np.where(loaded[:, None], self.cop[side], 0.0)
+            name = f"b3d_{side}"
+            wrenches[name] = MeasuredWrench(body, self.state.time, f, p, np.asarray(self.torque[side], float))
+            forces.append(ExternalForce(name, body, f"{name}_force_v", f"{name}_force_p", f"{name}_torque_"))
+        path = f"{self.path}:{self.name}"
+        return MeasuredLoads(path, wrenches, False, ExternalLoads(tuple(forces), "", f"{self.name}_plates", path=path))
 
 
 def _open(path):
@@ -241,8 +275,9 @@ def _assign_plates(model, q, pf, pc, pt):
     for s in SIDES:
         cop[s], free = wrench_at_cop_frames(np.asarray(force[s], float), np.asarray(moment[s], float), np.zeros(3),
                                             np.asarray(up, float), 0.0)
-        cop[s] = np.where((force[s] @ up)[:, None] > 0, cop[s], np.nan)
-        torque[s] = moment[s]
+        loaded = (force[s] @ up)[:, None] > 0
+        cop[s] = np.where(loaded, cop[s], np.nan)
+        torque[s] = np.where(loaded, free, 0.0)  # free torque about the CoP (the docstring's cop × force + torque)
     return force, cop, torque, assigned
 
 
@@ -250,62 +285,3 @@ def _segment_distance(p, a, b) -> float:
     ab = b - a
     t = np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0)
     return float(np.linalg.norm(p - (a + t * ab)))
-
-
-def estimate_file(path, outdir, trial: str | None = None, config=None, plots: bool = True, feet=None,
-                  progress: bool = False) -> list:
-    """``cfmest estimate SUBJECT.b3d``: estimate every trial (or ``trial``) from the file's own model and
-    coordinates, compare with the file's ground forces, and write the usual outputs per trial
-    (``<file stem>_<trial>_cfm.mot`` ...; the summary's ``validation_raw`` holds the comparison, over the
-    frames whose plates were assigned to feet). All trials are computed first, then written all or nothing.
-
-    Returns:
-        ``[(trial name, ValidationReport, paths)]``.
-    """
-    import time as _time
-
-    from ..method.estimator import Estimate, Estimator
-    from ..osim.storage import atomic_write_text, write_storage
-    from ..osim.loads import write_external_loads
-    from ..motion.kinematics import FilterSpec
-    from ..app.metrics import validation_report
-    from ..app.outputs import cfm_table, external_loads, id_table, states_csv, summary, summary_json, write_all
-    from ..app.pipeline import EstimationRun
-
-    names = trial_names(path) if trial is None else (trial,)
-    model = model_of(path, feet)
-    model.require_feet()
-    est = Estimator(model, config)
-    writers, figures, results = {}, {}, []
-    for name in names:
-        tr = read_trial(path, name, model=model)
-        t0 = _time.perf_counter()
-        frames = [est.step(tr.state.q[i], tr.state.v[i], tr.state.a[i], tr.state.c[i], tr.state.time[i])
-                  for i in range(len(tr.state))]
-        elapsed = _time.perf_counter() - t0
-        e = Estimate.stack(frames, model.output_coordinates)
-        stem_path = str(Path(path).with_name(f"{Path(path).stem}_{name}.b3d"))
-        run = EstimationRun(model, stem_path, tr.state, e, est.config, FilterSpec(None),
-                            {"estimation_s": elapsed, "frames_per_s": len(e) / max(elapsed, 1e-12)})
-        report = validation_report({s: e.foot(s)[0] for s in SIDES}, {s: e.foot(s)[1] for s in SIDES},
-                                   tr.force, tr.cop, model.total_mass, mask=tr.assigned)
-        stem = run.stem
-        cfm, loads = cfm_table(run), external_loads(run, f"{stem}_cfm.mot")
-        summ = summary(run, report)
-        summ["b3d"] = {"file": str(path), "trial": name, "frames_dropped": list(tr.dropped),
-                       "frames_unassigned": int((~tr.assigned).sum()),
-                       "note": "coordinates, velocities and accelerations as stored in the file (no filter)"}
-        text = summary_json(summ)  # strict JSON, as every summary cfmest writes
-        writers[f"{stem}_cfm.mot"] = lambda p, t=cfm: write_storage(p, t)
-        writers[f"{stem}_cfm.xml"] = lambda p, x=loads: write_external_loads(p, x)
-        if e.joint_moments is not None:
-            writers[f"{stem}_id.sto"] = lambda p, t=id_table(run): write_storage(p, t)
-        writers[f"{stem}_states.csv"] = lambda p, t=states_csv(run): atomic_write_text(p, t)
-        writers[f"{stem}_summary.json"] = lambda p, t=text: atomic_write_text(p, t)
-        if plots:
-            from ..app.plots import cfm_figure
-
-            figures[f"{stem}_cfm.png"] = cfm_figure(run, tr.force)
-        results.append((name, report, stem))
-    paths = write_all(outdir, writers, figures)
-    return [(name, report, [p for p in paths if p.name.startswith(stem + "_")]) for name, report, stem in results]
