@@ -5,10 +5,11 @@ trials (rows point at the files in the shared data folder, each with its own out
 nothing is copied), and runs it with ``--no-plots``:
 
 * serially (in this process) and with ``-j 2`` (processes); optionally on a Dask LocalCluster;
-* from ``OUT/timings.csv``: per trial its wall time in the worker, the frames' own cost
-  (``kinematics_s + estimation_s`` of :func:`cfmest.app.pipeline.run_estimation`) and the rest,
-  the **per-trial overhead** (reading the motion, model from the worker's cache, settings,
-  comparison with the measured loads, writing the files and the record, publishing);
+* from ``OUT/timings.csv`` (each trial's :class:`cfmest.app.pipeline.StageTimes` and ``files_s``):
+  per trial its wall time in the worker, the frames' own cost (``filtering_s + estimation_s +
+  flags_s``: kinematics, estimate, flags) and the rest, the **per-trial overhead** (reading the
+  motion, model from the worker's cache, settings, comparison with the measured loads, writing the
+  files and the record, publishing);
 * the batch's wall time against the sum of trial times (scheduling, conversion, start-up);
 * each worker's resident memory after each of its trials (flat or not);
 * a rerun of the serial batch (every trial skipped): the cost of resuming.
@@ -70,6 +71,11 @@ def _f(x):
     return float(x) if x not in ("", None) else 0.0
 
 
+def _own(r) -> float:
+    """A trial's frames' own cost (s): kinematics, estimate and flags (StageTimes fields of timings.csv)."""
+    return _f(r["filtering_s"]) + _f(r["estimation_s"]) + _f(r["flags_s"])
+
+
 def analyse(out: Path, wall: float, label: str) -> dict:
     from cfmest.app.batch import read_table
 
@@ -83,17 +89,17 @@ def analyse(out: Path, wall: float, label: str) -> dict:
         first.append(rows[0])
         warm += rows[1:]
     sec = [_f(r["seconds"]) for r in t]
-    own = [_f(r["kinematics_s"]) + _f(r["estimation_s"]) for r in t]
-    over_warm = [_f(r["seconds"]) - _f(r["kinematics_s"]) - _f(r["estimation_s"]) for r in warm]
+    own = [_own(r) for r in t]
+    over_warm = [_f(r["seconds"]) - _own(r) for r in warm]
     per_kind: dict[str, dict] = {}
     for r in warm:
         kind = r["name"].rsplit("_", 1)[0]
         d = per_kind.setdefault(kind, {"frames": int(trials[r["name"]]["frames"] or 0), "seconds": [], "overhead": [],
                                        "load": [], "write": []})
         d["seconds"].append(_f(r["seconds"]))
-        d["overhead"].append(_f(r["seconds"]) - _f(r["kinematics_s"]) - _f(r["estimation_s"]))
-        d["load"].append(_f(r["load_s"]))
-        d["write"].append(_f(r["write_s"]))
+        d["overhead"].append(_f(r["seconds"]) - _own(r))
+        d["load"].append(_f(r["reading_s"]) + _f(r["setup_s"]))
+        d["write"].append(_f(r["files_s"]))
     kinds = {k: {"frames": d["frames"], "median_s": statistics.median(d["seconds"]),
                  "median_overhead_s": statistics.median(d["overhead"]), "median_load_s": statistics.median(d["load"]),
                  "median_write_s": statistics.median(d["write"]), "n": len(d["seconds"])}

@@ -97,12 +97,15 @@ def main() -> int:
                 ("--b3d-accelerations", EstimateOptions(plots=False, b3d_accelerations=True)),
                 ("--mode paper", EstimateOptions(plots=False, mode="paper")))
     worst, bias, ratios = {}, {}, []
-    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    same_modes, notes = [], set()
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         for tr in trials:
+            forces = {}
             for k, (label, opts) in enumerate(variants):
                 res = compute_job(TrialJob(str(path), None, tmp, trial=tr.name, options=opts), model=model)
                 e = res.run.estimate
+                forces[label] = e.force
                 rep = compare(res.run, res.measured, "raw", mask=res.mask)
                 counts = "/".join(str(int((e.state == s).sum())) for s in (0, 1, 2, 3))
                 rows = [(s, rep.feet[s].components, rep.feet[s].cop) for s in SIDES] + [("total", rep.total, None)]
@@ -117,7 +120,14 @@ def main() -> int:
                     cells.append("—" if cop is None or not cop.n else f"{cop.mean_mm:.0f} ± {cop.sd_mm:.0f}")
                     cells.append(f"{comps['vertical'].rmse / model.total_mass:.2f}")
                     say("| " + " | ".join(cells) + " |")
+            same_modes.append(np.array_equal(forces[variants[0][0]], forces[variants[2][0]]))
+        notes = {str(w.message).split(": ", 1)[-1] for w in caught if "never flat" in str(w.message)}
     say("")
+    if all(same_modes) and notes:
+        say("In this sample the contact mode finds no flat stance of either foot (cfmest warns: _"
+            + sorted(notes)[0].replace("_", "\\_") + "_), so it uses the paper's method and its rows "
+            "equal `--mode paper`'s.")
+        say("")
     say("## What bounds the per-foot error here")
     say("")
     say("Over a stretch of steady walking the mean vertical ground force is the body weight (the centre of mass "
