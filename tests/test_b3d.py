@@ -70,15 +70,16 @@ def test_cli_estimate_b3d(tmp_path):
     path = need(B3D)
     out = tmp_path / "out"
     assert main(["-q", "estimate", str(path), "-o", str(out), "--no-plots"]) == 0
-    summaries = sorted(out.glob("*_summary.json"))
+    summaries = sorted(out.glob("*/*_summary.json"))  # OUT/<trial>/<trial>_summary.json, as any trial
     assert len(summaries) == 2
     for p in summaries:
+        assert p.name == f"{p.parent.name}_summary.json"
         d = json.loads(p.read_text())
         assert d["validation_raw"]["n_frames"] >= 129
-        assert d["b3d"]["frames_unassigned"] == 0
+        assert d["job"]["b3d"]["frames_unassigned"] == 0
     # one trial by name; a wrong name is a one-line error and writes nothing
     assert main(["-q", "estimate", str(path), "-o", str(tmp_path / "one"), "--trial", "walking1_segment_0",
                  "--no-plots"]) == 0
-    assert len(list((tmp_path / "one").glob("*_summary.json"))) == 1
+    assert len(list((tmp_path / "one").glob("*/*_summary.json"))) == 1
     assert main(["-q", "estimate", str(path), "-o", str(tmp_path / "bad"), "--trial", "nope"]) == 2
     assert not (tmp_path / "bad").exists()

@@ -33,7 +33,8 @@ def manifest(tmp_path_factory):
 
 
 def _files(out: Path) -> dict:
-    """Every output file below ``out`` (not the batch's work folder or timings), summaries without timings."""
+    """Every output file below ``out`` (not the batch's work folder or timings), summaries without timings
+    and without the job's command and time (its options kept)."""
     got = {}
     for p in sorted(out.rglob("*")):
         rel = p.relative_to(out).as_posix()
@@ -42,6 +43,7 @@ def _files(out: Path) -> dict:
         if p.name.endswith("_summary.json"):
             d = json.loads(p.read_text())
             assert d.pop("timings")
+            d["job_options"] = d.pop("job")["options"]
             got[rel] = json.dumps(d, sort_keys=True).encode()
         else:
             got[rel] = p.read_bytes()

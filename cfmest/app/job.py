@@ -377,7 +377,13 @@ def compute_job(job: TrialJob, model=None, progress: bool = False) -> JobResult:
     if exo is not None:  # the device joints' torques with the estimated loads, exo_<joint>_moment in _id.sto
         run = replace(run, device_moments=exo.device_moments(run.state, run.estimate))
     stem = job.stem()
-    run = replace(run, name=stem or run.name, job=job_record(job, label))
+    record = job_record(job, label)
+    if job.is_b3d:
+        record["b3d"] = {"trial": tr.name, "frames_dropped": list(tr.dropped),
+                         "frames_unassigned": int((~tr.assigned).sum()),
+                         "kinematics": "the file's own velocities and accelerations" if opts.b3d_accelerations
+                         else "the file's coordinates, filtered and differentiated"}
+    run = replace(run, name=stem or run.name, job=record)
     return JobResult(job, run, loads, mask)
 
 
