@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from cfmest.app.job import DEFAULTS, EstimateOptions, TrialJob, compute_job
+from cfmest.app.pipeline import compare
 from cfmest.backends.b3d import MAX_PLATE_DISTANCE, PLATE_THRESHOLD, model_of, read_trial, trial_names
 from cfmest.data import data_path
 from cfmest.method.dynamics import total_wrench
-from cfmest.app.job import DEFAULTS, EstimateOptions, TrialJob, compute_job
-from cfmest.app.pipeline import compare
 from cfmest.model.feet import SIDES
 
 HERE = Path(__file__).parent
@@ -125,7 +125,7 @@ def main() -> int:
     say("")
     if all(same_modes) and notes:
         say("In this sample the contact mode finds no flat stance of either foot (cfmest warns: _"
-            + sorted(notes)[0].replace("_", "\\_") + "_), so it uses the paper's method and its rows "
+            + min(notes).replace("_", "\\_") + "_), so it uses the paper's method and its rows "
             "equal `--mode paper`'s.")
         say("")
     say("## What bounds the per-foot error here")

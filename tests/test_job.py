@@ -131,7 +131,7 @@ def test_summary_records_every_option_version_command_and_time(runs):
     assert job["options"]["mode"] == DEFAULTS.mode == d["estimator"]["mode"]
     from datetime import datetime
 
-    datetime.fromisoformat(job["time_utc"].replace("Z", "+00:00"))  # ISO 8601
+    datetime.fromisoformat(job["time_utc"])  # ISO 8601
     assert job["measured"].endswith("subject01_walk1_grf.xml")
     b = json.loads((folders["batch"] / f"{STEM}_summary.json").read_text())["job"]
     assert b["command"][:2] == ["cfmest", "estimate"] and "--exo" in " ".join(b["command"])
@@ -260,3 +260,26 @@ def test_b3d_cutoff_changes_the_result(tmp_path):
         s = json.loads((tmp_path / cut / trial / f"{trial}_summary.json").read_text())
         assert s["filter"]["cutoff_hz"] == float(cut)
     assert not np.array_equal(out["6"], out["3"])
+
+
+def test_batch_inputs_session_folders_by_manifest_and_discover(tmp_path):
+    """A session folder as a manifest row (every trial, or the one named) and found by discover()."""
+    from cfmest.app.batch import discover, read_manifest
+    from cfmest.errors import InputError
+
+    s = _session(tmp_path / "data" / "s01")
+    shutil.copy(need(MOTION), s / "OpenSimData" / "Kinematics" / "walk2.mot")
+    m = tmp_path / "m.csv"
+    m.write_text(f"model,motion,name\n{s},,s01\n{s},walk2,only\n")
+    trials = read_manifest(m)
+    assert [t.name for t in trials] == ["s01/subject01_walk1_ik", "s01/walk2", "only"]
+    assert all(t.model == str(s / "OpenSimData" / "Model" / Path(MODEL).name) for t in trials)
+    assert trials[2].motion == str(s / "OpenSimData" / "Kinematics" / "walk2.mot")
+    found = discover(tmp_path / "data", models="*")
+    assert [t.name for t in found] == ["s01/subject01_walk1_ik", "s01/walk2"]
+    m.write_text(f"model,motion,measured\n{s},,{need(LOADS)}\n")
+    with pytest.raises(InputError, match="compares one trial"):
+        read_manifest(m)
+    m.write_text(f"model,motion\n{s},nope\n")
+    with pytest.raises(InputError, match="no such trial"):
+        read_manifest(m)

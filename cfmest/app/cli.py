@@ -712,8 +712,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "<stem>_energy.png, <stem>_stance.png, <stem>_cop.png and, with --measured, <stem>_moments.png "
                                    "(docs/outputs.md).")
     e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, an AddBiomechanics .b3d, "
-                                  "or an OpenCap session folder (OpenSimData/Model/*.osim, OpenSimData/Kinematics/*.mot; "
-                                  "each trial's files in OUTDIR/<trial>/)")
+                                  "or an OpenCap session folder (OpenSimData/Model/*.osim, OpenSimData/Kinematics/*.mot); "
+                                  "a .b3d or a session: each trial's files in OUTDIR/<trial>/")
     e.add_argument("motion", nargs="?", help="coordinates .mot/.sto (OpenSim IK or RRA output); none for a .b3d")
     e.add_argument("--trial", metavar="NAME", help="AddBiomechanics .b3d model or OpenCap session folder: the trial to "
                                                    "estimate (default: all; .b3d needs the b3d extra)")

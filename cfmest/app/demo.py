@@ -54,5 +54,5 @@ def run_demo(args) -> int:
                 cells.append(f"{pair[0]:.2f} / {pair[1]:.2f}")
             print(f"| {label} | " + " | ".join(cells) + " |")
         print(f"\n{len(paths)} files (the paper's method) in {outdir} ({time.perf_counter() - t0:.1f} s in all, "
-              f"{run.timings['frames_per_s']:.0f} frames/s)")
+              f"{run.timings.frames_per_s:.0f} frames/s)")
     return 0
