@@ -237,7 +237,7 @@ def _options(args):
 def cmd_estimate(args) -> int:
     """``cfmest estimate``: one :class:`~cfmest.app.job.TrialJob` (a session folder or a .b3d file: one per trial)."""
     from ..errors import InputError
-    from .job import TrialJob, run_job
+    from .job import TrialJob, compute_job, write_job
 
     options = _options(args)
     if Path(args.model).suffix.lower() == ".b3d":  # issue 16: AddBiomechanics subject file
@@ -251,15 +251,14 @@ def cmd_estimate(args) -> int:
         raise InputError("--trial applies to .b3d files and OpenCap session folders", args.model)
     _check_output(args.output)
     job = TrialJob(args.model, args.motion, args.output, args.measured, options=options)
+    result = compute_job(job, progress=not args.quiet)
     t0 = time.perf_counter()
-    result, paths = run_job(job, progress=not args.quiet)
+    paths = write_job(result)
     if not args.quiet:
         tm = result.run.timings
-        writing = time.perf_counter() - t0 - sum((tm.reading_s, tm.setup_s, tm.startup_s, tm.filtering_s,
-                                                  tm.estimation_s, tm.flags_s))
         print(f"{len(result.run.estimate)} frames: estimation {tm.estimation_s:.2f} s ({tm.frames_per_s:.0f} frames/s); "
               f"reading {tm.reading_s:.2f} s, filtering {tm.filtering_s:.2f} s, flags {tm.flags_s:.2f} s, "
-              f"writing {max(writing, tm.writing_s):.2f} s; once per run: model {tm.setup_s:.2f} s, start-up "
+              f"writing {time.perf_counter() - t0:.2f} s; once per run: model {tm.setup_s:.2f} s, start-up "
               f"{tm.startup_s:.2f} s (of which the kernel's {'compile' if tm.compile_s > 5 else 'load'} "
               f"{tm.compile_s:.2f} s). Wrote:")
         _print_written(paths, result)
