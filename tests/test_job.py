@@ -189,7 +189,8 @@ def test_parser_defaults_are_the_options_defaults():
             if a.dest in d and a.dest != "plots":
                 assert a.default == d[a.dest], (cmd, a.dest)
         names = {a.dest for a in sub[cmd]._actions}
-        assert {"mode", "weights", "grid", "flight_force", "cutoff", "filter", "filter_order", "feet"} <= names, cmd
+        assert {"mode", "continuity", "weights", "grid", "flight_force", "cutoff", "filter", "filter_order",
+                "feet"} <= names, cmd
     assert {a.dest for a in sub["estimate"]._actions} >= set(d) - {"plots"} | {"no_plots"}
 
 
@@ -283,3 +284,20 @@ def test_batch_inputs_session_folders_by_manifest_and_discover(tmp_path):
     m.write_text(f"model,motion\n{s},nope\n")
     with pytest.raises(InputError, match="no such trial"):
         read_manifest(m)
+
+
+def test_a_non_default_option_reaches_the_trial_through_estimate_and_batch(tmp_path):
+    """--continuity causal (mode contact): the same forces through estimate and a batch column, not phase's."""
+    model, motion = (str(need(x)) for x in (MODEL, MOTION))
+    assert main(["-q", "estimate", model, motion, "-o", str(tmp_path / "e"), "--no-plots",
+                 "--continuity", "causal"]) == 0
+    m = tmp_path / "m.csv"
+    m.write_text(f"model,motion,name,continuity\n{model},{motion},walk,causal\n")
+    assert main(["-q", "batch", str(m), "-o", str(tmp_path / "b"), "--no-plots"]) == 0
+    causal = _forces(tmp_path / "e")
+    assert np.array_equal(_forces(tmp_path / "b" / "walk"), causal)
+    d = json.loads((tmp_path / "b" / "walk" / f"{STEM}_summary.json").read_text())
+    assert d["estimator"]["continuity"]["kind"] == "causal" == d["job"]["options"]["continuity"]
+    assert main(["-q", "estimate", model, motion, "-o", str(tmp_path / "p"), "--no-plots"]) == 0
+    phase = _forces(tmp_path / "p")
+    assert phase.shape == causal.shape and not np.array_equal(phase, causal)

@@ -56,7 +56,8 @@ if TYPE_CHECKING:
 #: manifest columns and options naming the options of ``cfmest estimate`` (value options)
 VALUE_OPTIONS = {"weights": "--weights", "grid": "--grid", "flight_force": "--flight-force",
                  "ground_height": "--ground-height", "cutoff": "--cutoff", "filter": "--filter",
-                 "filter_order": "--filter-order", "feet": "--feet", "exo": "--exo"}
+                 "filter_order": "--filter-order", "feet": "--feet", "exo": "--exo",
+                 "continuity": "--continuity"}
 #: ... and the switches
 SWITCH_OPTIONS = {"no_plots": "--no-plots", "allow_missing_coordinates": "--allow-missing-coordinates",
                   "b3d_accelerations": "--b3d-accelerations"}

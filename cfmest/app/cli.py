@@ -21,7 +21,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import CfmestError
-from .job import DEFAULTS, MODES
+from .job import CONTINUITY, DEFAULTS, MODES
 
 
 def _one_line_warnings():
@@ -496,6 +496,10 @@ def _add_estimator_args(p):
                    help=f"'contact' (default {DEFAULTS.mode!r}): each foot's contact region from its kinematics and "
                         "continuous load transfer through double support (docs/method.md §8-9); 'paper': Li et al. "
                         "2023 as published")
+    p.add_argument("--continuity", choices=CONTINUITY, default=DEFAULTS.continuity,
+                   help=f"mode 'contact': the feet's shares through double support, 'phase' (default "
+                        f"{DEFAULTS.continuity!r}: whole double-support phases), 'causal' (frame by frame, no "
+                        "look-ahead, as a controller's step) or 'none' (docs/method.md §9)")
     p.add_argument("--weights", default=DEFAULTS.weights,
                    help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
                         "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "

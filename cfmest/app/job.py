@@ -36,6 +36,8 @@ from typing import Any
 
 #: the estimator's modes; the first is the default everywhere (library, command line, batch)
 MODES = ("contact", "paper")
+#: mode "contact": continuity of the shares through double support; the first is the default
+CONTINUITY = ("phase", "causal", "none")
 #: Hz: the default low-pass cut-off of the coordinates (none for a motion that is already smooth)
 DEFAULT_CUTOFF = 6.0
 
@@ -49,6 +51,9 @@ class EstimateOptions:
             through double support; docs/method.md §8-9) or "paper" (Li et al. 2023 as published).
         weights: the energy's weights as given: ``"q0,q1,q2"``, ``"name=w,..."``, a JSON object or a
             calibration ``.json`` (:func:`parse_weights`); None: the paper's factors.
+        continuity: mode "contact": the shares through double support — "phase" (whole phases,
+            offline), "causal" (frame by frame, no look-ahead, what a controller's ``step`` does) or
+            "none" (:class:`cfmest.method.phases.ContinuityConfig`).
         grid: grid points on the left sole for ``a``.
         flight_force: N; flight below this vertical force.
         ground_height: m along the model's up axis; None: the model's, unless the feet never
@@ -66,6 +71,7 @@ class EstimateOptions:
     """
 
     mode: str = MODES[0]
+    continuity: str = CONTINUITY[0]
     weights: str | None = None
     grid: int = 200
     flight_force: float = 20.0
@@ -212,12 +218,14 @@ def estimator_config(options: EstimateOptions, model=None):
     ``model`` when given: the paper's factors become per-coordinate weights)."""
     from ..errors import InputError
     from ..method.estimator import EstimatorConfig
+    from ..method.phases import ContinuityConfig
     from ..method.support import SupportConfig
 
     weights = parse_weights(options.weights) if options.weights else None
     try:
         config = EstimatorConfig(weights=weights, grid_points=options.grid,
-                                 support=SupportConfig(flight_force=options.flight_force), mode=options.mode)
+                                 support=SupportConfig(flight_force=options.flight_force), mode=options.mode,
+                                 continuity=ContinuityConfig(kind=options.continuity))
     except ValueError as exc:
         raise InputError(str(exc)) from None
     return config if model is None else resolve_weights(model, config)
