@@ -21,6 +21,7 @@ from conftest import GAIT, need
 from cfmest.app.cli import build_parser, main
 from cfmest.app.job import DEFAULTS, EstimateOptions, TrialJob, compute_job
 from cfmest.app.pipeline import StageTimes
+from cfmest.errors import InputError
 from cfmest.osim.storage import read_storage
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -199,6 +200,8 @@ def test_an_option_that_does_not_apply_is_refused(tmp_path, capsys):
     assert main(["estimate", model, motion, "-o", str(tmp_path / "o"), "--b3d-accelerations"]) == 2
     assert "--b3d-accelerations applies to .b3d files" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+    with pytest.raises(InputError, match="--cutoff does not apply with --b3d-accelerations"):
+        compute_job(TrialJob("subject.b3d", options=EstimateOptions(b3d_accelerations=True, cutoff=6.0)))
 
 
 def test_in_memory_table_job_equals_the_file_job(tmp_path):
@@ -266,7 +269,6 @@ def test_b3d_cutoff_changes_the_result(tmp_path):
 def test_batch_inputs_session_folders_by_manifest_and_discover(tmp_path):
     """A session folder as a manifest row (every trial, or the one named) and found by discover()."""
     from cfmest.app.batch import discover, read_manifest
-    from cfmest.errors import InputError
 
     s = _session(tmp_path / "data" / "s01")
     shutil.copy(need(MOTION), s / "OpenSimData" / "Kinematics" / "walk2.mot")

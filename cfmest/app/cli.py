@@ -223,14 +223,10 @@ def resolve_weights(model, config):
 
 
 def _options(args):
-    """The :class:`~cfmest.app.job.EstimateOptions` of ``cfmest estimate``'s arguments; an option that does not
-    apply to the input is refused."""
-    from ..errors import InputError
+    """The :class:`~cfmest.app.job.EstimateOptions` of ``cfmest estimate``'s arguments (an option that does not
+    apply to the input is refused by the job, :func:`cfmest.app.job.compute_job`)."""
     from .job import EstimateOptions
 
-    b3d = Path(args.model).suffix.lower() == ".b3d"
-    if getattr(args, "b3d_accelerations", False) and not b3d:
-        raise InputError("--b3d-accelerations applies to .b3d files", args.model)
     return EstimateOptions.from_namespace(args)
 
 

@@ -314,6 +314,11 @@ def compute_job(job: TrialJob, model=None, progress: bool = False) -> JobResult:
     t_load = 0.0
     loads = mask = None
     b3d_state = None
+    if opts.b3d_accelerations and not job.is_b3d:
+        raise InputError("--b3d-accelerations applies to .b3d files", job.model)
+    if opts.b3d_accelerations and opts.cutoff:
+        raise InputError("--cutoff does not apply with --b3d-accelerations (the file's own accelerations are used, "
+                         "unfiltered)", job.model)
     if job.is_b3d:
         if job.motion is not None:
             raise InputError("a .b3d file holds its own motion: give no motion file (choose a trial with --trial)",
