@@ -52,7 +52,7 @@ from ..errors import CfmestError, InputError
 #: manifest columns and options naming the options of ``cfmest estimate`` (value options)
 VALUE_OPTIONS = {"weights": "--weights", "grid": "--grid", "flight_force": "--flight-force",
                  "ground_height": "--ground-height", "cutoff": "--cutoff", "filter": "--filter",
-                 "filter_order": "--filter-order", "feet": "--feet", "exo": "--exo"}
+                 "filter_order": "--filter-order", "feet": "--feet", "exo": "--exo", "mode": "--mode"}
 #: ... and the switches
 SWITCH_OPTIONS = {"no_plots": "--no-plots", "allow_missing_coordinates": "--allow-missing-coordinates"}
 OPTIONS = tuple(VALUE_OPTIONS) + tuple(SWITCH_OPTIONS)
@@ -1053,7 +1053,7 @@ class _Bar:
 def add_batch_parser(subparsers) -> None:
     """The ``cfmest batch`` subcommand."""
     b = subparsers.add_parser(
-        "batch", help="estimate many trials: a manifest or a folder of subjects, serial, -j N or on Dask",
+        "batch", allow_abbrev=False, help="estimate many trials: a manifest or a folder of subjects, serial, -j N or on Dask",
         description="Run cfmest estimate over many trials. SOURCE is a CSV manifest (header 'model,motion' plus "
                     "optional 'measured', 'name' and option columns such as 'weights' or 'ground_height'; paths "
                     "relative to it) or a dataset folder (--models and --motions globs). Writes OUT/<name>/ per "

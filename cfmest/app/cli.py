@@ -704,7 +704,7 @@ def add_compare_parser(subparsers):
     """Register ``cfmest compare`` on an argparse subparsers object; returns the parser."""
     methods = "ddcs, linear, sta, qp (needs proxsuite), minnorm"
     p = subparsers.add_parser(
-        "compare", help="compare every load-distribution method against measured loads",
+        "compare", allow_abbrev=False, help="compare every load-distribution method against measured loads",
         description="Run the load-distribution methods (DDCS + minimum energy, linear CoM-ankle, smooth transition, "
                     "full-wrench QP, minimum norm) in both modes — the total wrench from the kinematics, and the "
                     "measured total split to the feet — and write OUTDIR/comparison.md and comparison.json (RMSE, "
@@ -726,7 +726,7 @@ def add_compare_parser(subparsers):
 def add_split_parser(subparsers):
     """Register ``cfmest split`` on an argparse subparsers object; returns the parser."""
     p = subparsers.add_parser(
-        "split", help="distribute a measured combined ground wrench (one plate under both feet) to the feet",
+        "split", allow_abbrev=False, help="distribute a measured combined ground wrench (one plate under both feet) to the feet",
         description="Split mode: the combined ground wrench of a loads file (the sum of all its forces; one force for "
                     "a single plate under both feet) is distributed to the two feet with one method, using the "
                     "kinematics for everything else. Writes the files of cfmest estimate under the stem <stem>_split "
@@ -745,13 +745,13 @@ def add_split_parser(subparsers):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="cfmest", description="Ground contact forces and moments from kinematics "
+    p = argparse.ArgumentParser(prog="cfmest", allow_abbrev=False, description="Ground contact forces and moments from kinematics "
                                 "(DDCS + minimum energy, Li et al. 2023).")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
     p.add_argument("--version", action="version", version=f"cfmest {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    c = sub.add_parser("convert", help="convert an OpenSim model to URDF (+ .cfmest.json sidecar)",
+    c = sub.add_parser("convert", allow_abbrev=False, help="convert an OpenSim model to URDF (+ .cfmest.json sidecar)",
                        description="Convert an OpenSim .osim model (4.x, or 3.x upgraded on reading) to a URDF and its sidecar "
                                    "(coordinate map, feet, up axis). A model without identifiable feet converts "
                                    "without feet (inverse dynamics only); --feet names them.")
@@ -763,7 +763,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(c, motion=False)
     c.set_defaults(func=cmd_convert)
 
-    i = sub.add_parser("id", help="inverse dynamics with measured loads",
+    i = sub.add_parser("id", allow_abbrev=False, help="inverse dynamics with measured loads",
                        description="Inverse dynamics of a motion with the loads of an ExternalLoads XML; "
                                    "writes OUTDIR/<motion stem>_inverse_dynamics.sto with OpenSim's column names "
                                    "(cfmest estimate's <stem>_id.sto holds the moments with the estimated loads).")
@@ -775,7 +775,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(i)
     i.set_defaults(func=cmd_id)
 
-    e = sub.add_parser("estimate", help="estimate foot loads and joint moments from kinematics",
+    e = sub.add_parser("estimate", allow_abbrev=False, help="estimate foot loads and joint moments from kinematics",
                        description="Estimate each foot's ground reaction force, centre of pressure and free moment, "
                                    "and the joint moments, from a motion alone. Writes to OUTDIR: <stem>_cfm.mot "
                                    "(OpenSim GRF columns), <stem>_cfm.xml (ExternalLoads for OpenSim's inverse dynamics), "
@@ -813,7 +813,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(e)
     e.set_defaults(func=cmd_estimate)
 
-    k = sub.add_parser("calibrate", help="fit the joint factors (q1 knee, q2 ankle) to measured loads",
+    k = sub.add_parser("calibrate", allow_abbrev=False, help="fit the joint factors (q1 knee, q2 ankle) to measured loads",
                        description="Fit the energy's joint factors on double-support frames against measured loads, "
                                    "by the estimate's own search under every weight set of the grid (the DDCS and the torque terms of "
                                    "the grid candidates made once per frame, the minimum and its refinement per weight set). "
@@ -838,7 +838,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_batch_parser(sub)
 
-    d = sub.add_parser("demo", help="run the whole pipeline on subject01 walk1 and print the validation table")
+    d = sub.add_parser("demo", allow_abbrev=False, help="run the whole pipeline on subject01 walk1 and print the validation table")
     d.add_argument("-o", "--output", default=None, help="output folder (default: a temporary folder)")
     d.set_defaults(func=cmd_demo)
     for command in sub.choices.values():  # -q after the command too (SUPPRESS keeps one given before it)
