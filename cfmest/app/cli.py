@@ -213,9 +213,16 @@ def estimator_config(args):
                            mode=getattr(args, "mode", "paper"))
 
 
+class RoleFactors(dict):
+    """``--weights q0,q1,q2``: the paper's factors per energy role (``hip_flexion`` 1, ``hip_adduction``
+    q0, ``knee`` q1, ``ankle`` q2), not yet coordinates; :func:`resolve_weights` maps them to a
+    model's coordinates (:func:`cfmest.method.weights.factors_to_weights`). An unresolved one is
+    refused by the Estimator (its names are not coordinates), never read as weights."""
+
+
 def _parse_weights(text: str) -> dict:
-    """``name=w,name=w``, ``q0,q1,q2`` (the paper's factors), a JSON object ``{"name": w, ...}``, or a
-    JSON file from ``cfmest calibrate``; every weight finite and > 0."""
+    """``name=w,name=w``, ``q0,q1,q2`` (the paper's factors, a :class:`RoleFactors`), a JSON object
+    ``{"name": w, ...}``, or a JSON file from ``cfmest calibrate``; every weight finite and > 0."""
     import json
     import math
 
@@ -259,7 +266,7 @@ def _parse_weights(text: str) -> dict:
     for name, x in (("q0", q0), ("q1", q1), ("q2", q2)):
         if not math.isfinite(x) or x <= 0:
             raise InputError(f"--weights: factor {name} = {x:g}; factors must be finite and > 0")
-    return {"__factors__": (q0, q1, q2)}
+    return RoleFactors(hip_flexion=1.0, hip_adduction=q0, knee=q1, ankle=q2)
 
 
 def resolve_weights(model, config):
@@ -267,9 +274,9 @@ def resolve_weights(model, config):
 
     from ..method.weights import factors_to_weights
 
-    if config.weights and "__factors__" in config.weights:
-        q0, q1, q2 = config.weights["__factors__"]
-        return replace(config, weights=factors_to_weights(model.coordinates, q0, q1, q2))
+    f = config.weights
+    if isinstance(f, RoleFactors):
+        return replace(config, weights=factors_to_weights(model.coordinates, f["hip_adduction"], f["knee"], f["ankle"]))
     return config
 
 
