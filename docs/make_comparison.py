@@ -148,7 +148,7 @@ def main():
     say()
     say("**Modes.** *Kinematics only*: the total wrench from the motion (docs/method.md §1), so each method's error "
         "is the kinematics error plus its distribution error. *Split* (`cfmest split MODEL MOTION --combined "
-        "LOADS`): the measured total ground wrench — for these two-plate trials the sum of both plates, "
+        "LOADS -o OUTDIR`): the measured total ground wrench — for these two-plate trials the sum of both plates, "
         "`f = f_L + f_R`, `τ_O = Σ (p_k × f_k + τ_k)`, the signal one plate under both feet would have recorded — "
         "is distributed with the kinematics providing everything else (the support state keeps the kinematic "
         "gating and takes the subpoint and the flight test from the measured wrench). This isolates the "
