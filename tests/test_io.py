@@ -35,7 +35,9 @@ def _data(rel: str) -> Path:
     try:
         return data_path(rel)
     except DataNotFoundError as exc:
-        pytest.skip(str(exc))
+        from conftest import no_data  # skip, or fail under CFMEST_REQUIRE_DATA
+
+        no_data(exc)
 
 
 def _read_quiet(path) -> Table:

@@ -60,7 +60,7 @@ def test_filterspec_validation():
     from cfmest.motion.kinematics import DEFAULT_FILTER
     from cfmest.app.pipeline import DEFAULT_FILTER as PIPELINE_DEFAULT
     assert FilterSpec() == DEFAULT_FILTER == PIPELINE_DEFAULT  # the API's default is the CLI's
-    with pytest.raises(Exception):  # frozen
+    with pytest.raises(AttributeError):  # frozen (dataclasses.FrozenInstanceError)
         FilterSpec().order = 3  # type: ignore[misc]
 
 
@@ -515,7 +515,9 @@ def test_gait2354_knee_angle():
 
         p = data_path("opensim-gait2354-subject01/subject01_walk1_ik.mot")
     except DataNotFoundError as exc:
-        pytest.skip(str(exc))
+        from conftest import no_data  # skip, or fail under CFMEST_REQUIRE_DATA
+
+        no_data(exc)
     labels, data = read_mot(p)
     t = data[:, 0]
     knee = np.deg2rad(data[:, labels.index("knee_angle_r")])

@@ -38,7 +38,9 @@ def _data(name: str) -> Path:
     try:
         return data_path(f"{TRIAL}/{name}")
     except DataNotFoundError as exc:
-        pytest.skip(str(exc))
+        from conftest import no_data  # skip, or fail under CFMEST_REQUIRE_DATA
+
+        no_data(exc)
 
 
 def _read_table(path: Path) -> tuple[list[str], np.ndarray, bool]:
@@ -253,7 +255,7 @@ def test_knee_is_parent_offset_translation_rotation_child_offset(tmp_path):
     q = np.column_stack([np.full((6, 3), [0.4, -0.1, 0.2]), knee_q, np.full((6, 2), [0.1, 0.3])])
     offset = "/jointset/knee_r/femur_r_offset"
     poses = ref.body_transforms(model, names, q, ["femur_r", "tibia_r", offset])
-    (Rf, pf), (Rt, pt), (Ro, po) = poses["femur_r"], poses["tibia_r"], poses[offset]
+    (Rf, pf), (Rt, pt), (Ro, _) = poses["femur_r"], poses["tibia_r"], poses[offset]
 
     # Offset frame orientation is a body-fixed x-y-z sequence: Rx Ry Rz.
     x_po = _h(_rx(po_o[0]) @ _ry(po_o[1]) @ _rz(po_o[2]), po_t)
