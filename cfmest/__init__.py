@@ -34,7 +34,8 @@ _EXPORTS = {
     "data_path": "cfmest.data",
 }
 
-__all__ = ["CfmestError", "DataNotFoundError", "InputError", "ModelError", "__version__", *_EXPORTS]
+__all__ = ["CfmestError", "DataNotFoundError", "InputError", "ModelError", "__version__"]
+__all__ += list(_EXPORTS)  # the lazily imported names
 
 
 def __getattr__(name: str):

@@ -61,7 +61,7 @@ def test_smooth_shares_is_the_least_squares_minimiser():
         lam = 7.0
         x = smooth_shares(s, b0, b1, lam)
 
-        def cost(y):
+        def cost(y, b0=b0, b1=b1, lam=lam):
             z = np.concatenate([[b0] if math.isfinite(b0) else [], y, [b1] if math.isfinite(b1) else []])
             return ((y - s) ** 2).sum() + lam * (np.diff(z) ** 2).sum()
         for _ in range(20):  # no perturbation does better

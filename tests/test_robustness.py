@@ -258,7 +258,7 @@ def test_corpus_case(case: Case, results):
         if name.endswith(".json"):  # strict JSON: no NaN / Infinity tokens
             import json
 
-            def refuse(token):
+            def refuse(token, name=name):
                 raise AssertionError(f"{name}: non-standard JSON token {token}")
             d = json.loads((r.out / name).read_text(), parse_constant=refuse)
             if name.endswith("_summary.json"):

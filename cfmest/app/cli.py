@@ -38,7 +38,7 @@ def filter_spec(args, motion=None):
 
         verdict = assess(motion, args.motion) if motion is not None else None
         if verdict is not None and verdict.smooth:
-            warnings.warn(f"{args.motion}: {verdict.reason}; not low-passed again (--cutoff HZ to filter)")
+            warnings.warn(f"{args.motion}: {verdict.reason}; not low-passed again (--cutoff HZ to filter)", stacklevel=1)
             return FilterSpec(None, order=args.filter_order, method=args.filter)
         return FilterSpec(6.0, order=args.filter_order, method=args.filter)
     cutoff = None if args.cutoff == 0 else args.cutoff

@@ -299,8 +299,8 @@ def estimate_file(path, outdir, trial: str | None = None, config=None, plots: bo
         writers[f"{stem}_cfm.mot"] = lambda p, t=cfm: write_storage(p, t)
         writers[f"{stem}_cfm.xml"] = lambda p, x=loads: write_external_loads(p, x)
         if e.joint_moments is not None:
-            writers[f"{stem}_id.sto"] = lambda p, t=id_table(run): write_storage(p, t)
-        writers[f"{stem}_states.csv"] = lambda p, t=states_csv(run): atomic_write_text(p, t)
+            writers[f"{stem}_id.sto"] = lambda p, t=id_table(run): write_storage(p, t)  # noqa: B008
+        writers[f"{stem}_states.csv"] = lambda p, t=states_csv(run): atomic_write_text(p, t)  # noqa: B008
         writers[f"{stem}_summary.json"] = lambda p, t=text: atomic_write_text(p, t)
         if plots:
             from ..app.plots import cfm_figure

@@ -454,7 +454,7 @@ def _read_osim(path: str) -> OsimModel:
                             _vec(f, "translation", 3, default=(0, 0, 0), path=path)),
             )
 
-        def resolve(name: str, _depth=0) -> tuple[str, np.ndarray]:
+        def resolve(name: str, _depth=0, frames=frames, j=j) -> tuple[str, np.ndarray]:
             if name in frames and _depth < 10:
                 parent, X = frames[name]
                 pb, Xp = resolve(parent, _depth + 1)
