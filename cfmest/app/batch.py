@@ -562,7 +562,7 @@ def run_trial(trial: Trial, key: str, out: str, ref: ModelRef) -> tuple[dict, di
     folder = staging / "trial"
     row = _base_row(trial)
     caught: list = []
-    phases = {}
+    phases: dict = {}
     try:
         try:
             with warnings.catch_warnings(record=True) as caught:

@@ -118,9 +118,9 @@ def sole_points(model, placement: np.ndarray) -> np.ndarray:
         ft = model.feet[side]
         local.append(np.asarray(ft.geometry.sole, float) @ ft.placement.rotation.T + ft.placement.translation)
     K = max(len(p) for p in local)
-    local = np.stack([np.vstack([p, np.repeat(p[-1:], K - len(p), 0)]) for p in local])  # (2, K, 3)
+    pts = np.stack([np.vstack([p, np.repeat(p[-1:], K - len(p), 0)]) for p in local])  # (2, K, 3)
     R, t = placement[..., :3, :3], placement[..., :3, 3]
-    return np.swapaxes(R @ np.swapaxes(local, 1, 2), -1, -2) + t[:, :, None, :]  # R p + t
+    return np.swapaxes(R @ np.swapaxes(pts, 1, 2), -1, -2) + t[:, :, None, :]  # R p + t
 
 
 def hull_distance(points: np.ndarray, s: np.ndarray) -> np.ndarray:

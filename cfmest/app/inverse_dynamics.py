@@ -89,7 +89,7 @@ def measured_body_loads(model: Model, measured, times: np.ndarray) -> dict[str, 
     loads: dict[str, tuple] = {}
     t_lo = min((float(w.time[0]) for w in wrenches.values()), default=None)
     t_hi = max((float(w.time[-1]) for w in wrenches.values()), default=None)
-    if t_lo is not None and len(times) and (times[0] < t_lo - 1e-9 or times[-1] > t_hi + 1e-9):
+    if t_lo is not None and t_hi is not None and len(times) and (times[0] < t_lo - 1e-9 or times[-1] > t_hi + 1e-9):
         warnings.warn(f"{loads_xml}: the loads cover {t_lo:g} to {t_hi:g} s but the motion runs from "
                       f"{times[0]:g} to {times[-1]:g} s; no load is applied outside", stacklevel=3)
     for w in wrenches.values():

@@ -247,10 +247,7 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
     if not grf:
         check_load_bodies(model, loads)
     bodies = {model.feet[s].geometry.body: s for s in SIDES}
-    filt = None
-    if spec is not None and spec.enabled:
-        def filt(t, Y):
-            return lowpass(t, Y, spec)
+    filt = (lambda t, Y: lowpass(t, Y, spec)) if spec is not None and spec.enabled else None
     raw_f, raw_p, F = {}, {}, {}
     for name, w in wrenches.items():
         try:
@@ -284,11 +281,11 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
                 parts[side].append((np.where(on, F[name], 0.0), np.where(on, raw_p[name], np.nan)))
     else:
         for name, w in wrenches.items():
-            side = bodies.get(w.body) or side_of(w.body)
-            if side not in SIDES:
+            foot = bodies.get(w.body) or side_of(w.body)
+            if foot not in SIDES:
                 raise InputError(f"measured load on body {w.body!r}, which is neither foot of the model "
                                  f"({', '.join(bodies)})", loads_xml)
-            parts[side].append((F[name], raw_p[name]))
+            parts[foot].append((F[name], raw_p[name]))
         missing = [s for s in SIDES if not parts[s]]
         if missing:
             raise InputError(f"no measured load for the {' and '.join(missing)} foot", loads_xml)

@@ -29,12 +29,16 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
 from ..extras import require
 from ..model.feet import SIDES
+
+if TYPE_CHECKING:
+    from ..motion.motion import MotionState
 
 #: m; a plate's centre of pressure farther than this from both sole segments is not assigned to a foot.
 MAX_PLATE_DISTANCE = 0.10
@@ -67,7 +71,7 @@ class B3dTrial:
     path: str
     name: str
     model: object
-    state: object
+    state: MotionState
     force: dict
     cop: dict
     torque: dict
@@ -231,7 +235,7 @@ def _assign_plates(model, q, pf, pc, pt):
                 continue
             p = pc[i, k] - (pc[i, k] @ up) * up
             dist = {s: _segment_distance(p, *seg[s]) for s in SIDES}
-            side = min(dist, key=dist.get)
+            side = min(dist, key=lambda s: dist[s])
             if dist[side] > MAX_PLATE_DISTANCE:
                 assigned[i] = False
                 continue

@@ -192,7 +192,7 @@ def _primary_joints(conv: Conversion) -> dict:
     """Coordinate → ``(joint, slope, offset)``: the joint that carries it in MuJoCo, its value
     ``slope · c + offset``. Preference: the joint named after the coordinate, moving as it does (the
     converter's usual case); else the first joint linear in it (e.g. a mirrored axis, slope −1)."""
-    out = {}
+    out: dict = {}
     for j in conv.moving_joints:
         if j.via:
             continue
@@ -205,7 +205,7 @@ def _primary_joints(conv: Conversion) -> dict:
     return {c: v[:3] for c, v in out.items()}
 
 
-def _chains(conv: Conversion) -> dict[str, list]:
+def _chains(conv: Conversion) -> tuple[dict[str, list], list[tuple[str, str]]]:
     """Real body → the URDF joints from its parent body to it, in order (intermediate links skipped)."""
     bodies = {b.name for b in conv.model.bodies}
     by_parent: dict[str, list] = {}
@@ -365,6 +365,7 @@ def mjcf_from_conversion(conv: Conversion, model, contact: ContactParams = Conta
     primary = _primary_joints(conv)
     couplings: list[Coupling] = []
     for j in conv.moving_joints:
+        assert j.coordinate is not None  # a moving joint has its coordinate
         if j.coordinate not in primary:
             raise ModelError(f"joint {j.name!r} moves with coordinate {j.coordinate!r}, none of whose joints is "
                              "linear in it: the MJCF export needs one such joint per coordinate", om.path)
@@ -383,7 +384,7 @@ def mjcf_from_conversion(conv: Conversion, model, contact: ContactParams = Conta
                          solref=_v(contact.equality_solref), solimp=_v(contact.equality_solimp))
             if cp.coordinate_joint is not None:
                 attrs["joint2"] = cp.coordinate_joint
-            ET.SubElement(eq, "joint", **attrs)
+            ET.SubElement(eq, "joint", attrs)
 
     ET.indent(root)
     xml = _header(conv, contact, couplings) + ET.tostring(root, encoding="unicode") + "\n"

@@ -259,7 +259,7 @@ def simulate(mm: MjcfModel, targets: Targets, duration: float, stance: dict | No
 
     n_settle = int(round(tracking.settle / m.opt.timestep))
     n = int(round(duration / m.opt.timestep))
-    rec = {k: [] for k in ("time", "qpos", "qvel", "qacc")}
+    rec: dict[str, list] = {k: [] for k in ("time", "qpos", "qvel", "qacc")}
     F = {s: np.zeros((n, 3)) for s in SIDES}
     Mo = {s: np.zeros((n, 3)) for s in SIDES}
     K = {s: np.zeros(n, int) for s in SIDES}

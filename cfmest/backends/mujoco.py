@@ -151,7 +151,8 @@ class MujocoModel:
         self.root_body = roots[0].name
         if self.free_flyer:
             roots[0].add_freejoint(name="root_joint")
-        massless, pointlike = [], []
+        massless: list = []
+        pointlike: list = []
         for b in spec.bodies[1:]:
             if _has_inertia(b):
                 continue

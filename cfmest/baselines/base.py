@@ -154,11 +154,13 @@ class Context:
 
     def centroid(self, i: int) -> np.ndarray:
         """Centroid of foot ``i``'s sole polygon on the ground, (3,)."""
+        assert self.feet is not None  # a valid frame
         hull = self.feet[i].hull
         return self.basis.T @ hull.mean(axis=0) + self.h * self.up
 
     def torques(self, w: "FootWrenches") -> np.ndarray:
         """Generalised forces ``tau0 − Σ J_vᵀ f + J_ωᵀ((p − o) × f + τ_free)`` with these loads, (nv,)."""
+        assert self.tau0 is not None and self.feet is not None  # a valid frame
         tau = self.tau0.copy()
         for i, ft in enumerate(self.feet):
             f = w.force[i]

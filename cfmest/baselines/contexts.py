@@ -134,6 +134,7 @@ def mark_phases(contexts: list[Context]) -> list[Context]:
             trailing = RIGHT if after == Support.LEFT else LEFT
         else:
             feet = contexts[i].feet
+            assert feet is not None  # a double-support frame is valid
             fwd = sum((ft.toe - ft.heel) for ft in feet)
             trailing = int(np.argmin([ft.origin @ fwd for ft in feet]))
         ph = Phase(float(times[i]), float(max(T, 1e-9)), trailing, contexts[i].force.copy(),

@@ -24,6 +24,7 @@ class DDCSDistributor(Method):
         self.estimator = estimator
 
     def _double(self, ctx: Context) -> FootWrenches:
+        assert ctx.kernel_loads is not None  # set for every double-support frame by the contexts
         outputs, row = ctx.kernel_loads
         return _loads(outputs, row)
 

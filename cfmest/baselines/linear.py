@@ -35,6 +35,7 @@ class LinearCoMDistributor(Method):
     name = "linear"
 
     def share(self, ctx: Context) -> float:
+        assert ctx.feet is not None  # a valid frame
         return linear_share(ctx.com, ctx.feet[LEFT].origin, ctx.feet[RIGHT].origin, ctx.up)
 
     def _double(self, ctx: Context) -> FootWrenches:
@@ -43,5 +44,6 @@ class LinearCoMDistributor(Method):
         S = ctx.total_cop()
         if not np.all(np.isfinite(S)):
             S = on_ground(ctx.com, ctx.up, ctx.h)
+        assert ctx.feet is not None  # a valid frame
         nominal = np.stack([nearest_on_segment(S, ft.heel, ft.toe) for ft in ctx.feet])
         return complete_cops(ctx, force, nominal)

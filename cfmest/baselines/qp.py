@@ -48,6 +48,7 @@ def qp_problem(ctx: Context, mu: float = 0.8, pyramid: int = 8) -> QPProblem:
     u, B = ctx.up, ctx.basis
     refs = np.stack([ctx.centroid(i) for i in (LEFT, RIGHT)])
     W = ctx.weights
+    assert ctx.feet is not None and ctx.G is not None and ctx.tau0 is not None  # a valid frame
     blocks = []
     for ft, o in zip(ctx.feet, refs):
         GJv, GJw = ctx.G @ ft.J[:3].T, ctx.G @ ft.J[3:].T
@@ -120,7 +121,7 @@ class QPDistributor(Method):
             raise InputError(f"friction coefficient must be positive and the pyramid have >= 3 sides (mu={mu}, pyramid={pyramid})")
         self.mu, self.pyramid, self.eps, self.max_iter = float(mu), int(pyramid), float(eps), int(max_iter)
         self.regularisation, self.slack_weight = float(regularisation), float(slack_weight)
-        self.last = None  #: (problem, x, relaxed) of the last double-support frame, for tests and diagnostics
+        self.last: tuple | None = None  #: (problem, x, relaxed) of the last double-support frame, for tests and diagnostics
         self.solve_times: list[float] = []  #: ProxQP's own run time per solve (s), for the report
 
     def solve(self, ctx: Context):

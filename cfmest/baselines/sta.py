@@ -64,6 +64,7 @@ class SmoothTransitionDistributor(Method):
     def shares(self, ctx: Context) -> np.ndarray:
         """``(φ_AP, φ_vertical, φ_ML)`` of the trailing foot at this frame."""
         ph = ctx.phase
+        assert ph is not None  # called in double support only
         t = ctx.time - ph.start
         T = max(ph.duration, 1e-9)
         v = float(sta_vertical(t, T))
@@ -85,6 +86,7 @@ class SmoothTransitionDistributor(Method):
         force[tr] = trailing
         force[1 - tr] = ctx.force - trailing
         nominal = np.zeros((2, 3))
+        assert ctx.feet is not None  # double support: a valid frame
         nominal[tr] = ctx.feet[tr].toe
         nominal[1 - tr] = ctx.feet[1 - tr].heel
         return complete_cops(ctx, force, nominal)

@@ -130,11 +130,11 @@ def foot_placements(model, q: np.ndarray) -> np.ndarray:
     return out
 
 
-def rest_heights(model, q: np.ndarray = None, heights: np.ndarray | None = None) -> np.ndarray:
+def rest_heights(model, q: np.ndarray | None = None, heights: np.ndarray | None = None) -> np.ndarray:
     """Rest height of every point of both feet: its lowest height above the ground plane over the
     frames ``q`` (N, nq) (non-finite frames skipped), or over given :func:`point_heights`. Returns
     (2, 2 + K) in the kernel's row order, unequal soles padded with their last point."""
-    z = point_heights(model, foot_placements(model, q)) if heights is None else heights
+    z = point_heights(model, foot_placements(model, q)) if heights is None else heights  # type: ignore[arg-type]
     with np.errstate(invalid="ignore"):
         rest = np.nanmin(np.where(np.isfinite(z), z, np.inf), axis=0) if len(z) else None
     return np.full(z.shape[1:], np.inf) if rest is None else rest
@@ -150,7 +150,7 @@ def flat_stance(model, q: np.ndarray | None, rest: np.ndarray, clearance: float,
     motion that cuts a foot's stance off (a window from its toe-off to its next heel strike)
     gives that foot's heel and toe their lowest heights at different times, neither of them on
     the ground together. Returns (2,) bools."""
-    z = point_heights(model, foot_placements(model, q)) if heights is None else heights
+    z = point_heights(model, foot_placements(model, q)) if heights is None else heights  # type: ignore[arg-type]
     with np.errstate(invalid="ignore"):
         return np.all(z[:, :, :2] - rest[None, :, :2] <= clearance, axis=2).any(axis=0)
 

@@ -247,6 +247,7 @@ class Estimator:
     #: at most this many frames' Pinocchio results are buffered before each kernel call of
     #: :meth:`estimate` (two buffers; short motions go in ~8 blocks of at least 128 frames)
     block_frames = 1024
+    _last_time: float  #: streaming: the time of the last step (NaN before the first)
 
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
         model.require_feet()
@@ -354,6 +355,7 @@ class Estimator:
         """The model's coordinates ``c`` from Pinocchio ``q`` (..., nq), where every coordinate has an
         identity joint; else a :class:`ModelError` naming those that do not (pass ``c`` then)."""
         cm = self.model.cmap
+        assert cm is not None  # step() reads q directly for a model without coordinate map
         if self._ident_index is None:
             missing = [cm.coordinates[k] for k in range(cm.nc) if k not in self._ident]
             raise ModelError(f"coordinates {', '.join(missing)} cannot be read from q: pass c")
@@ -483,7 +485,7 @@ class Estimator:
                                  f"per coordinate of the model, in this order: {', '.join(m.coordinates)}")
             arrs.append(arr)
         if m.cmap is None:
-            return self.step(*arrs, time=time)
+            return self.step(arrs[0], arrs[1], arrs[2], time=time)
         q, v, a = m.state(*arrs)
         return self.step(q, v, a, arrs[0], time)
 

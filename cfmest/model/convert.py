@@ -99,7 +99,7 @@ class Conversion:
                 for c in m.couplers
             ],
             "joints": [
-                {"name": j.name, "coordinate": j.coordinate, "function": j.function.to_dict(),
+                {"name": j.name, "coordinate": j.coordinate, "function": j.function.to_dict(),  # type: ignore[union-attr]
                  **({"via": j.via} if j.via else {})}
                 for j in self.moving_joints
             ],
@@ -138,6 +138,7 @@ def _chain(joint, coords: dict) -> tuple[list[UrdfJoint], list[str]]:
 
     def emit(a: TransformAxis, jtype: str):
         nonlocal parent_link, pending
+        assert a.coordinate is not None  # emitted axes move with a coordinate (constant ones are folded above)
         name = a.coordinate if (a.is_identity and a.coordinate not in used_names) else f"{joint.name}_{a.name}"
         used_names.add(a.coordinate if a.is_identity else name)
         child = f"{joint.name}_{a.name}_link"
@@ -196,12 +197,12 @@ def convert(model: OsimModel | str | Path, feet: FeetSpec = None) -> Conversion:
         ready = [j for j in remaining if j.parent in placed]
         if not ready:
             raise ModelError(f"joints not connected to ground: {', '.join(j.name for j in remaining)}", model.path)
-        for j in ready:
-            js, ls = _chain(j, coords)
+        for oj in ready:  # OpenSim joints (j below: URDF joints)
+            js, ls = _chain(oj, coords)
             joints += js
             links += ls
-            placed.add(j.child)
-            remaining.remove(j)
+            placed.add(oj.child)
+            remaining.remove(oj)
     # compose coupled coordinates: q_j = f_j(g(c_independent))
     if dependent:
         from ..osim.functions import Composite

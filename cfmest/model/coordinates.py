@@ -21,7 +21,8 @@ its per-call array overhead (~15 µs per spline, docs/performance.md).
 from __future__ import annotations
 
 from bisect import bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -116,6 +117,17 @@ class CoordinateMap:
     ranges: np.ndarray | None = None
     dependents: tuple[Dependent, ...] = ()
     via: np.ndarray | None = None
+    if TYPE_CHECKING:  # derived in __post_init__ (not fields at run time): for the type checker only
+        own_source: np.ndarray = field(init=False)
+        _S_own: np.ndarray = field(init=False)
+        _own_kernels: list = field(init=False)
+        _lin: np.ndarray = field(init=False)
+        _nonlin: np.ndarray = field(init=False)
+        _slope: np.ndarray = field(init=False)
+        _icpt: np.ndarray = field(init=False)
+        _S: np.ndarray = field(init=False)
+        _d_linear: np.ndarray = field(init=False)
+        _kernels: list = field(init=False)
 
     def __post_init__(self):
         src = np.asarray(self.source, dtype=int)
@@ -159,6 +171,7 @@ class CoordinateMap:
             extra = set(joint_names) ^ set(self.joint_names)
             raise InputError(f"joint names differ between model and coordinate map: {', '.join(sorted(extra))}")
         perm = [self.joint_names.index(n) for n in joint_names]
+        assert self.via is not None  # made an array in __post_init__
         return CoordinateMap(self.coordinates, joint_names, self.source[perm], tuple(self.functions[i] for i in perm),
                              self.defaults, self.motion_types, self.ranges, self.dependents, self.via[perm])
 

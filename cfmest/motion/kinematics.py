@@ -318,7 +318,7 @@ def _uniform_grid(t: FloatArray) -> FloatArray:
     return np.linspace(t[0], t[-1], m + 1)
 
 
-def _spline(t: FloatArray, Y: FloatArray) -> "BSpline":  # noqa: F821 (scipy.interpolate.BSpline)
+def _spline(t: FloatArray, Y: FloatArray):  # a scipy.interpolate.BSpline (scipy imported inside)
     from scipy.interpolate import make_interp_spline
 
     _check_spline_samples(t.shape[0])
@@ -357,6 +357,7 @@ def _opensim_filtfilt(Y: FloatArray, fs: float, cutoff: float, order: int) -> Fl
 
 
 def _filter_uniform(Y: FloatArray, dt: float, spec: FilterSpec) -> FloatArray:
+    assert spec.cutoff_hz is not None  # called only to filter
     cutoff = float(spec.cutoff_hz)
     fs = _check_nyquist(cutoff, dt)
     _check_filter_samples(Y.shape[0], spec)

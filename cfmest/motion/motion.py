@@ -101,6 +101,7 @@ def _check_units(model: Model, table: Table, present: list[str], warn: bool) -> 
     from radians, and a still trial in degrees cannot be told from radians.
     """
     cmap = model.cmap
+    assert cmap is not None  # only models with OpenSim coordinates come here
     rot = [n for n in present if cmap.motion_types[cmap.index(n)] == "rotational"]
     if not rot:
         return
@@ -174,6 +175,7 @@ def with_defaults(model: Model, table: Table) -> Table:
 def _check_dependents(model: Model, table: Table, c: np.ndarray) -> None:
     """Warn when a dependent coordinate's column disagrees with its coupler (the model's value is used)."""
     cmap = model.cmap
+    assert cmap is not None  # only models with OpenSim coordinates come here
     present = [(i, d) for i, d in enumerate(cmap.dependents) if d.name in table.columns]
     if not present:
         return

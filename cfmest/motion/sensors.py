@@ -638,7 +638,7 @@ class AdaptiveDifferentiator(KalmanDifferentiator):
         self.cutoff = np.full(self.channels, self.prior)
         self._K = self._K_cutoff = None
 
-    def push(self, y, sigma=None, rate=None) -> np.ndarray:
+    def push(self, y, sigma=None, rate=None) -> np.ndarray:  # type: ignore[override]  # sigma 2nd, as called
         """Add a sample (channels,) with each channel's noise standard deviation (None: keep the
         bandwidths); return (3, channels): value, rate, acceleration. ``rate``: initial rate (first sample)."""
         y = np.asarray(y, float)
@@ -728,6 +728,7 @@ class _ChainRoot(_Root):
 
     def __init__(self, model: Model, base_body: str | None):
         pm, cm = model.model, model.cmap
+        assert cm is not None  # an OpenSim model (checked by the caller)
         self.model, self.pm, self.data = model, pm, pm.createData()
         if base_body is None:
             j = next((j for j in range(1, pm.njoints) if pm.inertias[j].mass > 0), None)
@@ -1037,7 +1038,7 @@ class ImuStateObserver:
         if velocities is None:  # every rate is the angles' filter's: one bandwidth throughout
             hdot = fit.push(y, rate0)[1]
         else:
-            hdot = fit.push(y, sigma, rate0)[1]
+            hdot = self._fit_h.push(y, sigma, rate0)[1]  # fit is _fit_h here
         # 7. the six root accelerations that give the model this momentum rate
         _root_accelerations(Ag, self._rv, hdot, dh0, a)
         self._started = True

@@ -553,7 +553,7 @@ def format_table(columns, sep: str = ",", threads: int = 2, head: str = "") -> s
     else:
         ends = list(_pool(threads).map(chunk, range(len(first))))
     total = _close_up(buf, offsets, np.array(ends, np.int64))
-    return str(buf[:total], "utf-8")
+    return str(buf[:total], "utf-8")  # type: ignore[call-overload]  # an ndarray is a buffer: decoded in place
 
 
 _POOLS: dict = {}

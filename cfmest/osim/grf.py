@@ -84,7 +84,7 @@ def stances(loaded: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(d[::2].tolist(), d[1::2].tolist()))
 
 
-def assign_plates(plates: dict, force: dict, point: dict, times, soles2: np.ndarray, up, path):
+def assign_plates(plates: list, force: dict, point: dict, times, soles2: np.ndarray, up, path):
     """Each plate's stances to a foot (module docstring).
 
     Args:

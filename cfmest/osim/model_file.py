@@ -313,8 +313,8 @@ def _axes(joint: ET.Element, coords: list[Coordinate], path) -> list[TransformAx
     spec = _SIMPLE_JOINTS[jtype]
     if len(coords) != len(spec):
         raise ModelError(f"{jtype} {jname!r} has {len(coords)} coordinates, expected {len(spec)}", path)
-    for i, (kind, axis, ci) in enumerate(spec):
-        out.append(TransformAxis(kind, np.array(axis, float), coords[ci].name, Linear(), f"{kind}{i + 1}"))
+    for i, (kind, unit, ci) in enumerate(spec):
+        out.append(TransformAxis(kind, np.array(unit, float), coords[ci].name, Linear(), f"{kind}{i + 1}"))
     return out
 
 
@@ -441,7 +441,7 @@ def _read_osim(path: str) -> OsimModel:
     body_names = {b.name for b in bodies} | {GROUND}
 
     joints = []
-    ignored = []
+    ignored: list = []
     joint_elems = list(model.find("JointSet/objects") or [])
     for j in joint_elems:
         if j.tag not in SUPPORTED_JOINTS:
