@@ -57,7 +57,7 @@ if TYPE_CHECKING:
 VALUE_OPTIONS = {"weights": "--weights", "grid": "--grid", "flight_force": "--flight-force",
                  "ground_height": "--ground-height", "cutoff": "--cutoff", "filter": "--filter",
                  "filter_order": "--filter-order", "feet": "--feet", "exo": "--exo",
-                 "continuity": "--continuity"}
+                 "continuity": "--continuity", "mode": "--mode"}
 #: ... and the switches
 SWITCH_OPTIONS = {"no_plots": "--no-plots", "allow_missing_coordinates": "--allow-missing-coordinates",
                   "b3d_accelerations": "--b3d-accelerations"}
@@ -606,7 +606,7 @@ def run_trial(trial: Trial, key: str, out: str, ref: ModelRef) -> tuple[dict, di
     folder = staging / "trial"
     row = _base_row(trial)
     caught: list = []
-    phases = {}
+    phases: dict = {}
     try:
         try:
             with warnings.catch_warnings(record=True) as caught:
@@ -1094,7 +1094,7 @@ class _Bar:
 def add_batch_parser(subparsers) -> None:
     """The ``cfmest batch`` subcommand."""
     b = subparsers.add_parser(
-        "batch", help="estimate many trials: a manifest or a folder of subjects, serial, -j N or on Dask",
+        "batch", allow_abbrev=False, help="estimate many trials: a manifest or a folder of subjects, serial, -j N or on Dask",
         description="Run cfmest estimate over many trials. SOURCE is a CSV manifest (header 'model,motion' plus "
                     "optional 'measured', 'name' and option columns such as 'weights' or 'ground_height'; paths "
                     "relative to it) or a dataset folder (--models and --motions globs). Writes OUT/<name>/ per "

@@ -163,10 +163,17 @@ class JobResult:
 
 
 # ---------------------------------------------------------------------- options → settings
+class RoleFactors(dict):
+    """``--weights q0,q1,q2``: the paper's factors per energy role (``hip_flexion`` 1, ``hip_adduction``
+    q0, ``knee`` q1, ``ankle`` q2), not yet coordinates; :func:`resolve_weights` maps them to a
+    model's coordinates (:func:`cfmest.method.weights.factors_to_weights`). An unresolved one is
+    refused by the Estimator (its names are not coordinates), never read as weights."""
+
+
 def parse_weights(text: str) -> dict:
     """``name=w,name=w``, ``q0,q1,q2`` (the paper's factors), a JSON object ``{"name": w, ...}``, or a
-    JSON file from ``cfmest calibrate``; every weight finite and > 0. Factors come back as
-    ``{"__factors__": (q0, q1, q2)}`` (:func:`resolve_weights` turns them into weights for a model)."""
+    JSON file from ``cfmest calibrate``; every weight finite and > 0. Factors come back as a
+    :class:`RoleFactors` (:func:`resolve_weights` turns them into weights for a model)."""
     import json
     import math
 
@@ -210,7 +217,7 @@ def parse_weights(text: str) -> dict:
     for name, x in (("q0", q0), ("q1", q1), ("q2", q2)):
         if not math.isfinite(x) or x <= 0:
             raise InputError(f"--weights: factor {name} = {x:g}; factors must be finite and > 0")
-    return {"__factors__": (q0, q1, q2)}
+    return RoleFactors(hip_flexion=1.0, hip_adduction=q0, knee=q1, ankle=q2)
 
 
 def estimator_config(options: EstimateOptions, model=None):
@@ -232,12 +239,12 @@ def estimator_config(options: EstimateOptions, model=None):
 
 
 def resolve_weights(model, config):
-    """``config`` with the paper's factors (``{"__factors__": ...}``) turned into weights of ``model``'s coordinates."""
+    """``config`` with the paper's factors (a :class:`RoleFactors`) turned into weights of ``model``'s coordinates."""
     from ..method.weights import factors_to_weights
 
-    if config.weights and "__factors__" in config.weights:
-        q0, q1, q2 = config.weights["__factors__"]
-        return replace(config, weights=factors_to_weights(model.coordinates, q0, q1, q2))
+    f = config.weights
+    if isinstance(f, RoleFactors):
+        return replace(config, weights=factors_to_weights(model.coordinates, f["hip_adduction"], f["knee"], f["ankle"]))
     return config
 
 
