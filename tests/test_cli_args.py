@@ -121,7 +121,7 @@ def test_every_unique_prefix_is_refused():
     (["estimate", "m.osim", "x.mot", "-o", "out", "--measure", "grf.xml"], "--measure"),
     (["estimate", "m.osim", "x.mot", "-o", "out", "--loads", "grf.xml"], "--loads"),  # id's option, not estimate's
     (["id", "m.osim", "x.mot", "--measured", "grf.xml"], "--measured"),
-    (["compare", "m.osim", "x.mot", "--measured", "g.xml", "-o", "o", "--mode", "paper"], "--mode"),
+    (["compare", "m.osim", "x.mot", "--measured", "g.xml", "-o", "o", "--loads", "g.xml"], "--loads"),
 ])
 def test_the_issue_cases(argv, prefix):
     code, ns, err = _parse(build_parser(), argv)
