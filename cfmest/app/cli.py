@@ -186,18 +186,23 @@ def cmd_id(args) -> int:
     loads = _read_loads(args.loads, grf_ok=False)
     _check_output(args.output)
 
-    from ..app.inverse_dynamics import run_inverse_dynamics
-    from ..osim.storage import prepare_output_folder, write_storage
+    from ..app.inverse_dynamics import id_summary, inverse_dynamics_report
+    from ..app.outputs import summary_json, write_all
+    from ..osim.storage import atomic_write_text, write_storage
 
     spec = filter_spec(args, motion)
     model = _load_model(args)
-    table = run_inverse_dynamics(model, _complete_motion(model, motion, args), loads, spec)
-    outdir, _ = prepare_output_folder(args.output)
+    report = inverse_dynamics_report(model, _complete_motion(model, motion, args), loads, spec)
     # its own stem: never overwrite the _id.sto (estimated loads) of cfmest estimate in the same folder
-    out = outdir / f"{Path(args.motion).stem}_inverse_dynamics.sto"
-    write_storage(out, table)
+    stem = f"{Path(args.motion).stem}_inverse_dynamics"
+    text = summary_json(id_summary(report, model, args.motion, spec))
+    paths = write_all(args.output, {f"{stem}.sto": lambda p: write_storage(p, report.table),
+                                    f"{stem}.json": lambda p: atomic_write_text(p, text)})
     if not args.quiet:
-        print(f"wrote {out} ({len(table.time)} frames, {time.perf_counter() - t0:.2f} s)")
+        print(f"wrote {paths[0]} and {paths[1].name} ({len(report.table.time)} frames, "
+              f"{time.perf_counter() - t0:.2f} s)")
+        if report.residual is not None:
+            print(report.residual.line())
     return 0
 
 

@@ -154,6 +154,9 @@ class ValidationReport:
         body_mass: kg.
         n_frames: Number of frames compared (after the mask).
         comparison: ``"raw"`` or ``"matched"`` (see :func:`interpolate_measured`).
+        residual: the measured loads' root residual on the motion
+            (:class:`cfmest.app.inverse_dynamics.RootResidual`), when known: its ``to_dict()`` and
+            ``line()`` join the report.
     """
 
     feet: dict[str, FootErrors]
@@ -161,6 +164,7 @@ class ValidationReport:
     body_mass: float
     n_frames: int
     comparison: str
+    residual: object = None
 
     def to_dict(self) -> dict:
         """A JSON-serialisable nested dict; NaN (and ±inf) become None."""
@@ -172,6 +176,7 @@ class ValidationReport:
                             "cop": None if fe.cop is None else asdict(fe.cop)}
                      for side, fe in self.feet.items()},
             "total": {c: asdict(e) for c, e in self.total.items()},
+            "measured_residual": None if self.residual is None else self.residual.to_dict(),
         })
 
     def table(self, paper: Mapping[str, Mapping[str, tuple[float, float]]] | None = None) -> str:
@@ -216,6 +221,8 @@ class ValidationReport:
                 e = errs[c]
                 lines.append(f"| {name} | {c} | {_fmt(e.bias)} | {_fmt(e.rmse)} | {_fmt(e.rmse_bw)} | "
                              f"{_fmt(e.rrmse)} | {_fmt(e.r, 3)} | {e.n} |")
+        if self.residual is not None:
+            lines += ["", f"Measured loads: {self.residual.line()}"]
         return "\n".join(lines) + "\n"
 
 

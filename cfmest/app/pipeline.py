@@ -231,16 +231,22 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
     :func:`~cfmest.osim.loads.read_measured_loads`; a path is read here): an ExternalLoads
     document (several ExternalForces on one foot are summed, :func:`cfmest.osim.grf.combine`) or a
     plain GRF ``.mot``/``.sto``, whose plates are assigned to the feet stance by stance
-    (:mod:`cfmest.osim.grf`; needs ``q``, the configurations at ``times``, and warns with the
-    assignment).
+    (:func:`cfmest.app.plate_fit.assign_plates`; needs ``q``, the configurations at ``times``, and warns
+    with the assignment).
+
+    The loads are checked against the motion (:mod:`cfmest.app.plate_fit`): forces not mostly upward
+    are refused; with ``q``, so is a systematic misfit of the centres of pressure to the feet (left and
+    right swapped, millimetres, loads of another motion), and frames where a load does not fit its foot
+    are NaN for that foot (left out of the comparison), named in one warning.
 
     Returns:
         ``(force, cop)``: dicts ``side → (N, 3)``.
     """
     import warnings
 
-    from ..osim.grf import assign_plates, combine
+    from ..osim.grf import combine
     from .metrics import interpolate_measured
+    from .plate_fit import check_loads
 
     loads = read_measured_loads(loads)
     loads_xml, grf, wrenches = loads.path, loads.grf, loads.wrenches
@@ -264,23 +270,21 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
             raise InputError(f"{what} {name!r}: {exc.message}", loads_xml) from None
     up = np.asarray(model.up, float)
     parts: dict[str, list] = {s: [] for s in SIDES}
+    if grf and q is None:
+        raise InputError("a plain GRF file needs the motion's kinematics to assign its plates to the feet "
+                         "(pass q)", loads_xml)
+    fit = check_loads(model, loads, times, q, raw_f, raw_p)
     if grf:
-        if q is None:
-            raise InputError("a plain GRF file needs the motion's kinematics to assign its plates to the feet "
-                             "(pass q)", loads_xml)
-        from ..method.support import ground_basis
-        from ..app.flags import sole_points
-        from ..method.contact import foot_placements
-
-        B = np.stack(ground_basis(up))
-        soles2 = sole_points(model, foot_placements(model, q)) @ B.T
-        owner, lines = assign_plates(list(wrenches), raw_f, {k: v @ B.T for k, v in raw_p.items()}, times, soles2,
-                                     up, loads_xml)
+        lines = []
+        for name, p in fit.plates.items():
+            for a, b in _runs(p.side):
+                lines.append(f"{name} {times[a]:.3f}-{times[b - 1]:.3f} s -> {SIDES[int(p.side[a])]}")
         warnings.warn(f"{loads_xml}: plates assigned to the foot under their centre of pressure: "
                       + ("; ".join(lines) or "no plate is ever loaded"), stacklevel=1)
         for name in wrenches:
+            side_k = fit.plates[name].side if name in fit.plates else np.full(len(times), -1)
             for k, side in enumerate(SIDES):
-                on = (owner[name] == k)[:, None]
+                on = (side_k == k)[:, None]
                 parts[side].append((np.where(on, F[name], 0.0), np.where(on, raw_p[name], np.nan)))
     else:
         for name, w in wrenches.items():
@@ -293,9 +297,24 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
         if missing:
             raise InputError(f"no measured load for the {' and '.join(missing)} foot", loads_xml)
     force, cop = {}, {}
-    for side in SIDES:
-        force[side], cop[side] = combine([f for f, _ in parts[side]], [p for _, p in parts[side]], up)
+    for k, side in enumerate(SIDES):
+        f, p = combine([f for f, _ in parts[side]], [p for _, p in parts[side]], up)
+        out = fit.excluded[:, k][:, None]
+        force[side], cop[side] = np.where(out, np.nan, f), np.where(out, np.nan, p)
     return force, cop
+
+
+def _runs(side: np.ndarray) -> list[tuple[int, int]]:
+    """``[(start, stop)]`` of the runs of one non-negative value in ``side`` (stop exclusive)."""
+    out, i, n = [], 0, len(side)
+    while i < n:
+        j = i + 1
+        while j < n and side[j] == side[i]:
+            j += 1
+        if side[i] >= 0:
+            out.append((i, j))
+        i = j
+    return out
 
 
 def compare(run: EstimationRun, loads, comparison: str = "raw", mask=None, measured=None):
@@ -304,7 +323,13 @@ def compare(run: EstimationRun, loads, comparison: str = "raw", mask=None, measu
     Args:
         loads: a :class:`~cfmest.osim.loads.MeasuredLoads` (or its path).
         measured: ``measured_at_frames(...)`` for this comparison when already computed.
+
+    The report carries the root residual of the measured loads on the run's kinematics
+    (:func:`cfmest.app.inverse_dynamics.measured_residual`), as given (misfitting frames included).
     """
+    from dataclasses import replace
+
+    from .inverse_dynamics import measured_residual
     from .metrics import validation_report
 
     spec = run.spec if comparison == "matched" else None
@@ -313,4 +338,5 @@ def compare(run: EstimationRun, loads, comparison: str = "raw", mask=None, measu
     e = run.estimate
     ef = {s: e.foot(s)[0] for s in SIDES}
     ec = {s: e.foot(s)[1] for s in SIDES}
-    return validation_report(ef, ec, mf, mc, run.model.total_mass, mask=mask, comparison=comparison)
+    report = validation_report(ef, ec, mf, mc, run.model.total_mass, mask=mask, comparison=comparison)
+    return replace(report, residual=measured_residual(run.model, run.state, loads))

@@ -4,8 +4,9 @@ An ExternalLoads document says which body each ``ExternalForce`` acts on; severa
 body (a foot on two plates, or a three-plate drop jump) are summed, as OpenSim applies
 them all. A plain ground-reaction ``.mot`` (force plates, no document) does not say it:
 each plate's load is given, stance by stance (a contiguous run of frames with more than
-:data:`LOADED_N` vertical force), to the foot whose sole lies under the plate's centre
-of pressure — the foot whose sole hull is nearest that CoP, in the median over the stance.
+:data:`LOADED_N` vertical force, :func:`stances`), to the foot whose sole lies under the plate's
+centre of pressure; that needs the motion's kinematics and is done, with the check that every
+plate fits its foot, by :mod:`cfmest.app.plate_fit`.
 
 Combining loads on one foot: the forces add; the centre of pressure is the vertical-force
 weighted mean of the plates' CoPs. That is exact for plates in one ground plane: the
@@ -24,8 +25,6 @@ from .storage import read_storage
 
 #: N; a plate carries a stance while its vertical force exceeds this (force-plate noise floor)
 LOADED_N = 20.0
-#: m; a stance whose CoP is farther than this from both soles is refused (it is under no foot)
-MAX_ASSIGN_DISTANCE = 0.15
 
 _FORCE = re.compile(r"^(.*)v([xyz])$")
 
@@ -82,42 +81,6 @@ def stances(loaded: np.ndarray) -> list[tuple[int, int]]:
     x = np.concatenate([[False], np.asarray(loaded, bool), [False]])
     d = np.flatnonzero(np.diff(x.astype(np.int8)))
     return list(zip(d[::2].tolist(), d[1::2].tolist()))
-
-
-def assign_plates(plates: dict, force: dict, point: dict, times, soles2: np.ndarray, up, path):
-    """Each plate's stances to a foot (module docstring).
-
-    Args:
-        plates: plate names.
-        force, point: ``{plate: (N, 3)}`` at the frame times.
-        soles2: (N, 2, K, 2) sole points of the left and right foot on the ground plane.
-        up: the model's up axis; points are projected with ``basis`` by the caller.
-
-    Returns:
-        ``({plate: (N,) side index, -1 when unloaded}, [text per stance])``.
-    """
-    from ..app.flags import hull_distance
-
-    owner, lines = {}, []
-    for name in plates:
-        fz = force[name] @ up
-        own = np.full(len(times), -1)
-        for a, b in stances(fz > LOADED_N):
-            p2 = point[name][a:b]
-            d = np.stack([hull_distance(soles2[a:b, k], p2) for k in (0, 1)], axis=1)
-            med = np.nanmedian(d, axis=0)
-            if not np.isfinite(med).any():
-                raise InputError(f"plate {name!r}: no finite centre of pressure from {times[a]:g} to "
-                                 f"{times[b - 1]:g} s", path)
-            k = int(np.nanargmin(med))
-            if med[k] > MAX_ASSIGN_DISTANCE:
-                raise InputError(f"plate {name!r} is loaded from {times[a]:g} to {times[b - 1]:g} s with its centre of "
-                                 f"pressure {med[k]:.2f} m from the nearest sole: under neither foot (a plate and "
-                                 "motion from different trials, or another contact?)", path)
-            own[a:b] = k
-            lines.append(f"{name} {times[a]:.3f}-{times[b - 1]:.3f} s -> {('left', 'right')[k]}")
-        owner[name] = own
-    return owner, lines
 
 
 def combine(forces: list, points: list, up) -> tuple[np.ndarray, np.ndarray]:
