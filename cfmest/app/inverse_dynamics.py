@@ -198,7 +198,7 @@ class RootResidual:
             return x if math.isfinite(x) else None
 
         bw = self.body_weight
-        return {"body": self.body, "loads": self.loads or None, "frames": int(len(self.time)),
+        return {"body": self.body, "loads": self.loads or None, "frames": len(self.time),
                 "force_mean_N": num(self.force_mean), "force_peak_N": num(self.force_peak),
                 "moment_mean_Nm": num(self.moment_mean), "moment_peak_Nm": num(self.moment_peak),
                 "force_mean_bw": num(self.force_mean / bw) if bw > 0 else None,
@@ -265,7 +265,7 @@ class InverseDynamicsReport:
     fit: object = None  #: :class:`cfmest.app.plate_fit.LoadsFit` of the loads (None without loads)
 
 
-def inverse_dynamics_report(model: Model, motion, loads=None, spec: FilterSpec = FilterSpec()) -> InverseDynamicsReport:
+def inverse_dynamics_report(model: Model, motion, loads=None, spec: FilterSpec | None = None) -> InverseDynamicsReport:
     """Inverse dynamics of a motion with measured loads (an ExternalLoads path or
     :class:`~cfmest.osim.loads.MeasuredLoads`, or None), the root residual and the loads' fit to the
     feet (:func:`cfmest.app.plate_fit.check_loads`: systematic mix-ups raise, a few misfitting frames
@@ -280,7 +280,7 @@ def inverse_dynamics_report(model: Model, motion, loads=None, spec: FilterSpec =
     """
     from .plate_fit import check_loads
 
-    state = motion_kinematics(model, motion, spec)
+    state = motion_kinematics(model, motion, FilterSpec() if spec is None else spec)
     fit = None
     if loads is None:
         body = {}
@@ -307,6 +307,6 @@ def id_summary(report: InverseDynamicsReport, model: Model, motion, spec: Filter
 
     return {"model": {"name": model.name, "source": model.source, "mass_kg": model.total_mass},
             "motion": str(motion), "loads": None if report.fit is None else report.fit.path,
-            "frames": int(len(report.table.time)), "filter": asdict(spec),
+            "frames": len(report.table.time), "filter": asdict(spec),
             "residual": None if report.residual is None else report.residual.to_dict(),
             "loads_fit": None if report.fit is None else report.fit.to_dict()}

@@ -310,7 +310,7 @@ def check_loads(model, loads: MeasuredLoads, times, q, force: dict | None = None
     fit = LoadsFit(path, times, plates, reach, excluded)
     line = fit.warning(applied)
     if line:
-        warnings.warn(f"{path}: {line}", stacklevel=3)
+        warnings.warn(f"{path}: {line}", stacklevel=1)  # one location: shown once for the raw and matched comparisons
     return fit
 
 
