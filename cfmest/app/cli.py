@@ -771,10 +771,15 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("id", help="inverse dynamics with measured loads",
                        description="Inverse dynamics of a motion with the loads of an ExternalLoads XML; "
                                    "writes OUTDIR/<motion stem>_inverse_dynamics.sto with OpenSim's column names "
-                                   "(cfmest estimate's <stem>_id.sto holds the moments with the estimated loads).")
+                                   "(cfmest estimate's <stem>_id.sto holds the moments with the estimated loads) and "
+                                   "<motion stem>_inverse_dynamics.json with the root (pelvis) residual, whose mean and "
+                                   "peak are also printed. The loads are checked against the motion: swapped feet, "
+                                   "centres of pressure in mm, a wrong up axis or loads of another motion are refused "
+                                   "(docs/flags.md).")
     i.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
     i.add_argument("motion", help="coordinates .mot/.sto")
-    i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it)")
+    i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it); without it the root "
+                                   "carries the whole ground reaction (a warning)")
     i.add_argument("-o", "--output", default=".", help="output folder (default: .)")
     _add_filter_args(i)
     _add_model_args(i)

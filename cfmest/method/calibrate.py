@@ -88,7 +88,9 @@ def calibrate(est: Estimator, state, measured_force: dict, frames=None, q0: floa
     n = len(state.time)
     mask = np.ones(n, bool) if frames is None else np.asarray(frames, bool)
     result = est.estimate(state) if estimate is None else estimate
-    rows = np.flatnonzero(mask & (result.state == int(Support.DOUBLE)))
+    known = np.isfinite(np.asarray(measured_force["left"], float)).all(axis=1) & \
+        np.isfinite(np.asarray(measured_force["right"], float)).all(axis=1)  # frames left out of the comparison: NaN
+    rows = np.flatnonzero(mask & known & (result.state == int(Support.DOUBLE)))
     sq = np.zeros(W.shape[0])
     count = 0
     if len(rows):
