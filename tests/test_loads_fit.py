@@ -8,9 +8,15 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import GAIT, need
+from mixed_loads import make
 
 from cfmest.app.cli import main
-from cfmest.app.inverse_dynamics import inverse_dynamics_report, measured_residual, root_residual
+from cfmest.app.inverse_dynamics import (
+    inverse_dynamics_report,
+    measured_residual,
+    root_residual,
+)
 from cfmest.app.plate_fit import check_direction, fit_distances
 from cfmest.errors import InputError
 from cfmest.method.dynamics import inverse_dynamics
@@ -19,8 +25,6 @@ from cfmest.motion.kinematics import FilterSpec
 from cfmest.motion.motion import motion_kinematics
 from cfmest.osim.loads import read_measured_loads
 from cfmest.osim.storage import Table, read_storage, write_storage
-from conftest import GAIT, need
-from mixed_loads import make
 
 MODEL = f"{GAIT}/subject01_simbody.osim"
 IK = f"{GAIT}/subject01_walk1_ik.mot"

@@ -14,11 +14,14 @@ and the CoP's distance outside their hull on the ground plane is checked. The ru
   friction stays below 1, so a ground reaction lies within 45° of the up axis. When more than
   half of the loaded force lies outside that cone, the loads are refused: their up axis is not the
   model's (Z-up data on a Y-up model) or they point down (the load on the plate, not on the foot).
-* **fit**: a loaded frame fits when the CoP lies within :data:`FIT_FRACTION` of the foot's sole
-  length (about 0.14 m for an adult) outside its sole hull: the shoe reaches 1-2 cm beyond the
-  sole landmarks, the foot's kinematics err by 1-2 cm, a plate's CoP by ~1 cm at 10 % of body
-  weight and more near 20 N; the two soles are a step apart in double support (0.3-0.5 m in
-  walking) and at least a step width in single support.
+* **fit**: a loaded frame fits when the CoP lies within ``r (1 + 0.1 BW / F)`` outside the foot's
+  sole hull, ``r`` = :data:`FIT_FRACTION` of the foot's sole length (about 0.14 m for an adult),
+  ``F`` the plate's vertical force, ``BW`` the body weight: the shoe reaches 1-2 cm beyond the
+  sole landmarks and the foot's kinematics err by 1-2 cm; a CoP is a moment over a force, so its
+  error grows as the force vanishes (at touch-down and lift-off it runs to the heel's edge or
+  the toe tip): the second term is the CoP error of a moment error ``0.1 BW r``, ``r`` at a tenth
+  of the body weight (:data:`LOW_LOAD`). The two soles are a step apart in double support
+  (0.3-0.5 m in walking) and at least a step width in single support.
 * **systematic mix-ups, refused**: when the misfitting frames carry more than :data:`SYSTEMATIC`
   of the loaded force of the file, or of one ExternalForce carrying at least :data:`PLATE_SHARE`
   of it. The reason given: the CoP in millimetres (it fits once divided by 1000), left and right
@@ -46,6 +49,8 @@ from .flags import hull_distance, sole_points
 SIDES = ("left", "right")
 #: a loaded frame fits its foot when its CoP is at most this fraction of the foot's sole length outside its sole
 FIT_FRACTION = 0.5
+#: fraction of body weight: below it the fit distance grows as 1/force (a CoP error is a moment error over the force)
+LOW_LOAD = 0.1
 #: cos 45°: a ground reaction lies within the friction cone of a coefficient below 1
 MIN_UP_COSINE = float(np.cos(np.pi / 4))
 #: misfitting share of the loaded force (of the file, or of one force) above which the loads are refused
@@ -64,8 +69,9 @@ class PlateFit:
         name: its name in the file.
         body: the body it is applied to ("" for a GRF plate).
         side: (N,) the foot it is on per frame (0 left, 1 right), -1 unloaded or not on a foot.
-        weight: (N,) its force magnitude where loaded, else 0 (N).
+        weight: (N,) its vertical force where loaded on a foot, else 0 (N).
         distance: (N, 2) m, its CoP outside the left and right sole hulls (NaN unloaded).
+        allowance: (N, 2) m, the fit distance of each foot at the plate's force (module docstring).
         misfit: (N,) frames where it is loaded on a foot and its CoP is farther than the fit distance.
     """
 
@@ -74,6 +80,7 @@ class PlateFit:
     side: np.ndarray = field(repr=False)
     weight: np.ndarray = field(repr=False)
     distance: np.ndarray = field(repr=False)
+    allowance: np.ndarray = field(repr=False)
     misfit: np.ndarray = field(repr=False)
 
 
@@ -115,7 +122,8 @@ class LoadsFit:
         what = ("the loads are applied as given there" if applied
                 else "those frames of that foot are left out of the comparison")
         return (f"{n} of {len(self.time)} frames have a load whose centre of pressure is not under its foot (more "
-                f"than half a sole length, {self.reach.min():.2f} m, outside it): {'; '.join(runs)}; {what}")
+                f"than half a sole length, {self.reach.min():.2f} m, outside it, more at low loads): {'; '.join(runs)}; "
+                f"{what}")
 
     def to_dict(self) -> dict:
         return {"fit_distance_m": [float(x) for x in self.reach], "misfitting_frames": int(self.excluded.any(axis=1).sum()),
@@ -294,15 +302,17 @@ def check_loads(model, loads: MeasuredLoads, times, q, force: dict | None = None
         owner = assign_plates({k: force[k] for k in names}, dist, up)
     plates = {}
     rows = np.arange(n)
+    bw = model.total_mass * float(np.linalg.norm(model.model.gravity.linear))
     for k in names:
         fz = np.nan_to_num(force[k] @ up)
         loaded = (fz > LOADED_N) & np.isfinite(dist[k]).all(axis=1)
         side = owner[k] if loads.grf else np.full(n, side_of_body[k])
         side = np.where(loaded, side, -1)
+        allow = reach[None, :] * (1.0 + LOW_LOAD * bw / np.maximum(fz, LOADED_N))[:, None]
         own = np.where(side >= 0, dist[k][rows, np.clip(side, 0, 1)], np.nan)
-        misfit = (side >= 0) & (own > reach[np.clip(side, 0, 1)])
-        plates[k] = PlateFit(k, loads.wrenches[k].body, side, np.where(side >= 0, fz, 0.0), dist[k], misfit)
-    _refuse_systematic(model, loads, plates, point, q, reach)
+        misfit = (side >= 0) & (own > allow[rows, np.clip(side, 0, 1)])
+        plates[k] = PlateFit(k, loads.wrenches[k].body, side, np.where(side >= 0, fz, 0.0), dist[k], allow, misfit)
+    _refuse_systematic(model, loads, plates, point, q)
     excluded = np.zeros((n, 2), bool)
     for p in plates.values():
         for k in (0, 1):
@@ -323,7 +333,7 @@ def _share(mask, w) -> float:
     return float(w[mask].sum()) / total if total > 0 else 0.0
 
 
-def _refuse_systematic(model, loads: MeasuredLoads, plates: dict, point: dict, q, reach) -> None:
+def _refuse_systematic(model, loads: MeasuredLoads, plates: dict, point: dict, q) -> None:
     """Raise when the misfitting frames are systematic (module docstring), with the reason."""
     path = loads.path
     w_all = np.concatenate([p.weight for p in plates.values()])
@@ -341,8 +351,9 @@ def _refuse_systematic(model, loads: MeasuredLoads, plates: dict, point: dict, q
     mm_w = mis_w = 0.0
     for p in bad:
         d = scaled[p.name]
-        fits = np.nanmin(d, axis=1) <= reach.min() if loads.grf else \
-            d[np.arange(len(d)), np.clip(p.side, 0, 1)] <= reach[np.clip(p.side, 0, 1)]
+        rows = np.arange(len(d))
+        fits = (d <= p.allowance).any(axis=1) if loads.grf else \
+            d[rows, np.clip(p.side, 0, 1)] <= p.allowance[rows, np.clip(p.side, 0, 1)]
         mm_w += float(p.weight[p.misfit & fits].sum())
         mis_w += float(p.weight[p.misfit].sum())
     med = float(np.nanmedian(np.concatenate([p.distance[p.misfit, p.side[p.misfit]] for p in bad])))
@@ -354,7 +365,7 @@ def _refuse_systematic(model, loads: MeasuredLoads, plates: dict, point: dict, q
         other = {}
         for p in bad:
             k = int(p.side[p.side >= 0][0])
-            under_other = p.misfit & (p.distance[:, 1 - k] <= reach[1 - k])
+            under_other = p.misfit & (p.distance[:, 1 - k] <= p.allowance[:, 1 - k])
             other[p.name] = (k, _share(under_other, p.weight), _share(p.misfit, p.weight))
         crossed = {name: v for name, v in other.items() if v[1] > SYSTEMATIC}
         sides = {v[0] for v in crossed.values()}
@@ -371,6 +382,6 @@ def _refuse_systematic(model, loads: MeasuredLoads, plates: dict, point: dict, q
     share = _share(which.misfit, which.weight)
     where = f"ExternalForce {which.name!r} on {which.body}" if which.body else f"plate {which.name!r}"
     raise InputError(f"the measured loads do not match the feet of the motion: {where} has its centre of pressure "
-                     f"more than half a sole length ({reach.min():.2f} m) from its foot for {share:.0%} of its load "
+                     f"more than half a sole length ({float(which.allowance.min()):.2f} m) outside its foot's sole for {share:.0%} of its load "
                      f"(median {med:.2f} m outside the sole): loads of another trial, or the motion and loads in "
                      "different lab frames?", path)
