@@ -162,6 +162,13 @@ CASES = [
                                            "{C}/loads_two_plates.xml"), outputs=tuple("valid" + s for s in EST_OUT)),
     Case("estimate-grf.mot", ("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--no-plots", "--measured", "{C}/grf.mot"),
          warns=(("grf.mot", "plates assigned", "-> right", "-> left"),), outputs=tuple("valid" + s for s in EST_OUT)),
+    # ---- measured loads that do not fit the motion (issue 20; the walk1 cases in tests/test_loads_fit.py)
+    *[c for kind, says in (("mm", "they are in millimetres"), ("z_up", "not up the model's +y axis"),
+                           ("zero", "the loads carry nothing"), ("elsewhere", "do not match the feet of the motion"),
+                           ("disabled", "no enabled force"))
+      for c in (id_error("valid.mot", says, loads=f"loads_{kind}.xml", culprit=f"loads_{kind}.xml"),
+                estimate_error("valid.mot", says, extra=("--measured", f"{{C}}/loads_{kind}.xml"),
+                               culprit=f"loads_{kind}.xml", name=f"estimate-loads_{kind}.xml"))],
     Case("convert-exo_bad_body.toml", ("convert", MODEL, "-o", "{OUT}/t.urdf", "--exo", "{C}/exo_bad_body.toml"),
          "exo_bad_body.toml", ("'torso'", "not a link")),
 ]

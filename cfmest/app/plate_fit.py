@@ -24,7 +24,8 @@ and the CoP's distance outside their hull on the ground plane is checked. The ru
   (0.3-0.5 m in walking) and at least a step width in single support.
 * **systematic mix-ups, refused**: when the misfitting frames carry more than :data:`SYSTEMATIC`
   of the loaded force of the file, or of one ExternalForce carrying at least :data:`PLATE_SHARE`
-  of it. The reason given: the CoP in millimetres (it fits once divided by 1000), left and right
+  of it. The reason given: the CoP in millimetres (more than :data:`MM_FAR` from the feet, and under
+  them once divided by 1000), left and right
   swapped (each misfitting force lies under the *other* foot), an ExternalForce on the wrong foot
   (one of them under the other foot), or loads that do not match the feet (another trial, another
   lab origin). A file that carries no load at all (no enabled force, or none above the noise
@@ -59,6 +60,9 @@ SYSTEMATIC = 0.5
 PLATE_SHARE = 0.1
 #: millimetres read as metres
 MM = 1000.0
+#: m; CoPs in millimetres lie farther than this from the feet (no force-plate laboratory is that large): nearer,
+#: a CoP that fits once divided by 1000 is only near the lab's origin
+MM_FAR = 20.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -357,7 +361,7 @@ def _refuse_systematic(model, loads: MeasuredLoads, plates: dict, point: dict, q
         mm_w += float(p.weight[p.misfit & fits].sum())
         mis_w += float(p.weight[p.misfit].sum())
     med = float(np.nanmedian(np.concatenate([p.distance[p.misfit, p.side[p.misfit]] for p in bad])))
-    if mis_w > 0 and mm_w / mis_w > SYSTEMATIC:
+    if mis_w > 0 and mm_w / mis_w > SYSTEMATIC and med > MM_FAR:
         raise InputError(f"the measured centres of pressure lie {med:.3g} m from the feet, and under them once divided "
                          f"by 1000: they are in millimetres (OpenSim reads metres); convert the point columns to "
                          "metres", path)
@@ -382,6 +386,7 @@ def _refuse_systematic(model, loads: MeasuredLoads, plates: dict, point: dict, q
     share = _share(which.misfit, which.weight)
     where = f"ExternalForce {which.name!r} on {which.body}" if which.body else f"plate {which.name!r}"
     raise InputError(f"the measured loads do not match the feet of the motion: {where} has its centre of pressure "
-                     f"more than half a sole length ({float(which.allowance.min()):.2f} m) outside its foot's sole for {share:.0%} of its load "
+                     f"more than its fit distance ({float(which.allowance.min()):.2f} m or more: half a sole length, more at "
+                     f"low loads) outside its foot's sole for {share:.0%} of its load "
                      f"(median {med:.2f} m outside the sole): loads of another trial, or the motion and loads in "
                      "different lab frames?", path)

@@ -180,6 +180,31 @@ def grf(bodies=("calcn_r", "calcn_l"), frames=FRAMES) -> tuple[str, str]:
     return data, forces
 
 
+def grf_mixed_up(kind: str) -> str:
+    """The data of :func:`grf` with one mistake: ``mm`` (CoP in millimetres), ``z_up`` (forces, points and torques
+    in a Z-up lab frame, ``(x, y, z) -> (x, -z, y)``), ``zero`` (nothing recorded) or ``elsewhere`` (CoP 1 m ahead
+    of the feet: loads of another trial)."""
+    text = grf()[0]
+    head, body = text.split("endheader\n", 1)
+    labels, *lines = body.splitlines()
+    rows = []
+    for line in lines:
+        t, *v = (float(x) for x in line.split("\t"))
+        for j in (0, 9):  # right, left: force, point, torque triples
+            f, p, m = v[j:j + 3], v[j + 3:j + 6], v[j + 6:j + 9]
+            if kind == "mm":
+                p = [1000 * x for x in p]
+            elif kind == "z_up":
+                f, p, m = ([x, -z, y] for x, y, z in (f, p, m))
+            elif kind == "zero":
+                f, p, m = [0.0] * 3, [0.0] * 3, [0.0] * 3
+            elif kind == "elsewhere":
+                p = [p[0] + 1.0, p[1], p[2]]
+            v[j:j + 9] = [*f, *p, *m]
+        rows.append([t, *v])
+    return storage(rows, labels.split("\t")[1:], "no", name="grf")
+
+
 def grf_two_plates() -> tuple[str, str]:
     """The loads of :func:`grf` with the right foot's on two plates (a quarter of the weight each,
     under the heel and under the forefoot): summed, they are the right foot's of ``grf.mot``."""
@@ -284,6 +309,13 @@ def files() -> dict[str, str | bytes]:
     two, two_forces = grf_two_plates()
     out["grf_two_plates.mot"] = two
     out["loads_two_plates.xml"] = loads_xml(two_forces, "grf_two_plates.mot")
+    # --- measured loads that do not fit the motion (issue 20)
+    for kind in ("mm", "z_up", "zero", "elsewhere"):
+        out[f"grf_{kind}.mot"] = grf_mixed_up(kind)
+        out[f"loads_{kind}.xml"] = loads_xml(forces, f"grf_{kind}.mot")
+    out["loads_disabled.xml"] = loads_xml(forces.replace("\t\t\t\t<applied_to_body>",
+                                                         "\t\t\t\t<isDisabled>true</isDisabled>\n\t\t\t\t<applied_to_body>"),
+                                          "grf.mot")
     out["cell_1e300.mot"] = _cell(good, first_row + 9, 8, "1e300")
     sway = {k: (lambda t, k=k: 1000 * pose(t)[k]) for k in ("pelvis_tx", "pelvis_ty", "pelvis_tz")}
     out["pelvis_mm.mot"] = motion(extra=sway)
