@@ -163,6 +163,8 @@ def test_short_misfitting_stance_flagged_not_refused(tmp_path, capsys):
     n_right = summary["validation_raw"]["feet"]["right"]["components"]["vertical"]["n"]
     n_left = summary["validation_raw"]["feet"]["left"]["components"]["vertical"]["n"]
     assert n_left == summary["frames"] and summary["frames"] - 8 <= n_right <= summary["frames"] - 5
+    residual = summary["validation_raw"]["measured_residual"]  # the measured loads' own residual, as given
+    assert residual["body"] == "pelvis" and 0 < residual["force_mean_bw"] < 0.2
     # the same stretch in the plain GRF file: the stance is assigned, the stretch flagged (was: nothing written)
     write_storage(folder / "walk1_shifted.mot", _shift_cop(table, "ground_force_", 0.90, 1.00, 0.3))
     rc, _, err = _cli(["-q", "estimate", need(MODEL), need(IK), "--measured", folder / "walk1_shifted.mot",
