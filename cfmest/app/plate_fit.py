@@ -7,7 +7,7 @@ model's forward kinematics of the motion place the sole points (:func:`cfmest.ap
 and the CoP's distance outside their hull on the ground plane is checked. The rules
 (docs/flags.md, *Measured loads*):
 
-* **loaded**: a plate's frames with more than :data:`~cfmest.osim.grf.LOADED_N` of force (the
+* **loaded**: a plate's frames with more than :data:`~cfmest.osim.grf.LOADED_N` of vertical force (the
   plates' noise floor); every judgement below is weighted by the force, so that the plate's noise
   at touch-down and lift-off weighs little.
 * **force direction**: the ground pushes (it cannot pull) within the friction cone, and shoe
@@ -98,6 +98,8 @@ class LoadsFit:
         plates: ``{name: PlateFit}``.
         reach: (2,) m, the fit distance of the left and right foot.
         excluded: (N, 2) frames where a load on the left / right foot does not fit it.
+        unassigned: ``{plate: (N,) bool}``, loaded frames of a GRF plate that no foot could be given
+            (no finite CoP over the stance): both feet are excluded there.
     """
 
     path: str
@@ -105,6 +107,7 @@ class LoadsFit:
     plates: dict = field(repr=False)
     reach: np.ndarray = field(repr=False)
     excluded: np.ndarray = field(repr=False)
+    unassigned: dict = field(default_factory=dict, repr=False)
 
     def misfits(self) -> list[str]:
         """One text per run of misfitting frames of a plate: name, times and CoP distance."""
@@ -115,6 +118,10 @@ class LoadsFit:
                 d = float(np.nanmedian(p.distance[a:b, k]))
                 out.append(f"{name!r} {self.time[a]:.3f}-{self.time[b - 1]:.3f} s ({b - a} frame{'s' * (b - a > 1)}, "
                            f"CoP {d:.2f} m outside the {SIDES[k]} sole)")
+        for name, lost in self.unassigned.items():
+            for a, b in stances(lost):
+                out.append(f"{name!r} {self.time[a]:.3f}-{self.time[b - 1]:.3f} s (no finite centre of pressure: under "
+                           "neither foot)")
         return out
 
     def warning(self, applied: bool = False) -> str:
@@ -309,9 +316,8 @@ def check_loads(model, loads: MeasuredLoads, times, q, force: dict | None = None
     bw = model.total_mass * float(np.linalg.norm(model.model.gravity.linear))
     for k in names:
         fz = np.nan_to_num(force[k] @ up)
-        loaded = (fz > LOADED_N) & np.isfinite(dist[k]).all(axis=1)
         side = owner[k] if loads.grf else np.full(n, side_of_body[k])
-        side = np.where(loaded, side, -1)
+        side = np.where(fz > LOADED_N, side, -1)  # a stance's frames without a finite CoP stay on its foot
         allow = reach[None, :] * (1.0 + LOW_LOAD * bw / np.maximum(fz, LOADED_N))[:, None]
         own = np.where(side >= 0, dist[k][rows, np.clip(side, 0, 1)], np.nan)
         misfit = (side >= 0) & (own > allow[rows, np.clip(side, 0, 1)])
@@ -321,7 +327,14 @@ def check_loads(model, loads: MeasuredLoads, times, q, force: dict | None = None
     for p in plates.values():
         for k in (0, 1):
             excluded[:, k] |= p.misfit & (p.side == k)
-    fit = LoadsFit(path, times, plates, reach, excluded)
+    unassigned = {}
+    if loads.grf:
+        for k in names:
+            lost = (np.nan_to_num(force[k] @ up) > LOADED_N) & (owner[k] < 0)
+            if lost.any():
+                unassigned[k] = lost
+                excluded |= lost[:, None]
+    fit = LoadsFit(path, times, plates, reach, excluded, unassigned)
     line = fit.warning(applied)
     if line:
         warnings.warn(f"{path}: {line}", stacklevel=1)  # one location: shown once for the raw and matched comparisons

@@ -185,7 +185,7 @@ def grf_mixed_up(kind: str) -> str:
     in a Z-up lab frame, ``(x, y, z) -> (x, -z, y)``), ``zero`` (nothing recorded) or ``elsewhere`` (CoP 1 m ahead
     of the feet: loads of another trial)."""
     text = grf()[0]
-    head, body = text.split("endheader\n", 1)
+    _, body = text.split("endheader\n", 1)
     labels, *lines = body.splitlines()
     rows = []
     for line in lines:
