@@ -230,3 +230,17 @@ def test_mixed_loads_maker_changes_only_its_mistake(tmp_path):
         assert np.array_equal(sw.wrenches[name].force, w.force)
         assert np.allclose(mm.wrenches[name].point, 1000 * w.point) and np.array_equal(mm.wrenches[name].force, w.force)
     assert Path(make(need(XML), tmp_path, "none")).is_file()
+
+
+def test_residual_force_is_the_pelvis_translation_forces(walk):
+    """gait2354's pelvis translations run along the ground axes, so the residual force is the vector of the
+    ``pelvis_t*_force`` columns of the inverse dynamics, and close to those of OpenSim 4.6's own
+    InverseDynamicsTool on the same trial (its filter differs slightly)."""
+    model, _ = walk
+    report = inverse_dynamics_report(model, read_storage(need(IK)), need(XML), FilterSpec(6.0))
+    F = np.stack([report.table.column(f"pelvis_t{a}_force") for a in "xyz"], axis=1)
+    assert np.allclose(report.residual.force, F, atol=1e-6)
+    ref = read_storage(need(f"{GAIT}/inverse_dynamics_opensim46.sto"))
+    G = np.stack([ref.column(f"pelvis_t{a}_force") for a in "xyz"], axis=1)
+    assert len(G) == len(F)
+    assert abs(np.linalg.norm(G, axis=1).mean() - report.residual.force_mean) < 2.0  # N (38.7 vs 38.8)
