@@ -111,9 +111,9 @@ CASES = [
     estimate_ok("radians_says_degrees.mot", ("radians_says_degrees.mot", "indegrees=no"),
                 ("radians_says_degrees.mot", "3 of 40 frames flagged", "other_contact")),
     estimate_ok("outside_ranges.mot", ("outside_ranges.mot", "coordinate ranges", "knee_angle_r")),
-    Case("id-valid.mot", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads.xml"), outputs=("valid_inverse_dynamics.sto",)),
+    Case("id-valid.mot", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads.xml"), outputs=("valid_inverse_dynamics.sto", "valid_inverse_dynamics.json")),
     Case("id-loads_short.xml", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads_short.xml"),
-         warns=(("loads_short.xml", "no load is applied outside"),), outputs=("valid_inverse_dynamics.sto",)),
+         warns=(("loads_short.xml", "no load is applied outside"),), outputs=("valid_inverse_dynamics.sto", "valid_inverse_dynamics.json")),
     Case("convert-tiny_biped.osim", ("convert", MODEL, "-o", "{OUT}/tiny.urdf"), outputs=("tiny.urdf", "tiny.cfmest.json")),
     # ---- inverse dynamics on a bad motion (more of them in-process: test_id_on_bad_motions)
     id_error("nan_cell.mot", "non-finite value"),
@@ -132,7 +132,7 @@ CASES = [
     model_error("bad_number.osim", "mass of body 'femur_r' is not a number", "'eight'"),
     Case("convert-no_feet.osim", ("convert", "{C}/no_feet.osim", "-o", "{OUT}/model.urdf"),
          warns=(("no_feet.osim", "no feet", "inverse dynamics", "--feet"),), outputs=("model.urdf", "model.cfmest.json")),
-    Case("id-no_feet.osim", ("id", "{C}/no_feet.osim", "{C}/valid.mot", "-o", "{OUT}"), outputs=("valid_inverse_dynamics.sto",)),
+    Case("id-no_feet.osim", ("id", "{C}/no_feet.osim", "{C}/valid.mot", "-o", "{OUT}"), outputs=("valid_inverse_dynamics.sto", "valid_inverse_dynamics.json")),
     model_error("not_xml.osim", "not a valid xml model file", command="convert"),
     model_error("bad_number.osim", "'eight'", command="convert"),
     model_error("not_xml.urdf", "not a valid xml model file", command="convert"),
@@ -162,6 +162,13 @@ CASES = [
                                            "{C}/loads_two_plates.xml"), outputs=tuple("valid" + s for s in EST_OUT)),
     Case("estimate-grf.mot", ("estimate", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--no-plots", "--measured", "{C}/grf.mot"),
          warns=(("grf.mot", "plates assigned", "-> right", "-> left"),), outputs=tuple("valid" + s for s in EST_OUT)),
+    # ---- measured loads that do not fit the motion (issue 20; the walk1 cases in tests/test_loads_fit.py)
+    *[c for kind, says in (("mm", "they are in millimetres"), ("z_up", "not up the model's +y axis"),
+                           ("zero", "the loads carry nothing"), ("elsewhere", "do not match the feet of the motion"),
+                           ("disabled", "no enabled force"))
+      for c in (id_error("valid.mot", says, loads=f"loads_{kind}.xml", culprit=f"loads_{kind}.xml"),
+                estimate_error("valid.mot", says, extra=("--measured", f"{{C}}/loads_{kind}.xml"),
+                               culprit=f"loads_{kind}.xml", name=f"estimate-loads_{kind}.xml"))],
     Case("convert-exo_bad_body.toml", ("convert", MODEL, "-o", "{OUT}/t.urdf", "--exo", "{C}/exo_bad_body.toml"),
          "exo_bad_body.toml", ("'torso'", "not a link")),
 ]

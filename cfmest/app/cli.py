@@ -181,18 +181,23 @@ def cmd_id(args) -> int:
     loads = _read_loads(args.loads, grf_ok=False)
     _check_output(args.output)
 
-    from ..app.inverse_dynamics import run_inverse_dynamics
-    from ..osim.storage import prepare_output_folder, write_storage
+    from ..app.inverse_dynamics import id_summary, inverse_dynamics_report
+    from ..app.outputs import summary_json, write_all
+    from ..osim.storage import atomic_write_text, write_storage
 
     spec = filter_spec(args, motion)
     model = _load_model(args)
-    table = run_inverse_dynamics(model, _complete_motion(model, motion, args), loads, spec)
-    outdir, _ = prepare_output_folder(args.output)
+    report = inverse_dynamics_report(model, _complete_motion(model, motion, args), loads, spec)
     # its own stem: never overwrite the _id.sto (estimated loads) of cfmest estimate in the same folder
-    out = outdir / f"{Path(args.motion).stem}_inverse_dynamics.sto"
-    write_storage(out, table)
+    stem = f"{Path(args.motion).stem}_inverse_dynamics"
+    text = summary_json(id_summary(report, model, args.motion, spec))
+    paths = write_all(args.output, {f"{stem}.sto": lambda p: write_storage(p, report.table),
+                                    f"{stem}.json": lambda p: atomic_write_text(p, text)})
     if not args.quiet:
-        print(f"wrote {out} ({len(table.time)} frames, {time.perf_counter() - t0:.2f} s)")
+        print(f"wrote {paths[0]} and {paths[1].name} ({len(report.table.time)} frames, "
+              f"{time.perf_counter() - t0:.2f} s)")
+        if report.residual is not None:
+            print(report.residual.line())
     return 0
 
 
@@ -692,10 +697,15 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("id", allow_abbrev=False, help="inverse dynamics with measured loads",
                        description="Inverse dynamics of a motion with the loads of an ExternalLoads XML; "
                                    "writes OUTDIR/<motion stem>_inverse_dynamics.sto with OpenSim's column names "
-                                   "(cfmest estimate's <stem>_id.sto holds the moments with the estimated loads).")
+                                   "(cfmest estimate's <stem>_id.sto holds the moments with the estimated loads) and "
+                                   "<motion stem>_inverse_dynamics.json with the root (pelvis) residual, whose mean and "
+                                   "peak are also printed. The loads are checked against the motion: swapped feet, "
+                                   "centres of pressure in mm, a wrong up axis or loads of another motion are refused "
+                                   "(docs/flags.md).")
     i.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
     i.add_argument("motion", help="coordinates .mot/.sto")
-    i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it)")
+    i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it); without it the root "
+                                   "carries the whole ground reaction (a warning)")
     i.add_argument("-o", "--output", default=".", help="output folder (default: .)")
     _add_filter_args(i)
     _add_model_args(i)
