@@ -41,7 +41,9 @@ ELSEWHERE = {("tutorial.md", "from pathlib import Path"): "tests/test_opencap.py
 FILES = {
     "subject01.osim": f"{GAIT}/subject01_simbody.osim",
     "MODEL": f"{GAIT}/subject01_simbody.osim",
+    "subject01_simbody.osim": f"{GAIT}/subject01_simbody.osim",
     "subject01_simbody_adjusted.osim": f"{GAIT}/subject01_simbody_adjusted.osim",
+    "subject01_walk1_ik.mot": f"{GAIT}/subject01_walk1_ik.mot",
     "walk_ik.mot": f"{GAIT}/subject01_walk1_ik.mot",
     "MOTION": f"{GAIT}/subject01_walk1_ik.mot",
     "walk_rra.sto": f"{GAIT}/subject01_walk1_RRA_Kinematics_q.sto",
