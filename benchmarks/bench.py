@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the Nu
 
 import cfmest  # noqa: E402
 from cfmest import Estimator, EstimatorConfig, FilterSpec, Model, MotionState, Support, motion_kinematics  # noqa: E402
-from cfmest.method import kernel  # noqa: E402
+from cfmest.method import energy, solve  # noqa: E402
 from reference.ddcs import boundary_candidates, ddcs  # noqa: E402
 
 DATA = Path("/work/shared/data/opensim-gait2354-subject01")
@@ -182,18 +182,18 @@ class Naive:
         s = est.settings
         x = est.frame_inputs(q[None], v[None], a[None], None if c is None else c[None])
         K = s.local.shape[1] - 2
-        f, _, (A, B, oL), (C, D, oR), _, _, _, p_axis, T, _, sx, sy = kernel.frame_geometry(
-            x, 0, s, np.empty((2, K)), np.empty((2, K)))
+        g = solve.frame_geometry(x, 0, s, solve.ground_of(s), np.empty((2, K)), np.empty((2, K)))
+        f, (A, B, oL), (C, D, oR) = g.f, g.left, g.right
         pin.forwardKinematics(self.m.model, self.m.data, q)
         # energy rows of Φ'ᵀ at this frame (coordinate map slopes; identity rows for free-flyer models)
         self.G = est.selection(x.slopes)[0]
         nsel = len(s.weights)
-        JL, JR, tau0s = np.empty((nsel, 6)), np.empty((nsel, 6)), np.empty(nsel)
-        kernel.energy_rows(x.slopes[0], x.tau0[0], x.jacobian[0], s.G_rows, s.G_cols, s.G_joints, JL, JR, tau0s)
+        rows = energy.EnergyRows(np.empty((nsel, 6)), np.empty((nsel, 6)), np.empty(nsel))
+        energy.energy_rows(x.slopes[0], x.tau0[0], x.jacobian[0], solve.selection_of(s), rows)
         # the axis the kernel searches on (moved into the soles' quadrilateral when nothing is feasible)
-        _, _, p_axis, _, _, _ = kernel.ddcs_table(f, p_axis, T, A, B, C, D, oL, oR, JL, JR, tau0s, s.unit_grid,
-                                                  s.project, s.shrink, sx, sy, s.e1, s.e2,
-                                                  kernel.new_table(len(s.unit_grid), nsel))
+        table = energy.ddcs_table(f, g.axis, energy.Feet(A, B, C, D, oL, oR), rows, solve.search_of(s),
+                                  solve.ground_of(s), energy.new_table(len(s.unit_grid), nsel))
+        p_axis, T = table.dd.p, g.axis.T
         f, p_axis, T, A, B, C, D = (np.array(z) for z in (f, p_axis, T, A, B, C, D))
         L = float(np.linalg.norm(np.subtract(B, A)))
         grid = np.concatenate([s.unit_grid * L, boundary_candidates(f, p_axis, A, B, C, D)])

@@ -16,11 +16,13 @@ from cfmest.data import data_path
 from cfmest.method.dynamics import total_wrench
 from cfmest.method.estimator import Estimate, Estimator
 from cfmest.model.exo import Exoskeleton, load_exo_spec
-from cfmest.motion.sensors import ImuMount, ImuStateObserver, ObserverConfig, SensorNoise, run, synthesise
+from cfmest.method.replay import replay
+from cfmest.motion.sensors import ImuMount, ImuStateObserver, ObserverConfig, SensorNoise, synthesise
 from cfmest.motion.kinematics import FilterSpec
 from cfmest.app.metrics import validation_report
 from cfmest.model.model import Model
-from cfmest.model.human import COORDINATE_MAP, generic_human, human_reference, model_height, opensim_to_human, subject_height
+from cfmest.model.human import generic_human, human_reference, model_height, subject_height
+from cfmest.motion.retarget import COORDINATE_MAP, opensim_to_human
 from cfmest.motion.motion import motion_kinematics
 from cfmest.app.pipeline import measured_at_frames
 
@@ -114,7 +116,7 @@ def main():
     imu_reports = {}
     for label, mount, noise, cfg, vel in cases:
         log = synthesise(osim, st, mount, noise, seed=1)
-        e, states = run(est, log, cfg, vel, stream=False)
+        e, states = replay(est, log, cfg, vel, stream=False)
         r = report(osim, e, mf, mc)
         imu_reports[label] = (r, e, states)
         rows.append(row(label, r, r0))
@@ -131,7 +133,7 @@ def main():
     ratios = []
     for seed in range(10):
         log = synthesise(osim, st, PELVIS_IMU, SensorNoise(), seed=seed)
-        r = report(osim, run(est, log, ObserverConfig(), True, stream=False)[0], mf, mc)
+        r = report(osim, replay(est, log, ObserverConfig(), True, stream=False)[0], mf, mc)
         ratios.append([r.feet[s].components[c].mae / r0.feet[s].components[c].mae for s in SIDES for c in COMPS])
     ratios = np.array(ratios)
     names = [f"{s} {c}" for s in SIDES for c in COMPS]
@@ -149,7 +151,7 @@ def main():
     h0 = he.estimate(hs)
     hlog = synthesise(hm, hs, PELVIS_IMU, SensorNoise(), seed=1)
     for key, cfg in (("run_adapt", ObserverConfig()), ("run_fixed", ObserverConfig(adapt=False))):
-        d = np.abs(run(he, hlog, cfg, True, stream=False)[0].total_force - h0.total_force)[100:].mean(0)
+        d = np.abs(replay(he, hlog, cfg, True, stream=False)[0].total_force - h0.total_force)[100:].mean(0)
         v[key] = " / ".join(f"{x:.1f}" for x in d)
     v["run_cutoffs"] = cutoffs(hm, hs, seed=1)
 
@@ -237,7 +239,7 @@ links (`parent`, `child`, `origin` and `axis` in the parent link's body frame). 
 
 `ImuStateObserver(model, ImuMount(body, rotation, position), dt, ObserverConfig(...))`, one `update(angles, ImuSample(
 orientation, gyro, accel), velocities=None)` per sample, returns the `(q, v, a, c)` that the unchanged
-`Estimator.step` takes; `cfmest.motion.sensors.run` streams a log. Causal throughout (no look-ahead):
+`Estimator.step` takes; `cfmest.method.replay.replay` streams a log. Causal throughout (no look-ahead):
 
 * encoders: angles and velocities as read; joint accelerations from the velocities through a steady-state
   Kalman filter with a white-jerk model (20 Hz); with angles only, rates and accelerations from the same filter
@@ -312,7 +314,7 @@ input in brackets:
 
 Subject01 walk1 mapped onto `generic_human(height, mass)` at the subject's height {subject_height} m (Top.Head
 marker above the lowest sole point, default pose) and mass {subject_mass} kg (s = {s_factor}), by
-`cfmest.model.human.opensim_to_human`:
+`cfmest.motion.retarget.opensim_to_human`:
 
 * joint angles: each human segment takes the orientation of its OpenSim counterpart relative to the parent
   segment (femur → `*_upperleg`: hip Z, X, Y; tibia → `*_lowerleg`: knee Z; calcn → `*_foot`: ankle Z, X;

@@ -25,7 +25,8 @@ import pinocchio as pin
 from cfmest.errors import DataNotFoundError
 from cfmest.method.estimator import Estimator, EstimatorConfig
 from cfmest.motion.sensors import ImuMount, ImuStateObserver, ObserverConfig, SensorNoise, synthesise
-from cfmest.model.human import HumanMotion, generic_human, opensim_to_human, subject_height
+from cfmest.model.human import generic_human, subject_height
+from cfmest.motion.retarget import HumanMotion, opensim_to_human
 
 GAIT = "opensim-gait2354-subject01"
 

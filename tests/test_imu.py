@@ -10,7 +10,8 @@ import pytest
 from cfmest.errors import InputError
 from cfmest.method.estimator import Estimator
 from cfmest.motion.sensors import (AdaptiveDifferentiator, ImuMount, ImuSample, ImuStateObserver, KalmanDifferentiator,
-                        ObserverConfig, SensorNoise, run, synthesise)
+                        ObserverConfig, SensorNoise, synthesise)
+from cfmest.method.replay import replay
 from cfmest.motion.kinematics import FilterSpec
 from cfmest.app.metrics import validation_report
 from cfmest.motion.motion import motion_kinematics
@@ -96,8 +97,8 @@ def test_estimate_does_not_depend_on_the_base_velocity(gait_adjusted, walk):
     st = _sub(walk[0], 400)
     est = Estimator(gait_adjusted)
     log = synthesise(gait_adjusted, st, PELVIS_IMU)
-    e1, s1 = run(est, log, ObserverConfig(velocity="no_slip"), True, stream=False)
-    e2, s2 = run(est, log, ObserverConfig(velocity="imu", leak=0.2), True, stream=False)
+    e1, s1 = replay(est, log, ObserverConfig(velocity="no_slip"), True, stream=False)
+    e2, s2 = replay(est, log, ObserverConfig(velocity="imu", leak=0.2), True, stream=False)
     assert max(np.abs(a.v[:3] - b.v[:3]).max() for a, b in zip(s1, s2)) > 0.01  # the velocities differ
     np.testing.assert_array_equal(e1.state, e2.state)
     assert np.allclose(e1.force, e2.force, atol=1e-6)
@@ -112,7 +113,7 @@ def test_observer_momentum_rate_is_exact_with_perfect_sensors(gait_adjusted, wal
     est = Estimator(gait_adjusted)
     e0 = est.estimate(st)
     log = synthesise(gait_adjusted, st, PELVIS_IMU, EXACT)
-    e, states = run(est, log, ObserverConfig(noise=EXACT), True, stream=False)
+    e, states = replay(est, log, ObserverConfig(noise=EXACT), True, stream=False)
     late = slice(300, None)  # once the band power is measured
     err = np.abs(e.total_force - e0.total_force)[late]
     assert err.mean(0).max() < 0.5 and err.max() < 3.0
@@ -149,7 +150,7 @@ def test_pelvis_imu_and_encoders_within_1_5x_of_motion_capture(gait_adjusted, wa
     ratios, vector = [], []
     for seed in range(5):  # realisations of the same sensor noise
         log = synthesise(gait_adjusted, st, PELVIS_IMU, SensorNoise(), seed=seed)
-        e, _ = run(est, log, ObserverConfig(), use_velocities=True, stream=False)
+        e, _ = replay(est, log, ObserverConfig(), use_velocities=True, stream=False)
         r = _report(gait_adjusted, e, mf, mc)
         ratios.append([r.feet[s].components[c].mae / r0.feet[s].components[c].mae
                        for s in SIDES for c in ("AP", "vertical", "ML")])
@@ -176,7 +177,7 @@ def test_adaptive_bandwidth_follows_the_task_on_running():
     log = synthesise(m, st, PELVIS_IMU, SensorNoise(), seed=1)
     err = {}
     for adapt in (True, False):
-        e, _ = run(est, log, ObserverConfig(adapt=adapt), True, stream=False)
+        e, _ = replay(est, log, ObserverConfig(adapt=adapt), True, stream=False)
         err[adapt] = np.abs(e.total_force - f0)[100:].mean(0)
     assert err[True][1] < 0.7 * err[False][1]
     assert np.all(err[True] <= 1.05 * err[False])
@@ -192,9 +193,9 @@ def test_other_sensor_options_cost_what_the_docs_say(gait_adjusted, walk, mocap)
     bw = gait_adjusted.total_mass * 9.80665
     trunk = synthesise(gait_adjusted, st, TRUNK_IMU, SensorNoise(), seed=2)
     pelvis = synthesise(gait_adjusted, st, PELVIS_IMU, SensorNoise(), seed=1)
-    rt = _report(gait_adjusted, run(est, trunk, ObserverConfig(), True, stream=False)[0], mf, mc)
-    ra = _report(gait_adjusted, run(est, pelvis, ObserverConfig(), False, stream=False)[0], mf, mc)
-    rn = _report(gait_adjusted, run(est, pelvis, ObserverConfig("no_slip"), True, stream=False)[0], mf, mc)
+    rt = _report(gait_adjusted, replay(est, trunk, ObserverConfig(), True, stream=False)[0], mf, mc)
+    ra = _report(gait_adjusted, replay(est, pelvis, ObserverConfig(), False, stream=False)[0], mf, mc)
+    rn = _report(gait_adjusted, replay(est, pelvis, ObserverConfig("no_slip"), True, stream=False)[0], mf, mc)
     for side in SIDES:
         v0 = r0.feet[side].components["vertical"].mae
         assert rt.feet[side].components["vertical"].mae < 2.5 * v0
@@ -206,13 +207,13 @@ def test_other_sensor_options_cost_what_the_docs_say(gait_adjusted, walk, mocap)
 def test_free_flyer_observer_on_the_generic_human(gait_adjusted, walk, human):
     """The same observer on a free-flyer model: orientation and joints exact, loads close to the true state's."""
     from cfmest.method.estimator import Estimate
-    from cfmest.model.human import opensim_to_human
+    from cfmest.motion.retarget import opensim_to_human
 
     hm = opensim_to_human(gait_adjusted, _sub(walk[0], 300), human)
     mount = ImuMount("middle_pelvis", pin.rpy.rpyToMatrix(0.0, 0.2, 0.4), [-0.12, 0.0, 0.0])
     log = synthesise(human, hm, mount, EXACT)
     est = Estimator(human)
-    e, states = run(est, log, ObserverConfig(), use_velocities=True)
+    e, states = replay(est, log, ObserverConfig(), use_velocities=True)
     for s, q in zip(states, hm.q):
         assert np.allclose(pin.Quaternion(s.q[3:7]).toRotationMatrix(), pin.Quaternion(q[3:7]).toRotationMatrix(), atol=1e-9)
         assert np.allclose(s.q[7:], q[7:], atol=1e-12)
@@ -230,7 +231,8 @@ def test_no_compiled_code_is_loaded_inside_the_control_loop():
 
     code = """
 import numpy as np, pinocchio as pin, numba
-from cfmest.model.human import generic_human, HumanMotion, lowest_sole_heights
+from cfmest.model.human import generic_human, lowest_sole_heights
+from cfmest.motion.retarget import HumanMotion
 from cfmest.motion import sensors as S
 model = generic_human(1.75, 70.0)
 n, rate = 600, 1000.0

@@ -1,11 +1,12 @@
-"""The compiled kernel (cfmest.method.kernel) against the NumPy reference modules that state the same
-equations (ddcs, energy, central_axis, support), piece by piece and on whole motions."""
+"""The compiled method (cfmest.method.central_axis, .support, .ddcs, .energy, .solve) against the NumPy
+reference modules that state the same equations (ddcs, energy, central_axis, support), piece by piece
+and on whole motions."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cfmest.method import kernel as K
+from cfmest.method import central_axis as CA, ddcs as DD, energy as EN, support as SU
 from reference.central_axis import central_axis, subpoint, wrench_at_cop
 from reference.ddcs import boundary_points, ddcs, nearest_in_convex
 from reference.energy import EnergyFrame, FootJacobians
@@ -53,12 +54,12 @@ def test_ddcs_candidates_equal_reference(seed):
         ref = ddcs(a, f, p, T, A, B, C, D)
         if ref.feasible.any() and not ref.feasible.all():
             break
-    dd, L_k = K.ddcs_frame(t3(f), t3(p), t3(T), t3(A), t3(B), t3(C), t3(D))
-    assert L_k == pytest.approx(L, rel=1e-15)
+    dd = DD.ddcs_frame(t3(f), t3(p), t3(T), t3(A), t3(B), t3(C), t3(D))
+    assert dd.L == pytest.approx(L, rel=1e-15)
     for j, aj in enumerate(a):
         if not np.isfinite(aj):
             continue
-        ok, s, cL, d = K.ddcs_candidate(float(aj), dd)
+        ok, s, cL, d = DD.ddcs_candidate(float(aj), dd)
         assert ok == bool(ref.feasible[j]), j
         if ok:
             assert s == pytest.approx(ref.s[j], rel=1e-12, abs=1e-14)
@@ -72,7 +73,7 @@ def test_boundary_candidates_equal_reference(seed):
     L = float(np.linalg.norm(B - A))
     ref = boundary_points(f, p, A, B, C, D)
     for P, r in zip((C, D), ref):
-        got = K.boundary_candidate(t3(f), t3(p), t3(A), t3(B), t3(P), L)
+        got = DD.boundary_candidate(t3(f), t3(p), t3(A), t3(B), t3(P), L)
         assert (np.isnan(got) and np.isnan(r)) or got == pytest.approx(r, rel=1e-12, abs=1e-15)
 
 
@@ -90,13 +91,14 @@ def test_energy_minimum_equals_reference(seed):
     left, right = FootJacobians(JvL, JwL, oL), FootJacobians(JvR, JwR, oR)
     k_ref, E_ref = EnergyFrame(tau0s, left, right, cand.A, cand.u, cand.C, cand.w, w).minimum(cand)
     JL, JR = np.hstack([JvL, JwL]), np.hstack([JvR, JwR])
-    u, ww = t3(cand.u[0]), t3(cand.w[0])
+    dd = DD.ddcs_frame(t3(f), t3(p), t3(T), t3(A), t3(B), t3(C), t3(D))
+    feet = EN.Feet(t3(A), t3(B), t3(C), t3(D), t3(oL), t3(oR))
+    rows = EN.EnergyRows(JL, JR, tau0s)
     checked = 0
     for j in np.flatnonzero(cand.feasible):
         c, delta = np.empty(nsel), np.empty(nsel)
-        K.torque_terms(float(a[j]), float(cand.s[j]), t3(cand.c_left[j]), t3(cand.d[j]), t3(f), t3(A), u, t3(C), ww,
-                       t3(oL), t3(oR), JL, JR, tau0s, c, delta)
-        k, E = K.energy_minimum(c, delta, w)
+        EN.torque_terms(float(a[j]), float(cand.s[j]), t3(cand.c_left[j]), t3(cand.d[j]), dd, feet, rows, c, delta)
+        k, E = EN.energy_minimum(c, delta, w)
         assert k == pytest.approx(k_ref[j], rel=1e-9, abs=1e-12)
         assert E == pytest.approx(E_ref[j], rel=1e-10)
         checked += 1
@@ -111,16 +113,17 @@ def test_hull_and_distance_equal_reference(seed):
     if seed % 3 == 0 and n >= 3:  # duplicated and collinear points
         P[1] = P[0]
         P[2] = 0.5 * (P[0] + P[-1])
-    hx, hy, m = K.polygon(P[:, 0].copy(), P[:, 1].copy(), n)
+    poly = SU.polygon(P[:, 0].copy(), P[:, 1].copy(), n)
+    hx, hy, m = poly
     ref = convex_hull_2d(P)
     if n > 2:
         np.testing.assert_array_equal(np.c_[hx[:m], hy[:m]], ref)
     for s in list(rng.normal(0, 0.15, (10, 2))) + [P.mean(axis=0), np.array([np.nan, 0.0])]:
-        got = K.hull_distance(hx, hy, m, float(s[0]), float(s[1]))
+        got = SU.hull_distance(poly, float(s[0]), float(s[1]))
         if n > 2:
             assert got == distance_to_convex(ref, s)
         if n > 2:
-            nx, ny = K.nearest_inside(hx, hy, m, float(s[0]), float(s[1]), 0.002)
+            nx, ny = DD.nearest_inside(poly, float(s[0]), float(s[1]), 0.002)
             if np.all(np.isfinite(s)):
                 np.testing.assert_allclose([nx, ny], nearest_in_convex(ref, s, 0.002), rtol=0, atol=1e-15)
 
@@ -132,7 +135,7 @@ def test_wrench_at_cop_equals_reference(seed):
     up /= np.linalg.norm(up)
     f, tau, O, h = rng.normal(0, 300, 3) + 500 * up, rng.normal(0, 50, 3), rng.normal(0, 1, 3), rng.normal(0, 0.1)
     p_ref, m_ref = wrench_at_cop(f, tau, O, up, h)
-    p, m = K.wrench_at_cop(t3(f), t3(tau), t3(O), t3(up), float(h))
+    p, m = CA.wrench_at_cop(t3(f), t3(tau), t3(O), t3(up), float(h))
     np.testing.assert_allclose(p, p_ref, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(m, m_ref, rtol=1e-12, atol=1e-10)
 
@@ -212,7 +215,7 @@ def test_central_axis_and_subpoint_equal_reference(seed):
     f, tau_O, ref, h = rng.normal(0, 200, 3) + 700 * up, rng.normal(0, 80, 3), rng.normal(0, 1, 3), rng.normal(0, 0.1)
     p_ref, T_ref = central_axis(f, tau_O, np.zeros(3))
     S_ref = subpoint(p_ref, f, up, h)
-    p, T, tau_ref, sx, sy = K.central_axis(t3(f), t3(tau_O), t3(ref), t3(up), float(h), t3(e1), t3(e2))
+    p, T, tau_ref, sx, sy = CA.central_axis(t3(f), t3(tau_O), t3(ref), t3(up), float(h), t3(e1), t3(e2))
     np.testing.assert_allclose(np.cross(np.subtract(p, p_ref), f), 0.0, atol=1e-9 * np.linalg.norm(f))  # same line
     np.testing.assert_allclose(T, T_ref, rtol=1e-12, atol=1e-10)
     np.testing.assert_allclose(tau_ref, tau_O - np.cross(ref, f), rtol=1e-12, atol=1e-10)

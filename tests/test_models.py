@@ -12,8 +12,8 @@ from cfmest.method.estimator import Estimate, Estimator
 from cfmest.motion.kinematics import FilterSpec
 from cfmest.app.metrics import validation_report
 from cfmest.model.model import Model
-from cfmest.model.human import (COORDINATE_MAP, euler_zxy, generic_human, human_reference, model_height,
-                           opensim_to_human, subject_height)
+from cfmest.model.human import generic_human, human_reference, model_height, subject_height
+from cfmest.motion.retarget import COORDINATE_MAP, euler_zxy, opensim_to_human
 from cfmest.motion.motion import MotionState, motion_kinematics
 from cfmest.app.pipeline import measured_at_frames
 from conftest import GAIT, need

@@ -336,15 +336,15 @@ def estimate_namespace(trial: Trial):
     import argparse
     import contextlib
 
-    from .cli import build_parser
+    from .options import estimate_parser
 
     if _PARSER is None:
-        _PARSER = build_parser()
+        _PARSER = estimate_parser()
     err = io.StringIO()
     where, line = (trial.where + (None, None))[:2] if trial.where else (None, None)
     try:
         with contextlib.redirect_stderr(err):
-            ns = _PARSER.parse_args(trial.argv())
+            ns = _PARSER.parse_args(trial.argv()[1:])  # after the command's name
     except SystemExit:
         msg = (err.getvalue().strip().splitlines() or ["bad option"])[-1]
         msg = msg.split("error: ", 1)[-1]
@@ -356,7 +356,7 @@ def estimate_namespace(trial: Trial):
 
 def _settings(ns, model):
     """(filter spec, estimator config) of parsed estimate arguments for ``model`` (as ``cfmest estimate``)."""
-    from .cli import estimator_config, filter_spec, resolve_weights  # the estimate command's own reading
+    from .options import estimator_config, filter_spec, resolve_weights  # the estimate command's own reading
 
     return filter_spec(ns), resolve_weights(model, estimator_config(ns))
 

@@ -21,6 +21,17 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import CfmestError
+from .options import (
+    add_estimate_arguments,
+    add_filter_args,
+    add_model_args,
+    estimator_config,
+    filter_spec,
+    finite,
+    number,
+    resolve_weights,
+    whole,
+)
 
 
 def _one_line_warnings():
@@ -28,40 +39,6 @@ def _one_line_warnings():
         print(f"cfmest: warning: {_one_line(message)}", file=sys.stderr)
 
     warnings.showwarning = show
-
-
-def filter_spec(args, motion=None):
-    from ..motion.kinematics import FilterSpec
-
-    if args.cutoff is None:  # not given: 6 Hz unless the motion is already smooth (cfmest.motion.smoothness)
-        from ..motion.smoothness import assess
-
-        verdict = assess(motion, args.motion) if motion is not None else None
-        if verdict is not None and verdict.smooth:
-            warnings.warn(f"{args.motion}: {verdict.reason}; not low-passed again (--cutoff HZ to filter)")
-            return FilterSpec(None, order=args.filter_order, method=args.filter)
-        return FilterSpec(6.0, order=args.filter_order, method=args.filter)
-    cutoff = None if args.cutoff == 0 else args.cutoff
-    return FilterSpec(cutoff, order=args.filter_order, method=args.filter)
-
-
-def _add_filter_args(p):
-    p.add_argument("--cutoff", type=_number(0.0), default=None, metavar="HZ",
-                   help="low-pass cut-off for the coordinates before differentiation (Hz; 0 = none; default 6, "
-                        "or none for a motion that is already smooth, e.g. RRA/CMC output, with a warning)")
-    p.add_argument("--filter", choices=("opensim", "butter"), default="opensim",
-                   help="'opensim': OpenSim's scheme (reflective padding, Butterworth IIR forward-backward; default); "
-                        "'butter': scipy sosfiltfilt")
-    p.add_argument("--filter-order", type=_whole(1, MAX_FILTER_ORDER), default=3,
-                   help=f"Butterworth order of one pass, 1 to {MAX_FILTER_ORDER} (default 3, OpenSim's)")
-
-
-def _add_model_args(p, motion: bool = True):
-    p.add_argument("--feet", metavar="LEFT,RIGHT",
-                   help="the model's left and right foot bodies (e.g. calcn_l,calcn_r; default: found by name)")
-    if motion:
-        p.add_argument("--allow-missing-coordinates", action="store_true",
-                       help="hold coordinates of the model that the motion lacks at their defaults (default: an error)")
 
 
 def _load_model(args):
@@ -98,7 +75,7 @@ def _read_loads(path, grf_ok: bool = True):
     if not path:
         return None
     from ..errors import InputError
-    from ..osim.grf import is_grf_storage
+    from ..osim.loads import is_grf_storage
     from ..osim.loads import read_measured_loads
 
     if not grf_ok and is_grf_storage(path):
@@ -201,78 +178,6 @@ def cmd_id(args) -> int:
     return 0
 
 
-def estimator_config(args):
-    from ..method.estimator import EstimatorConfig
-    from ..method.support import SupportConfig
-
-    weights = None
-    if getattr(args, "weights", None):
-        weights = _parse_weights(args.weights)
-    return EstimatorConfig(weights=weights, grid_points=args.grid,
-                           support=SupportConfig(flight_force=args.flight_force),
-                           mode=getattr(args, "mode", "paper"))
-
-
-def _parse_weights(text: str) -> dict:
-    """``name=w,name=w``, ``q0,q1,q2`` (the paper's factors), a JSON object ``{"name": w, ...}``, or a
-    JSON file from ``cfmest calibrate``; every weight finite and > 0."""
-    import json
-    import math
-
-    from ..errors import InputError
-    from ..method.weights import check_weights
-
-    p = Path(text)
-    if p.suffix == ".json":
-        if not p.is_file():
-            raise InputError("--weights: no such file", p)
-        try:
-            d = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(f"not valid JSON ({exc})", p) from None
-        if not isinstance(d, dict) or "weights" not in d:
-            raise InputError("no 'weights' entry (expected a file written by cfmest calibrate)", p)
-        try:
-            return check_weights(d["weights"], "'weights' entry")
-        except InputError as exc:
-            raise InputError(exc.message, p) from None
-    if text.lstrip().startswith("{"):
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise InputError(f"--weights: {text!r} is not a valid JSON object ({exc})") from None
-        return check_weights(d, "--weights")
-    if "=" in text:
-        out = {}
-        for item in text.split(","):
-            name, _, val = item.partition("=")
-            try:
-                out[name.strip()] = float(val)
-            except ValueError:
-                raise InputError(f"--weights: {item!r} is not name=number") from None
-        return check_weights(out, "--weights")
-    try:
-        q0, q1, q2 = (float(x) for x in text.split(","))
-    except ValueError:
-        raise InputError(f"--weights: {text!r} is neither 'q0,q1,q2', 'name=w,...', a JSON object "
-                         "nor a calibration .json") from None
-    for name, x in (("q0", q0), ("q1", q1), ("q2", q2)):
-        if not math.isfinite(x) or x <= 0:
-            raise InputError(f"--weights: factor {name} = {x:g}; factors must be finite and > 0")
-    return {"__factors__": (q0, q1, q2)}
-
-
-def resolve_weights(model, config):
-    from dataclasses import replace
-
-    from ..method.weights import factors_to_weights
-
-    if config.weights and "__factors__" in config.weights:
-        q0, q1, q2 = config.weights["__factors__"]
-        return replace(config, weights=factors_to_weights(model.coordinates, q0, q1, q2))
-    return config
-
-
 def cmd_estimate(args) -> int:
     if Path(args.model).suffix.lower() == ".b3d":  # issue 16: AddBiomechanics subject file
         return _estimate_b3d(args)
@@ -318,7 +223,7 @@ def cmd_estimate(args) -> int:
         model = exo.model
     config = resolve_weights(model, config)
     if loads is not None and not loads.grf:  # check bodies, columns, time range before the long part
-        measured_at_frames(model, loads, motion.time)
+        measured_at_frames(model, loads, motion.time[[0, -1]])  # the ends: the outputs interpolate it all
     t_setup = time.perf_counter() - t0
     run = run_estimation(model, motion, config, spec, progress=not args.quiet, ground_height=args.ground_height)
     run.timings["reading_s"] += t_read  # the motion was read above, before the model
@@ -385,8 +290,8 @@ def _estimate_session(args) -> int:
         model = apply_exo(model, args.exo)
     config = resolve_weights(model, config)
     motions = [_complete_motion(model, m, args) for m in motions]
-    if loads is not None and not loads.grf:
-        measured_at_frames(model, loads, motions[0].time)
+    if loads is not None and not loads.grf:  # bodies, columns, time range (the ends) before the long part
+        measured_at_frames(model, loads, motions[0].time[[0, -1]])
     runs = []
     for trial, motion in zip(trials, motions):
         spec = filter_spec(argparse.Namespace(**{**vars(args), "motion": str(trial.motion)}), motion)
@@ -405,7 +310,7 @@ def _estimate_session(args) -> int:
 
 def _estimate_b3d(args) -> int:
     """``cfmest estimate SUBJECT.b3d -o OUT [--trial NAME]`` (:mod:`cfmest.backends.b3d`)."""
-    from ..backends.b3d import estimate_file
+    from ..app.b3d_estimate import estimate_file
     from ..errors import InputError
 
     if args.motion is not None:
@@ -551,50 +456,14 @@ def _surface_figure(cal):
 
 
 #: highest --filter-order (cfmest.motion.kinematics.MAX_ORDER, not imported here to keep --help fast)
-MAX_FILTER_ORDER = 8
-
-
-def _whole(lo: int, hi: int):
-    """argparse type: a whole number in ``[lo, hi]``."""
-    def parse(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-        if not lo <= n <= hi:
-            raise argparse.ArgumentTypeError(f"{n} is outside {lo} to {hi}")
-        return n
-    return parse
-
-
-def _number(lo: float, positive: bool = False):
-    """argparse type: a finite number ``>= lo`` (``> lo`` when ``positive``)."""
-    def parse(text: str) -> float:
-        x = _finite(text)
-        if x < lo or (positive and x == lo):
-            raise argparse.ArgumentTypeError(f"{text!r} must be {'>' if positive else '>='} {lo:g}")
-        return x
-    return parse
-
-
-def _finite(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if x != x or x in (float("inf"), float("-inf")):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return x
-
-
 # ---------------------------------------------------------------------- compare and split (cfmest.app.compare)
 def _compare_args(p):
     """The filter and model options of ``cfmest estimate``, plus the flight force and μ."""
-    _add_filter_args(p)
-    _add_model_args(p)
-    p.add_argument("--flight-force", type=_number(0.0), default=20.0,
+    add_filter_args(p)
+    add_model_args(p)
+    p.add_argument("--flight-force", type=number(0.0), default=20.0,
                    help="flight below this vertical force (N, >= 0, default 20)")
-    p.add_argument("--mu", type=_finite, default=0.8, help="friction coefficient of the qp method (> 0, default 0.8)")
+    p.add_argument("--mu", type=finite, default=0.8, help="friction coefficient of the qp method (> 0, default 0.8)")
 
 
 def _feet_model(args):
@@ -760,7 +629,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml, see docs/exoskeleton.md) merged into the URDF")
     c.add_argument("--mjcf", metavar="OUT.xml", help="also write a MuJoCo model (same dynamics, sole contact spheres, "
                                                     "floor; needs the mujoco extra)")
-    _add_model_args(c, motion=False)
+    add_model_args(c, motion=False)
     c.set_defaults(func=cmd_convert)
 
     i = sub.add_parser("id", help="inverse dynamics with measured loads",
@@ -771,8 +640,8 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("motion", help="coordinates .mot/.sto")
     i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it)")
     i.add_argument("-o", "--output", default=".", help="output folder (default: .)")
-    _add_filter_args(i)
-    _add_model_args(i)
+    add_filter_args(i)
+    add_model_args(i)
     i.set_defaults(func=cmd_id)
 
     e = sub.add_parser("estimate", help="estimate foot loads and joint moments from kinematics",
@@ -784,33 +653,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "weights), <stem>_events.csv (foot strike / off), and the figures <stem>_cfm.png, "
                                    "<stem>_energy.png, <stem>_stance.png, <stem>_cop.png and, with --measured, <stem>_moments.png "
                                    "(docs/outputs.md).")
-    e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, an AddBiomechanics .b3d, "
-                                  "or an OpenCap session folder (OpenSimData/Model/*.osim, OpenSimData/Kinematics/*.mot; "
-                                  "each trial's files in OUTDIR/<trial>/)")
-    e.add_argument("motion", nargs="?", help="coordinates .mot/.sto (OpenSim IK or RRA output); none for a .b3d")
-    e.add_argument("--trial", metavar="NAME", help="AddBiomechanics .b3d model or OpenCap session folder: the trial to "
-                                                   "estimate (default: all; .b3d needs the b3d extra)")
-    e.add_argument("-o", "--output", required=True, help="output folder")
-    e.add_argument("--measured", metavar="LOADS", help="measured loads to compare with: an ExternalLoads XML (several "
-                   "forces on one foot are summed) or a plain GRF .mot (each plate's stances go to the foot under "
-                   "its centre of pressure; the assignment is printed)")
-    e.add_argument("--weights", help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
-                                     "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
-                                     "calibrate (default: the paper's 1,2.1,0.1)")
-    e.add_argument("--grid", type=_whole(3, 100_000), default=200,
-                   help="grid points on the left sole for a, 3 to 100000 (default 200)")
-    e.add_argument("--flight-force", type=_number(0.0), default=20.0,
-                   help="flight below this vertical force (N, >= 0, default 20)")
-    e.add_argument("--ground-height", type=_finite, default=None, metavar="M",
-                   help="height of the ground plane along the model's up axis (m; default: the model's, 0, unless "
-                        "the feet never come within 0.1 m of it: then the lowest point the soles reach, with a warning)")
-    e.add_argument("--mode", choices=("contact", "paper"), default="contact",
-                   help="'contact' (default): each foot's contact region from its kinematics and continuous load "
-                        "transfer through double support (docs/method.md §8-9); 'paper': Li et al. 2023 as published")
-    e.add_argument("--no-plots", action="store_true", help="do not write the figures")
-    e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the dynamics)")
-    _add_filter_args(e)
-    _add_model_args(e)
+    add_estimate_arguments(e)
     e.set_defaults(func=cmd_estimate)
 
     k = sub.add_parser("calibrate", help="fit the joint factors (q1 knee, q2 ankle) to measured loads",
@@ -821,15 +664,15 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("model")
     k.add_argument("motion")
     k.add_argument("--measured", required=True, metavar="LOADS.xml", help="measured loads (ExternalLoads XML)")
-    k.add_argument("--q0", type=_number(0.0, positive=True), default=1.0, help="hip-adduction factor, fixed, > 0 (default 1)")
+    k.add_argument("--q0", type=number(0.0, positive=True), default=1.0, help="hip-adduction factor, fixed, > 0 (default 1)")
     k.add_argument("--q1", default="0.1:5.0:0.1", help="knee factor grid START:STOP:STEP (default 0.1:5.0:0.1)")
     k.add_argument("--q2", default="0.1:5.0:0.1", help="ankle factor grid (default 0.1:5.0:0.1)")
     k.add_argument("--train", metavar="T0:T1", help="fit on frames in this time window only and report the rest out of sample")
-    k.add_argument("--grid", type=_whole(3, 100_000), default=200, help="grid points for a, 3 to 100000 (default 200)")
-    k.add_argument("--flight-force", type=_number(0.0), default=20.0, help="flight threshold (N, >= 0)")
+    k.add_argument("--grid", type=whole(3, 100_000), default=200, help="grid points for a, 3 to 100000 (default 200)")
+    k.add_argument("--flight-force", type=number(0.0), default=20.0, help="flight threshold (N, >= 0)")
     k.add_argument("-o", "--output", default=".", help="output folder")
-    _add_filter_args(k)
-    _add_model_args(k)
+    add_filter_args(k)
+    add_model_args(k)
     k.set_defaults(func=cmd_calibrate)
 
     add_compare_parser(sub)

@@ -126,8 +126,8 @@ def sole_points(model, placement: np.ndarray) -> np.ndarray:
 def hull_distance(points: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Distance of 2-D points ``s`` (N, 2) outside the convex hulls of ``points`` (N, K, 2); 0 inside,
     NaN where ``s`` is not finite. The hulls and distances are the support rule's own
-    (:func:`cfmest.method.kernel.polygon`, :func:`~cfmest.method.kernel.hull_distance`), compiled."""
-    from ..method.kernel import hull_distances
+    (:func:`cfmest.method.support.polygon`, :func:`~cfmest.method.support.hull_distance`), compiled."""
+    from ..method.support import hull_distances
 
     P = np.asarray(points, float)
     s = np.asarray(s, float)
@@ -144,7 +144,7 @@ def frame_flags(model, estimate, support, placement: np.ndarray | None = None, q
     Args:
         model: the :class:`~cfmest.model.Model` estimated on.
         estimate: an :class:`~cfmest.method.estimator.Estimate`.
-        support: the :class:`~cfmest.support.SupportConfig` used (its ``max_contact_height``).
+        support: the :class:`~cfmest.method.support.SupportConfig` used (its ``max_contact_height``).
         placement: foot joint placements (N, 2, 4, 4); default ``estimate.placement``, else
             computed from ``q``.
     """

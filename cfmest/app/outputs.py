@@ -25,7 +25,7 @@ from ..osim.storage import Table, atomic_write_text, format_storage, prepare_out
 from .events import detect_events, events_csv, events_summary
 from .grf_table import Normalisation, flag_words, grf_csv, support_words
 from .inverse_dynamics import generalized_force_table
-from .pipeline import SHORT, SIDES, EstimationRun, compare, measured_at_frames
+from .pipeline import SHORT, SIDES, EstimationRun, compare, measured_raw_and_matched
 
 
 def cfm_table(run: EstimationRun) -> Table:
@@ -206,9 +206,9 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
     meas = meas_cop = None
     if measured is not None:
         measured = read_measured_loads(measured)
-        raw = measured_at_frames(run.model, measured, run.state.time, q=run.state.q)
+        raw, matched = measured_raw_and_matched(run.model, measured, run.state.time, run.spec, q=run.state.q)
         report = compare(run, measured, "raw", measured=raw)
-        report_m = compare(run, measured, "matched")
+        report_m = compare(run, measured, "matched", measured=matched)
         meas, meas_cop = raw
     threshold = run.config.support.flight_force
     ev_est = detect_events(run.estimate.time, {s: run.estimate.foot(s)[0] for s in SIDES}, run.model.up,

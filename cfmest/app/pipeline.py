@@ -120,11 +120,10 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
     """
     import warnings
 
-    from .plausibility import check_model_mass, check_motion_state, check_motion_table
+    from .plausibility import check_motion_state, check_motion_table
 
     clock = _time.perf_counter
-    t0 = clock()
-    check_model_mass(model)
+    t0 = clock()  # the model's mass is checked by the Estimator (once)
     if isinstance(motion, Table):  # an in-memory table: its file, else its name
         motion_path = motion.path or (motion.name.strip().replace("/", "_") or "motion")
     else:
@@ -225,7 +224,16 @@ def choose_ground(model: Model, flags: FrameFlags, contact_height: float) -> tup
 
 # ---------------------------------------------------------------------- measured loads
 def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec | None = None, q=None):
-    """Measured force and CoP per foot at the frame times (``spec``: "matched" filter, else "raw").
+    """Measured force and CoP per foot at the frame times (``spec``: "matched" filter, else "raw"):
+    one of the two pairs of :func:`measured_raw_and_matched`."""
+    raw, matched = measured_raw_and_matched(model, loads, times, spec, q)
+    return raw if spec is None or not spec.enabled else matched
+
+
+def measured_raw_and_matched(model: Model, loads, times: np.ndarray, spec: FilterSpec | None = None, q=None):
+    """Measured force and CoP per foot at the frame times, "raw" and "matched" (``spec``, the
+    kinematics' filter; without one, the matched pair is the raw one), from one interpolation of
+    the measured record.
 
     ``loads`` is a :class:`~cfmest.osim.loads.MeasuredLoads` (read once by
     :func:`~cfmest.osim.loads.read_measured_loads`; a path is read here): an ExternalLoads
@@ -235,12 +243,14 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
     assignment).
 
     Returns:
-        ``(force, cop)``: dicts ``side → (N, 3)``.
+        ``((force, cop), (force, cop))``, raw then matched: dicts ``side → (N, 3)``; the matched CoP
+        of several loads on one foot is weighted by the matched forces.
     """
     import warnings
 
-    from ..osim.grf import assign_plates, combine
+    from ..osim.grf import combine
     from .metrics import interpolate_measured
+    from .plates import assign_plates
 
     loads = read_measured_loads(loads)
     loads_xml, grf, wrenches = loads.path, loads.grf, loads.wrenches
@@ -281,21 +291,26 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
         for name in wrenches:
             for k, side in enumerate(SIDES):
                 on = (owner[name] == k)[:, None]
-                parts[side].append((np.where(on, F[name], 0.0), np.where(on, raw_p[name], np.nan)))
+                parts[side].append((np.where(on, raw_f[name], 0.0), np.where(on, F[name], 0.0),
+                                    np.where(on, raw_p[name], np.nan)))
     else:
         for name, w in wrenches.items():
             side = bodies.get(w.body) or side_of(w.body)
             if side not in SIDES:
                 raise InputError(f"measured load on body {w.body!r}, which is neither foot of the model "
                                  f"({', '.join(bodies)})", loads_xml)
-            parts[side].append((F[name], raw_p[name]))
+            parts[side].append((raw_f[name], F[name], raw_p[name]))
         missing = [s for s in SIDES if not parts[s]]
         if missing:
             raise InputError(f"no measured load for the {' and '.join(missing)} foot", loads_xml)
-    force, cop = {}, {}
+    raw: tuple[dict, dict] = ({}, {})
+    matched: tuple[dict, dict] = ({}, {})
     for side in SIDES:
-        force[side], cop[side] = combine([f for f, _ in parts[side]], [p for _, p in parts[side]], up)
-    return force, cop
+        points = [p for _, _, p in parts[side]]
+        raw[0][side], raw[1][side] = combine([f for f, _, _ in parts[side]], points, up)
+        if filt:
+            matched[0][side], matched[1][side] = combine([f for _, f, _ in parts[side]], points, up)
+    return raw, (matched if filt else raw)
 
 
 def compare(run: EstimationRun, loads, comparison: str = "raw", mask=None, measured=None):

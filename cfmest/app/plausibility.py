@@ -14,16 +14,15 @@ real motion capture but always on a unit error or a corrupted cell:
   reaches ~25 g;
 * joint angular speeds above :data:`MAX_ANGULAR_SPEED`: a baseball pitcher's shoulder,
   the fastest human joint rotation, reaches ~130 rad/s (7500 deg/s);
-* a model mass outside :data:`MASS_RANGE` (error; a warning outside
-  :data:`HUMAN_MASS_RANGE`).
+* a model mass outside :data:`cfmest.model.model.MASS_RANGE` (error; a warning outside
+  :data:`cfmest.model.model.HUMAN_MASS_RANGE`): :func:`cfmest.model.model.check_model_mass`, run
+  once, by the estimator that the model is given to.
 """
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
-from ..errors import InputError, ModelError
+from ..errors import InputError
 
 #: |value| of any coordinate (m or degrees/radians) beyond which a cell is corrupted
 MAX_ABS_VALUE = 1e5
@@ -33,25 +32,6 @@ MAX_SPEED = 15.0
 MAX_ACCELERATION = 2000.0
 #: rad/s, rotational coordinates
 MAX_ANGULAR_SPEED = 200.0
-#: kg: a model outside this cannot be a human, with or without a device
-MASS_RANGE = (1.0, 1000.0)
-#: kg: outside this a warning (children's and the heaviest adults' masses are inside)
-HUMAN_MASS_RANGE = (10.0, 300.0)
-
-
-def check_model_mass(model, warn: bool = True) -> None:
-    """Refuse a model whose total mass is not that of a body; warn (``warn``) outside the human range."""
-    m = model.total_mass
-    lo, hi = MASS_RANGE
-    if not np.isfinite(m) or not lo <= m <= hi:
-        raise ModelError(f"total mass {m:g} kg is outside {lo:g} to {hi:g} kg: the dynamics of such a model "
-                         "cannot be a person's (every frame would be flight or overloaded)", model.source or None)
-    lo, hi = HUMAN_MASS_RANGE
-    if warn and not lo <= m <= hi:
-        warnings.warn(f"{model.source or model.name}: total mass {m:.1f} kg is outside the human range "
-                      f"{lo:g} to {hi:g} kg", stacklevel=3)
-
-
 def check_motion_table(model, table) -> None:
     """Refuse coordinate values beyond :data:`MAX_ABS_VALUE` (before any arithmetic on them)."""
     coords = set(model.coordinates)

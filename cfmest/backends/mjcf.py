@@ -1,6 +1,6 @@
 """MuJoCo model (MJCF) export: the converted OpenSim model with the same dynamics, sole contacts and a floor.
 
-:func:`build_mjcf` turns the URDF chain of :func:`cfmest.convert.convert` into a
+:func:`build_mjcf` turns the URDF chain of :func:`cfmest.model.convert.convert` into a
 MuJoCo model that can be simulated (``cfmest convert MODEL.osim --mjcf OUT.xml``):
 
 * **One MuJoCo body per OpenSim body, several joints per body.** The URDF chain
@@ -273,7 +273,7 @@ def build_mjcf(osim_path: str | Path, feet=None, contact: ContactParams = Contac
 
     Args:
         osim_path: the ``.osim`` file.
-        feet: as for :func:`cfmest.convert.convert` (default: found by name).
+        feet: as for :func:`cfmest.model.convert.convert` (default: found by name).
         contact: contact and simulation settings.
         ground_height: floor height along the up axis (m).
 

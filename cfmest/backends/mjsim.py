@@ -18,7 +18,7 @@ step records the state and, from the same forward pass, the contact forces:
 * each contact's force (``mj_contactForce``, contact frame) is rotated to the
   world and summed per foot with its moment about the origin; each foot's centre
   of pressure and free moment on the floor follow from
-  :func:`cfmest.method.kernel.wrench_at_cop_frames`.
+  :func:`cfmest.method.central_axis.wrench_at_cop_frames`.
 
 Since the kinematics are exact, the total ground wrench cfmest computes from the
 recorded ``q, v, a`` must equal the sum of the two feet's contact wrenches: the
@@ -31,7 +31,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..method.kernel import wrench_at_cop_frames
+from ..method.central_axis import wrench_at_cop_frames
 from ..errors import ModelError
 from ..model.feet import SIDES
 from .mjcf import MjcfModel, mujoco, require_mujoco

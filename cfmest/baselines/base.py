@@ -59,8 +59,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..method.kernel import central_axis, wrench_at_cop
-from ..errors import InputError
+from ..method.central_axis import central_axis, wrench_at_cop
 from ..method.support import Support
 
 LEFT, RIGHT = 0, 1
@@ -221,7 +220,7 @@ def _t3(x) -> tuple:
 
 def _at_cop(f, tau_O, O, up, h: float):
     """Force ``f`` at its centre of pressure plus a free moment (eq. 4, the kernel's
-    :func:`~cfmest.method.kernel.wrench_at_cop`); ``tau_O`` is the moment about ``O``."""
+    :func:`~cfmest.method.central_axis.wrench_at_cop`); ``tau_O`` is the moment about ``O``."""
     p, m = wrench_at_cop(_t3(f), _t3(tau_O), _t3(O), _t3(up), float(h))
     return np.array(p), np.array(m)
 
@@ -321,61 +320,6 @@ class Method:
 
     def _double(self, ctx: Context) -> FootWrenches:  # pragma: no cover - abstract
         raise NotImplementedError
-
-
-# ---------------------------------------------------------------------- registry
-METHODS = ("ddcs", "linear", "sta", "qp", "minnorm")
-LABELS = {"ddcs": "DDCS + min. energy", "linear": "linear CoM–ankle", "sta": "smooth transition",
-          "qp": "full-wrench QP", "minnorm": "minimum norm"}
-
-
-def available_methods() -> tuple[str, ...]:
-    """The methods that can run here (``qp`` needs proxsuite)."""
-    from .qp import qp_available
-
-    return tuple(m for m in METHODS if m != "qp" or qp_available())
-
-
-def parse_methods(text: str | None) -> tuple[str, ...]:
-    """``"ddcs,qp"`` → ``("ddcs", "qp")``; None or "all" → every available method.
-
-    Raises:
-        InputError: an unknown method, or "qp" without proxsuite.
-    """
-    if text is None or text.strip() in ("", "all"):
-        return available_methods()
-    from .qp import qp_available
-
-    out = []
-    for m in (x.strip() for x in text.split(",")):
-        if m not in METHODS:
-            raise InputError(f"unknown method {m!r} (methods: {', '.join(METHODS)})")
-        if m == "qp" and not qp_available():
-            raise InputError("the 'qp' method needs the QP solver proxsuite: pip install 'cfmest[qp]'")
-        if m not in out:
-            out.append(m)
-    return tuple(out)
-
-
-def make_distributor(name: str, estimator, mu: float = 0.8) -> Distributor:
-    """A distributor by name (``estimator`` supplies the DDCS settings)."""
-    from .ddcs import DDCSDistributor
-    from .linear import LinearCoMDistributor
-    from .minnorm import MinNormDistributor
-    from .qp import QPDistributor
-    from .sta import SmoothTransitionDistributor
-
-    if name == "ddcs":
-        return DDCSDistributor(estimator)
-    if name == "linear":
-        return LinearCoMDistributor()
-    if name == "sta":
-        return SmoothTransitionDistributor()
-    if name == "qp":
-        return QPDistributor(mu=mu)
-    if name == "minnorm":
-        return MinNormDistributor()
-    raise InputError(f"unknown method {name!r} (methods: {', '.join(METHODS)})")
 
 
 # ---------------------------------------------------------------------- running a method

@@ -8,8 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import InputError
-from ..method.kernel import foot_in_world, polygon
-from ..method.support import Support
+from ..method.support import Ground, Support, foot_in_world, polygon
 from .base import LEFT, RIGHT, Context, FootState, Phase
 
 
@@ -48,12 +47,13 @@ def _prepared(est, state, totals=None) -> list:
     model, data = est.model.model, est.model.model.createData()
     K = cfg.local.shape[1] - 2
     px, py = np.empty(K), np.empty(K)
+    ground = Ground(cfg.up, cfg.h, cfg.e1, cfg.e2)
     for j, i in enumerate(valid):
         feet = []
         for k in range(2):
             H = x.placement[j, k]
-            heel, toe, o, low, _ = foot_in_world(H, x.jacobian[j, k], x.velocity[j], cfg.local[k], cfg.n_local[k],
-                                                 cfg.up, cfg.h, cfg.e1, cfg.e2, cfg.max_height, px, py)
+            (heel, toe, o), low, _ = foot_in_world(H, x.jacobian[j, k], x.velocity[j], cfg.local[k], cfg.n_local[k],
+                                                   ground, cfg.max_height, px, py)
             nsole = int(cfg.n_local[k]) - 2
             hx, hy, m = polygon(px[:nsole].copy(), py[:nsole].copy(), nsole)
             sole = cfg.local[k, 2:cfg.n_local[k]] @ H[:3, :3].T + H[:3, 3]

@@ -2,7 +2,7 @@
 
 For every weight set ``W`` (S × nsel) the loads of each double-support frame are those
 :meth:`~cfmest.method.estimator.Estimator.estimate` would give with ``W``: the kernel's
-search (:func:`cfmest.method.kernel.weight_search`), with the same candidates, the same
+search (:func:`cfmest.method.solve.weight_search`), with the same candidates, the same
 refinement rounds and the same move of the central axis for frames with no feasible
 candidate. The DDCS of the grid candidates and the joint-torque terms ``c_j, δ_j`` do not
 depend on the weights and are computed once per frame (the energy is linear in the
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .estimator import Estimator
-from .kernel import FrameInputs, weight_search
+from .solve import FrameInputs, weight_search
 from .support import Support
 from .weights import role_coordinates
 

@@ -9,7 +9,7 @@ from the foot's kinematics alone, which part of the sole is on the ground, and
 shortens the segment to it.
 
 **Clearance.** For each point ``r`` of a foot (heel, toe, and the sole points
-of :class:`cfmest.feet.FootGeometry`, all fixed on the foot body) its height
+of :class:`cfmest.model.feet.FootGeometry`, all fixed on the foot body) its height
 ``z_r = u·P_r − h`` and its *rest height* ``z_r⁰``, the height it has when
 that part of the sole is on the ground: the lowest height the point reaches
 (:func:`rest_heights`, over the whole motion, or a running minimum in a
@@ -38,7 +38,7 @@ the whole segment, heel to toe tip.
 **Support.** A foot is *in contact* when its least clearance is at most
 ``clearance``. Double support: both in contact and their least-clearance
 points moving horizontally relative to each other at less than the support
-threshold (:class:`cfmest.support.SupportConfig`, as the paper mode's planted
+threshold (:class:`cfmest.method.support.SupportConfig`, as the paper mode's planted
 test); otherwise the paper mode's rule (the foot within the contact height, or
 whose sole polygon holds the subpoint). So double support starts when the
 landing foot's sole reaches the ground and ends when the lifting foot's last
@@ -48,7 +48,7 @@ foot 10–20 ms early on the Hamner run, IK kinematics: a foot within 10 mm of
 the ground is not yet loaded at touchdown speeds of ~1 m/s.)
 
 Everything here is compiled (Numba) and runs inside the estimator's kernel
-(:func:`cfmest.method.kernel.solve_frames`); :func:`contact_region` is the same rule
+(:func:`cfmest.method.solve.solve_frames`); :func:`contact_region` is the same rule
 on NumPy arrays for analysis and tests.
 """
 from __future__ import annotations
@@ -58,9 +58,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
-_jit = njit(cache=True, error_model="numpy", nogil=True)
+from .vec3 import add, dot, norm, scale, sub
+from .vec3 import jit as _jit
 
 
 @dataclass(frozen=True)
@@ -205,8 +205,8 @@ def _foot_region(H, J, v, local, n_local, rest, update, up, h, threshold, min_le
         if update and z[r] < rest[r]:
             rest[r] = z[r]
     A = (G[0, 0], G[0, 1], G[0, 2])
-    w = (G[1, 0] - A[0], G[1, 1] - A[1], G[1, 2] - A[2])
-    ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    w = sub((G[1, 0], G[1, 1], G[1, 2]), A)
+    ww = dot(w, w)
     L = math.sqrt(ww)
     alpha, clear = np.empty(n), np.empty(n)
     best, cmin = 0, math.inf
@@ -221,8 +221,7 @@ def _foot_region(H, J, v, local, n_local, rest, update, up, h, threshold, min_le
     if hi - lo < 2.0 * half:
         mid = 0.5 * (lo + hi)
         lo, hi = mid - half, mid + half
-    Ap = (A[0] + lo * w[0], A[1] + lo * w[1], A[2] + lo * w[2])
-    Bp = (A[0] + hi * w[0], A[1] + hi * w[1], A[2] + hi * w[2])
+    Ap, Bp = add(A, scale(lo, w)), add(A, scale(hi, w))
     # velocity of the least-clearance point: v_o + ω × (p − o), (v_o, ω) = J v
     t = np.zeros(6)
     for col in range(v.shape[0]):
@@ -235,7 +234,7 @@ def _foot_region(H, J, v, local, n_local, rest, update, up, h, threshold, min_le
 
 @_jit
 def contact_feet(placement, jacobian, velocity, local, n_local, rest, options, up, h, max_speed):
-    """Both feet of one frame (module docstring), for :func:`cfmest.method.kernel.solve_frames`.
+    """Both feet of one frame (module docstring), for :func:`cfmest.method.solve.solve_frames`.
 
     Args:
         placement: (2, 4, 4), jacobian: (2, 6, nv), velocity: (nv,) — the frame's rows.
@@ -252,8 +251,7 @@ def contact_feet(placement, jacobian, velocity, local, n_local, rest, options, u
                                       update, up, h, threshold, min_length)
     C, D, c1, v1, _ = _foot_region(placement[1], jacobian[1], velocity, local[1], n_local[1], rest[1],
                                    update, up, h, threshold, min_length)
-    rel = (v0[0] - v1[0], v0[1] - v1[1], v0[2] - v1[2])
-    ru = rel[0] * up[0] + rel[1] * up[1] + rel[2] * up[2]
-    rel = (rel[0] - ru * up[0], rel[1] - ru * up[1], rel[2] - ru * up[2])
-    planted = c0 and c1 and math.sqrt(rel[0] ** 2 + rel[1] ** 2 + rel[2] ** 2) < max_speed
+    rel = sub(v0, v1)
+    rel = sub(rel, scale(dot(rel, up), up))  # horizontal
+    planted = c0 and c1 and norm(rel) < max_speed
     return A, B, C, D, planted, c0, c1, off0

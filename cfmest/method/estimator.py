@@ -14,9 +14,9 @@ One frame (docs/method.md):
 
 The estimator makes the Pinocchio calls of each frame (:meth:`Estimator.frame_inputs`:
 one RNEA, whose root joints' forces are the total ground wrench, and one pass of the joint
-Jacobians), has them turned into the kernel's inputs (:func:`cfmest.method.kernel.pinocchio_inputs`)
+Jacobians), has them turned into the kernel's inputs (:func:`cfmest.method.solve.pinocchio_inputs`)
 and hands those, with its constant :attr:`Estimator.settings`, to the compiled
-kernel (:func:`cfmest.method.kernel.solve_frames`), which does steps 2–6: the one
+kernel (:func:`cfmest.method.solve.solve_frames`), which does steps 2–6: the one
 implementation of the method. :meth:`Estimator.step` does one frame (a controller's call:
 no look-ahead, buffers allocated once); :meth:`Estimator.estimate` does a whole motion in
 blocks (the kernel of one block runs in a worker thread while the next block's Pinocchio
@@ -50,11 +50,11 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError, ModelError
-from ..model.model import Model
+from ..model.model import Model, check_model_mass
 from ..osim.functions import Linear
-from . import kernel
+from . import solve
 from .contact import ContactConfig, flat_stance, foot_placements, foot_points, point_heights, rest_heights
-from .kernel import FrameInputs, Outputs, Settings
+from .solve import FrameInputs, Outputs, Settings
 from .phases import ContinuityConfig, causal_gain, phase_targets
 from .support import Support, SupportConfig, ground_basis
 from .weights import check_weights, default_weights
@@ -241,7 +241,7 @@ class Estimator:
         model: the model (shared, read only: the estimator has its own Pinocchio ``Data``).
         config: the :class:`EstimatorConfig`.
         weights: ``{coordinate: weight}`` of the energy.
-        settings: the kernel's constant inputs (:data:`cfmest.method.kernel.Settings`).
+        settings: the kernel's constant inputs (:data:`cfmest.method.solve.Settings`).
     """
 
     #: at most this many frames' Pinocchio results are buffered before each kernel call of
@@ -250,9 +250,7 @@ class Estimator:
 
     def __init__(self, model: Model, config: EstimatorConfig | None = None):
         model.require_feet()
-        from ..app.plausibility import check_model_mass
-
-        check_model_mass(model, warn=False)
+        check_model_mass(model)  # refused outside a body's mass, a warning outside a human's
         self.model = model
         self.config = config or EstimatorConfig()
         if not isinstance(self.config, EstimatorConfig):
@@ -272,7 +270,7 @@ class Estimator:
         root = pm.joints[self._roots[0]]
         self._free_root = (root.idx_v if len(self._roots) == 1 and root.shortname() == "JointModelFreeFlyer"
                            else None)
-        # the velocity columns of the joints that support each foot joint (kernel.pinocchio_inputs)
+        # the velocity columns of the joints that support each foot joint (solve.pinocchio_inputs)
         self._foot_columns = np.zeros((2, model.nv), np.bool_)
         for s, jid in enumerate(self._joint_ids):
             for k in pm.supports[jid]:
@@ -372,7 +370,7 @@ class Estimator:
         """The Pinocchio calls of one frame into row ``j`` of ``b``'s Pinocchio results: one RNEA (the
         root joints' spatial forces, eq. 1) and one pass of the joint Jacobians (with the placements of
         the roots and, unless ``placements`` is False because they are known, of the feet).
-        :func:`cfmest.method.kernel.pinocchio_inputs` turns them into the kernel's inputs."""
+        :func:`cfmest.method.solve.pinocchio_inputs` turns them into the kernel's inputs."""
         model, data, oMi, forces, roots = self.model.model, self._data, self._oMi, self._forces, self._roots
         b.tau0[j] = pin.rnea(model, data, q, v, a)
         if self._free_root is not None:  # a free flyer: its force is its generalised force
@@ -397,10 +395,10 @@ class Estimator:
 
     def _inputs(self, b: "_Buffers", n: int) -> FrameInputs:
         """The kernel's inputs of the first ``n`` rows of ``b``: its total wrench and foot Jacobians
-        from its Pinocchio results (:meth:`_dynamics`; :func:`cfmest.method.kernel.pinocchio_inputs`),
+        from its Pinocchio results (:meth:`_dynamics`; :func:`cfmest.method.solve.pinocchio_inputs`),
         the rest as set."""
         x = b.inputs if n == len(b.wrench) else FrameInputs(*(arr[:n] for arr in b.inputs))
-        kernel.pinocchio_inputs(b.root_force[:n], b.root_placement[:n], b.joint_jacobians[:n], x.placement,
+        solve.pinocchio_inputs(b.root_force[:n], b.root_placement[:n], b.joint_jacobians[:n], x.placement,
                                 self._foot_columns, x.wrench, x.jacobian)
         return x
 
@@ -421,10 +419,10 @@ class Estimator:
 
     # ------------------------------------------------------------------ the kernel
     def solve(self, inputs: FrameInputs) -> Outputs:
-        """The kernel (:func:`cfmest.method.kernel.solve_frames`) on per-frame inputs: fresh
-        :data:`~cfmest.method.kernel.Outputs` arrays, one row per frame."""
+        """The kernel (:func:`cfmest.method.solve.solve_frames`) on per-frame inputs: fresh
+        :data:`~cfmest.method.solve.Outputs` arrays, one row per frame."""
         out = _outputs(len(inputs.wrench), self._nc, self.config.joint_moments)
-        kernel.solve_frames(inputs, self.settings, out)
+        solve.solve_frames(inputs, self.settings, out)
         return out
 
     _compile_seconds: float | None = None  # per process: the kernel is compiled or loaded once
@@ -438,7 +436,7 @@ class Estimator:
         b = _Buffers(self, 1)
         x = FrameInputs(*(np.zeros_like(arr) for arr in b.inputs))
         # the same compiled signature without mode "contact" (its rest heights and shares are not touched)
-        kernel.solve_frames(x, self.settings._replace(contact_options=np.zeros(5)), b.out)
+        solve.solve_frames(x, self.settings._replace(contact_options=np.zeros(5)), b.out)
         Estimator._compile_seconds = _time.perf_counter() - t0
         return Estimator._compile_seconds
 
@@ -461,7 +459,7 @@ class Estimator:
                 b.continuity[0] = causal_gain(time - self._last_time, self.config.continuity.time_constant)
                 self._last_time = time
             o = _outputs(1, self._nc, self.config.joint_moments)  # fresh arrays: the result owns them
-            kernel.solve_frames(x, self.settings, o)
+            solve.solve_frames(x, self.settings, o)
             placement = b.placement[0].copy()
         return FrameEstimate._of(float(time), _SUPPORT[int(o.state[0])], o.force[0], o.cop[0], o.free_moment[0],
                                  float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
@@ -640,7 +638,7 @@ class Estimator:
         (:meth:`_estimate`): continuity "none"/"causal" one pass, frame for frame what :meth:`step`
         returns; "phase": the per-frame shares, then the double-support frames' shares moved to their
         whole-phase targets (:func:`cfmest.method.phases.phase_targets`,
-        :func:`cfmest.method.kernel.phase_continuity`)."""
+        :func:`cfmest.method.solve.phase_continuity`)."""
         cont = self.config.continuity
         n = len(time)
         valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
@@ -679,7 +677,7 @@ class Estimator:
             o = Outputs(*((jm if name == "joint_moments" else getattr(first, name))[rows] for name in Outputs._fields))
             self._contact_options[4] = 2.0
             self._contact_state[:] = np.nan
-            kernel.phase_continuity(x, self.settings, o)
+            solve.phase_continuity(x, self.settings, o)
             for name in Outputs._fields:
                 dst = getattr(first, name)
                 if dst is not None:
@@ -713,9 +711,9 @@ class Estimator:
 
     def _run(self, b: "_Buffers", n: int, target: Outputs | None = None):
         """The kernel's inputs of the first ``n`` rows of ``b`` from their Pinocchio results
-        (:func:`cfmest.method.kernel.pinocchio_inputs`), then the kernel on them, into ``target``
+        (:func:`cfmest.method.solve.pinocchio_inputs`), then the kernel on them, into ``target``
         (default: ``b``'s outputs). Both are compiled and release the GIL (:meth:`_estimate`'s worker)."""
-        kernel.solve_frames(self._inputs(b, n), self.settings,
+        solve.solve_frames(self._inputs(b, n), self.settings,
                             Outputs(*(arr[:n] for arr in b.out)) if target is None else target)
 
     def _invalid_estimate(self, time) -> "Estimate":
@@ -735,7 +733,7 @@ class Estimator:
     # ------------------------------------------------------------------ analysis
     def energy_profile(self, q, v, a, c=None):
         """``E*(a)`` for one frame treated as double support (Figure 7c), on the candidates the
-        kernel's search starts from (:func:`cfmest.method.kernel.energy_profile`).
+        kernel's search starts from (:func:`cfmest.method.solve.energy_profile`).
 
         Returns:
             ``(a, E)`` sorted by ``a``, ``E = inf`` where infeasible; ``(None, None)`` if no candidate is feasible.
@@ -744,7 +742,7 @@ class Estimator:
         x = self.frame_inputs(q[None], v[None], a[None], None if c is None else np.asarray(c, float)[None])
         n = len(self.settings.unit_grid) + 2
         grid, E = np.empty(n), np.empty(n)
-        if not kernel.energy_profile(x, self.settings, grid, E):
+        if not solve.energy_profile(x, self.settings, grid, E):
             return None, None
         keep = np.isfinite(grid)
         grid, E = grid[keep], E[keep]
@@ -773,7 +771,7 @@ class _Buffers:
                                   continuity=np.full(n, np.nan))  # mode "contact": target share or gain per frame
         (self.wrench, self.placement, self.jacobian, self.velocity, self.tau0, self.slopes,
          self.continuity) = self.inputs
-        # Pinocchio's own results (Estimator._dynamics), from which kernel.pinocchio_inputs makes the inputs
+        # Pinocchio's own results (Estimator._dynamics), from which solve.pinocchio_inputs makes the inputs
         nr = len(est._roots)
         self.root_force, self.root_placement = np.empty((n, nr, 6)), np.empty((n, nr, 4, 4))
         self.joint_jacobians = np.empty((n, 6, nv))

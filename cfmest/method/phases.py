@@ -36,7 +36,7 @@ a phase coming (that needs the future), so the lift-off stays as per frame.
 
 The share is realised by moving the fraction ``x_t − s_t`` of the total force
 from the right foot's centre of pressure ``N`` to the left's ``M``
-(:func:`cfmest.method.kernel.solve_frames`): the forces still sum to the total force
+(:func:`cfmest.method.solve.solve_frames`): the forces still sum to the total force
 exactly, the centres of pressure stay in their contact regions, and the moment
 the two feet no longer carry is reported exactly, as a move of the central axis:
 ``shift += (x_t − s_t)(M − N)``, so ``residual = T_X X − shift × f`` still holds.
@@ -53,11 +53,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from .support import Support
-
-_jit = njit(cache=True, error_model="numpy", nogil=True)
+from .vec3 import add, dot, scale, sub
+from .vec3 import jit as _jit
 
 
 @dataclass(frozen=True)
@@ -136,15 +135,15 @@ def phase_targets(time: np.ndarray, state: np.ndarray, share: np.ndarray, time_c
 
 @_jit
 def continuous_share(fL, f, M, N, shift, up, value, kind, previous):
-    """The kernel's step (:func:`cfmest.method.kernel.solve_frames`): the DDCS left force ``fL`` moved to
+    """The kernel's step (:func:`cfmest.method.solve.solve_frames`): the DDCS left force ``fL`` moved to
     the target share, ``(fL', fR', shift')``; ``previous`` becomes ``(x, s)`` of this frame.
 
     ``kind`` 1 ("causal"): ``x = s + (1 − g)(x_prev − s_prev)`` (``value`` the gain ``g``; after
     single support ``s_prev = s``; no previous share: ``x = s``); kind 2 ("phase"): ``value`` is the
     target (NaN: none).
     """
-    fu = f[0] * up[0] + f[1] * up[1] + f[2] * up[2]
-    s = (fL[0] * up[0] + fL[1] * up[1] + fL[2] * up[2]) / fu
+    fu = dot(f, up)
+    s = dot(fL, up) / fu
     x = value
     if kind == 1.0:
         px, ps = previous[0], previous[1]
@@ -155,7 +154,7 @@ def continuous_share(fL, f, M, N, shift, up, value, kind, previous):
         x = s
     previous[0], previous[1] = x, s
     ds = x - s
-    fL2 = (fL[0] + ds * f[0], fL[1] + ds * f[1], fL[2] + ds * f[2])
-    fR2 = (f[0] - fL2[0], f[1] - fL2[1], f[2] - fL2[2])
-    shift2 = (shift[0] + ds * (M[0] - N[0]), shift[1] + ds * (M[1] - N[1]), shift[2] + ds * (M[2] - N[2]))
+    fL2 = add(fL, scale(ds, f))
+    fR2 = sub(f, fL2)
+    shift2 = add(shift, scale(ds, sub(M, N)))
     return fL2, fR2, shift2

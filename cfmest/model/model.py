@@ -18,6 +18,7 @@ Two kinds of models load through it:
 from __future__ import annotations
 
 import json
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -473,3 +474,23 @@ def _link_mesh_points(urdf_path: str, link) -> np.ndarray | None:
                 T = vis.origin if vis.origin is not None else np.eye(4)
                 return pts @ T[:3, :3].T + T[:3, 3]
     return None
+
+
+# ---------------------------------------------------------------------------- plausibility of the mass
+#: kg: a model outside this cannot be a human, with or without a device
+MASS_RANGE = (1.0, 1000.0)
+#: kg: outside this a warning (children's and the heaviest adults' masses are inside)
+HUMAN_MASS_RANGE = (10.0, 300.0)
+
+
+def check_model_mass(model, warn: bool = True) -> None:
+    """Refuse a model whose total mass is not that of a body; warn (``warn``) outside the human range."""
+    m = model.total_mass
+    lo, hi = MASS_RANGE
+    if not np.isfinite(m) or not lo <= m <= hi:
+        raise ModelError(f"total mass {m:g} kg is outside {lo:g} to {hi:g} kg: the dynamics of such a model "
+                         "cannot be a person's (every frame would be flight or overloaded)", model.source or None)
+    lo, hi = HUMAN_MASS_RANGE
+    if warn and not lo <= m <= hi:
+        warnings.warn(f"{model.source or model.name}: total mass {m:.1f} kg is outside the human range "
+                      f"{lo:g} to {hi:g} kg", stacklevel=3)

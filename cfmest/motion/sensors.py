@@ -48,8 +48,8 @@ Each sample (docs/exoskeleton.md §3 for the reasoning and the measured cost of 
    differentiated at ``angle_cutoff`` (its noise is not white: the rule of 6 does not apply).
 
 Signals for tests and examples are synthesised from known kinematics with
-:func:`synthesise` (white noise of :class:`SensorNoise`); :func:`run` streams a log
-through an observer and an estimator.
+:func:`synthesise` (white noise of :class:`SensorNoise`); :func:`cfmest.method.replay.replay` streams
+a log through an observer and an estimator.
 """
 from __future__ import annotations
 
@@ -1141,41 +1141,3 @@ def synthesise(model: Model, state, mount: ImuMount, noise: SensorNoise | None =
                      vel + rng.normal(0.0, noise.encoder_velocity, vel.shape), quat,
                      gyro + rng.normal(0.0, noise.gyro, gyro.shape),
                      acc + rng.normal(0.0, noise.accel, acc.shape), base, mount)
-
-
-def run(estimator, log: SensorLog, config: ObserverConfig | None = None, use_velocities: bool = False,
-        start_position: bool = True, base_body: str | None = None, stream: bool = True):
-    """Stream a :class:`SensorLog` through a new observer and ``estimator.step``, sample by sample.
-
-    Args:
-        start_position: start the odometry at the log's true initial base position (else at the origin).
-        stream: call ``estimator.step`` each sample (a controller's way); False: observe every sample
-            first, then ``estimator.estimate`` on them all (the same numbers, faster; converted models).
-
-    Returns:
-        ``(Estimate, [ObservedState])``.
-    """
-    from ..method.estimator import Estimate
-
-    model = estimator.model
-    cfg = config or ObserverConfig()
-    dt = float(np.median(np.diff(log.time)))
-    obs = ImuStateObserver(model, log.mount, dt, cfg, log.base_position[0] if start_position else None, base_body)
-    if tuple(obs.encoder_names) != tuple(log.encoder_names):
-        raise InputError("the log's encoders are not the model's")
-    frames, states = [], []
-    accel = cfg.acceleration == "imu"
-    batch = not stream and model.cmap is not None
-    for i in range(len(log)):
-        st = obs.update(log.angles[i], log.imu(i, accel), log.velocities[i] if use_velocities else None, log.time[i])
-        states.append(st)
-        if not batch:
-            frames.append(estimator.step(st.q, st.v, st.a, st.c, st.time))
-    if batch:
-        from types import SimpleNamespace
-
-        arr = SimpleNamespace(time=np.array([s.time for s in states]), q=np.array([s.q for s in states]),
-                              v=np.array([s.v for s in states]), a=np.array([s.a for s in states]),
-                              c=np.array([s.c for s in states]))
-        return estimator.estimate(arr), states
-    return Estimate.stack(frames, model.output_coordinates), states

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +29,7 @@ import numpy as np
 from ..errors import InputError
 from .storage import Table, atomic_write_text, has_line_break, read_storage, readonly_float_array
 
-__all__ = ["ExternalForce", "ExternalLoads", "MeasuredLoads", "MeasuredWrench", "format_external_loads",
+__all__ = ["ExternalForce", "ExternalLoads", "MeasuredLoads", "MeasuredWrench", "format_external_loads", "is_grf_storage", "read_grf_plates",
            "load_measured_wrenches", "read_external_loads", "read_measured_loads", "write_external_loads"]
 
 PathLike = str | os.PathLike
@@ -370,7 +371,7 @@ class MeasuredLoads:
         path: the file.
         wrenches: ``{name: MeasuredWrench}``: one per ExternalForce, or per plate of a plain GRF file.
         grf: a plain GRF file: its plates act on no named body yet (assigned to the feet stance by
-            stance, :func:`cfmest.osim.grf.assign_plates`).
+            stance, :func:`cfmest.app.plates.assign_plates`).
         document: the ExternalLoads document (None for a plain GRF file).
     """
 
@@ -380,12 +381,61 @@ class MeasuredLoads:
     document: ExternalLoads | None = field(default=None, repr=False)
 
 
+# --------------------------------------------------------------------------- plain GRF files
+_FORCE = re.compile(r"^(.*)v([xyz])$")
+
+
+def is_grf_storage(path) -> bool:
+    """Whether ``path`` is a plain storage file (``.mot``/``.sto``) rather than an ExternalLoads XML."""
+    return Path(path).suffix.lower() in (".mot", ".sto")
+
+
+def read_grf_plates(path) -> dict[str, MeasuredWrench]:
+    """The plates of a GRF storage: ``{prefix: MeasuredWrench}`` (``body`` empty: not yet assigned).
+
+    A plate is a column triple ``<p>vx, <p>vy, <p>vz`` (force) with ``<p>px, <p>py, <p>pz``
+    (CoP); its torque is ``<p'>x, <p'>y, <p'>z`` with ``force`` → ``torque`` (or ``moment``)
+    in ``<p>`` and the trailing ``v`` dropped, zero when absent (OpenSim's naming:
+    ``ground_force_vx`` / ``ground_torque_x``, ``1_ground_force_vx`` ...).
+
+    Raises:
+        InputError: no plate, or a plate without its CoP columns.
+    """
+    table = read_storage(path)
+    cols = {c: j for j, c in enumerate(table.columns)}
+    prefixes = []
+    for c in table.columns:
+        m = _FORCE.match(c)
+        if m and m.group(2) == "x" and all(f"{m.group(1)}v{a}" in cols for a in "yz") and m.group(1) not in prefixes:
+            prefixes.append(m.group(1))
+    if not prefixes:
+        raise InputError("no force plate columns (expected <name>vx, <name>vy, <name>vz with <name>px, py, pz, "
+                         "as OpenSim's ground_force_vx...)", path)
+    out = {}
+    for p in prefixes:
+        point = [f"{p}p{a}" for a in "xyz"]
+        missing = [c for c in point if c not in cols]
+        if missing:
+            raise InputError(f"plate {p!r} has force columns but not its CoP column(s) {', '.join(missing)}", path)
+        stem = p[:-1] if p.endswith("_") else p
+        torque = None
+        for word in ("torque", "moment"):
+            tp = stem.replace("force", word)
+            names = [f"{tp}_{a}" for a in "xyz"]
+            if tp != stem and all(n in cols for n in names):
+                torque = names
+                break
+        f = table.data[:, [cols[f"{p}v{a}"] for a in "xyz"]]
+        pt = table.data[:, [cols[c] for c in point]]
+        tq = table.data[:, [cols[c] for c in torque]] if torque else np.zeros_like(f)
+        out[stem] = MeasuredWrench(body="", time=table.time, force=f, point=pt, torque=tq)
+    return out
+
+
 def read_measured_loads(path) -> MeasuredLoads:
     """Read an ExternalLoads document and its data, or a plain GRF ``.mot``/``.sto``, once."""
     if isinstance(path, MeasuredLoads):
         return path
-    from .grf import is_grf_storage, read_grf_plates
-
     if is_grf_storage(path):
         return MeasuredLoads(str(path), read_grf_plates(path), True)
     document = read_external_loads(path)
