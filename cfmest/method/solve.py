@@ -65,7 +65,7 @@ from .support import (
     nearer_foot,
     support_state,
 )
-from .vec3 import add, cross, dot, jit, norm, scale, sub
+from .vec3 import add, cross, dot, inline, jit, norm, scale, sub
 
 #: per-frame inputs (leading axis: frames), from the Pinocchio calls of
 #: :meth:`cfmest.method.estimator.Estimator.frame_inputs`
@@ -170,19 +170,19 @@ def pinocchio_inputs(root_force, root_placement, joint_jacobians, placement, col
 
 # ---------------------------------------------------------------------------- the records of the steps
 
-@jit
+@inline
 def ground_of(cfg):
     """The ground plane of the settings, a :data:`cfmest.method.support.Ground`."""
     return Ground(cfg.up, cfg.h, cfg.e1, cfg.e2)
 
 
-@jit
+@inline
 def search_of(cfg):
     """How the settings search, a :data:`cfmest.method.energy.Search`."""
     return Search(cfg.unit_grid, cfg.unit_refine, cfg.rounds, cfg.project, cfg.shrink)
 
 
-@jit
+@inline
 def selection_of(cfg):
     """The energy's selection of the settings, a :data:`cfmest.method.energy.Selection`."""
     return Selection(cfg.G_rows, cfg.G_cols, cfg.G_joints)
@@ -217,7 +217,7 @@ def frame_geometry(x, i, cfg, ground, px, py):
     return Geometry(f, tau_O, left, right, (low0, low1), planted, axis)
 
 
-@jit
+@inline
 def _feet_record(g):
     """The :data:`cfmest.method.energy.Feet` of a :data:`Geometry`."""
     return Feet(g.left.heel, g.left.toe, g.right.heel, g.right.toe, g.left.origin, g.right.origin)
