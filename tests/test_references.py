@@ -22,7 +22,7 @@ import importlib
 import importlib.util
 import re
 import tokenize
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -55,7 +55,7 @@ def _is_module(name: str) -> bool:
     return rel.with_suffix(".py").is_file() or (rel / "__init__.py").is_file()
 
 
-@lru_cache(maxsize=None)
+@cache
 def _import(name: str):
     try:
         return importlib.import_module(name)
@@ -65,7 +65,7 @@ def _import(name: str):
         raise
 
 
-@lru_cache(maxsize=None)
+@cache
 def _assigned_attributes(module: str, cls: str) -> frozenset:
     """``self.x = ...`` (and annotated) names in the methods of class ``cls`` of ``module``."""
     tree = ast.parse((ROOT / Path(*module.split("."))).with_suffix(".py").read_text()) \
@@ -85,7 +85,7 @@ def _assigned_attributes(module: str, cls: str) -> frozenset:
     return frozenset(out)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _top_names(module: str) -> frozenset:
     """Names a module's source defines at its top level (for modules whose optional package is missing)."""
     path = ROOT / Path(*module.split("."))
@@ -257,7 +257,7 @@ def test_readme_architecture_names_existing_modules():
     assert not missing, "README Architecture names what does not exist: " + ", ".join(missing)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _modules_by_last_name() -> dict:
     out: dict[str, list[str]] = {}
     for p in PACKAGE.rglob("*.py"):
@@ -267,7 +267,7 @@ def _modules_by_last_name() -> dict:
     return out
 
 
-@lru_cache(maxsize=None)
+@cache
 def _classes() -> dict:
     out: dict[str, list[str]] = {}
     for p in PACKAGE.rglob("*.py"):
