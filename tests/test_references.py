@@ -2,7 +2,7 @@
 
 Checked, each against the source as it is:
 
-* in every string and comment of the package, the benchmarks, the examples and the docs' scripts:
+* in every string and comment of the package, the benchmarks, the examples, the docs' scripts and the tests' NumPy references:
   the Sphinx roles ``:mod:``, ``:func:``, ``:class:``, ``:meth:``, ``:data:``, ``:attr:`` and
   ``:exc:`` (a target without a dot prefix resolves in the module, the class the text is in,
   or the package: ``:func:`solve_frames```, ``:mod:`.ddcs```), and every plain
@@ -30,7 +30,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "cfmest"
 SOURCES = sorted([*PACKAGE.rglob("*.py"), *(ROOT / "benchmarks").glob("*.py"), *(ROOT / "docs").glob("*.py"),
-                  *(ROOT / "examples").glob("*.py")])
+                  *(ROOT / "examples").glob("*.py"), *(ROOT / "tests" / "reference").glob("*.py")])
 ROLE = re.compile(r":(?:mod|func|class|meth|data|attr|exc):`~?([.\w]+)`")
 MENTION = re.compile(r"(?<![\w./\-])cfmest(?:\.[A-Za-z_]\w*)+")
 #: optional packages: a module that needs one that is not installed is checked on its source only

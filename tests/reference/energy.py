@@ -52,7 +52,7 @@ class FootJacobians:
     def on_line(self, P0: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(Π, Ψ)``, each (3, nsel): ``G J_Pᵀ F = F Π + t (F Ψ)`` for forces ``F`` at ``P = P0 + t u``.
 
-        ``P0``, ``u``: (..., 1, 3) or (3,) (the line of :class:`~cfmest.ddcs.DDCSCandidates`).
+        ``P0``, ``u``: (..., 1, 3) or (3,) (the line of :class:`~reference.ddcs.DDCSCandidates`).
         """
         P0 = np.asarray(P0, float).reshape(np.shape(self.origin))
         u = np.asarray(u, float).reshape(np.shape(self.origin))

@@ -1,5 +1,5 @@
 """The support-state rule in NumPy (docs/method.md §3): the oracle of
-:func:`cfmest.method.kernel.support_state` (tests/test_kernel.py)."""
+:func:`cfmest.method.support.support_state` (tests/test_kernel.py)."""
 from __future__ import annotations
 
 import math
