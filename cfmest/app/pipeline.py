@@ -239,7 +239,7 @@ def measured_raw_and_matched(model: Model, loads, times: np.ndarray, spec: Filte
     :func:`~cfmest.osim.loads.read_measured_loads`; a path is read here): an ExternalLoads
     document (several ExternalForces on one foot are summed, :func:`cfmest.osim.grf.combine`) or a
     plain GRF ``.mot``/``.sto``, whose plates are assigned to the feet stance by stance
-    (:mod:`cfmest.osim.grf`; needs ``q``, the configurations at ``times``, and warns with the
+    (:func:`cfmest.app.plates.assign_plates`; needs ``q``, the configurations at ``times``, and warns with the
     assignment).
 
     Returns:
