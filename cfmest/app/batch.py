@@ -395,15 +395,15 @@ def estimate_namespace(trial: Trial):
     import argparse
     import contextlib
 
-    from .cli import build_parser
+    from .options import estimate_parser
 
     if _PARSER is None:
-        _PARSER = build_parser()
+        _PARSER = estimate_parser()
     err = io.StringIO()
     where, line = (trial.where + (None, None))[:2] if trial.where else (None, None)
     try:
         with contextlib.redirect_stderr(err):
-            ns = _PARSER.parse_args(trial.argv())
+            ns = _PARSER.parse_args(trial.argv()[1:])  # after the command's name
     except SystemExit:
         msg = (err.getvalue().strip().splitlines() or ["bad option"])[-1]
         msg = msg.split("error: ", 1)[-1]

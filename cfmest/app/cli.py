@@ -21,7 +21,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import CfmestError
-from .job import CONTINUITY, DEFAULTS, MODES
+from .options import add_estimate_arguments, add_estimator_args, add_filter_args, add_model_args, finite, number, whole
 
 
 def _one_line_warnings():
@@ -37,25 +37,6 @@ def filter_spec(args, motion=None):
     from .job import filter_spec as job_filter_spec
 
     return job_filter_spec(EstimateOptions.from_namespace(args), motion, getattr(args, "motion", "") or "")
-
-
-def _add_filter_args(p):
-    p.add_argument("--cutoff", type=_number(0.0), default=DEFAULTS.cutoff, metavar="HZ",
-                   help="low-pass cut-off for the coordinates before differentiation (Hz; 0 = none; default 6, "
-                        "or none for a motion that is already smooth, e.g. RRA/CMC output, with a warning)")
-    p.add_argument("--filter", choices=("opensim", "butter"), default=DEFAULTS.filter,
-                   help="'opensim': OpenSim's scheme (reflective padding, Butterworth IIR forward-backward; default); "
-                        "'butter': scipy sosfiltfilt")
-    p.add_argument("--filter-order", type=_whole(1, MAX_FILTER_ORDER), default=DEFAULTS.filter_order,
-                   help=f"Butterworth order of one pass, 1 to {MAX_FILTER_ORDER} (default 3, OpenSim's)")
-
-
-def _add_model_args(p, motion: bool = True):
-    p.add_argument("--feet", metavar="LEFT,RIGHT",
-                   help="the model's left and right foot bodies (e.g. calcn_l,calcn_r; default: found by name)")
-    if motion:
-        p.add_argument("--allow-missing-coordinates", action="store_true",
-                       help="hold coordinates of the model that the motion lacks at their defaults (default: an error)")
 
 
 def _load_model(args):
@@ -453,70 +434,13 @@ def _surface_figure(cal):
     return fig
 
 
-#: highest --filter-order (cfmest.motion.kinematics.MAX_ORDER, not imported here to keep --help fast)
-MAX_FILTER_ORDER = 8
-
-
-def _whole(lo: int, hi: int):
-    """argparse type: a whole number in ``[lo, hi]``."""
-    def parse(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-        if not lo <= n <= hi:
-            raise argparse.ArgumentTypeError(f"{n} is outside {lo} to {hi}")
-        return n
-    return parse
-
-
-def _number(lo: float, positive: bool = False):
-    """argparse type: a finite number ``>= lo`` (``> lo`` when ``positive``)."""
-    def parse(text: str) -> float:
-        x = _finite(text)
-        if x < lo or (positive and x == lo):
-            raise argparse.ArgumentTypeError(f"{text!r} must be {'>' if positive else '>='} {lo:g}")
-        return x
-    return parse
-
-
-def _finite(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if x != x or x in (float("inf"), float("-inf")):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return x
-
-
 # ---------------------------------------------------------------------- compare and split (cfmest.app.compare)
-def _add_estimator_args(p):
-    """The estimator options of ``cfmest estimate`` (also ``split`` and ``compare``), defaults :data:`cfmest.app.job.DEFAULTS`."""
-    p.add_argument("--mode", choices=MODES, default=DEFAULTS.mode,
-                   help=f"'contact' (default {DEFAULTS.mode!r}): each foot's contact region from its kinematics and "
-                        "continuous load transfer through double support (docs/method.md §8-9); 'paper': Li et al. "
-                        "2023 as published")
-    p.add_argument("--continuity", choices=CONTINUITY, default=DEFAULTS.continuity,
-                   help=f"mode 'contact': the feet's shares through double support, 'phase' (default "
-                        f"{DEFAULTS.continuity!r}: whole double-support phases), 'causal' (frame by frame, no "
-                        "look-ahead, as a controller's step) or 'none' (docs/method.md §9)")
-    p.add_argument("--weights", default=DEFAULTS.weights,
-                   help="energy weights, each finite and > 0: 'q0,q1,q2' (hip adduction, knee, ankle; "
-                        "hip flexion 1), 'coordinate=w,...', a JSON object, or a .json from cfmest "
-                        "calibrate (default: the paper's 1,2.1,0.1)")
-    p.add_argument("--grid", type=_whole(3, 100_000), default=DEFAULTS.grid,
-                   help=f"grid points on the left sole for a, 3 to 100000 (default {DEFAULTS.grid})")
-    p.add_argument("--flight-force", type=_number(0.0), default=DEFAULTS.flight_force,
-                   help=f"flight below this vertical force (N, >= 0, default {DEFAULTS.flight_force:g})")
-
-
 def _compare_args(p):
     """The filter, model and estimator options of ``cfmest estimate``, plus μ."""
-    _add_filter_args(p)
-    _add_model_args(p)
-    _add_estimator_args(p)
-    p.add_argument("--mu", type=_finite, default=0.8, help="friction coefficient of the qp method (> 0, default 0.8)")
+    add_filter_args(p)
+    add_model_args(p)
+    add_estimator_args(p)
+    p.add_argument("--mu", type=finite, default=0.8, help="friction coefficient of the qp method (> 0, default 0.8)")
 
 
 def _compare_inputs(args):
@@ -691,7 +615,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml, see docs/exoskeleton.md) merged into the URDF")
     c.add_argument("--mjcf", metavar="OUT.xml", help="also write a MuJoCo model (same dynamics, sole contact spheres, "
                                                     "floor; needs the mujoco extra)")
-    _add_model_args(c, motion=False)
+    add_model_args(c, motion=False)
     c.set_defaults(func=cmd_convert)
 
     i = sub.add_parser("id", allow_abbrev=False, help="inverse dynamics with measured loads",
@@ -707,8 +631,8 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--loads", help="ExternalLoads .xml (its datafile is read relative to it); without it the root "
                                    "carries the whole ground reaction (a warning)")
     i.add_argument("-o", "--output", default=".", help="output folder (default: .)")
-    _add_filter_args(i)
-    _add_model_args(i)
+    add_filter_args(i)
+    add_model_args(i)
     i.set_defaults(func=cmd_id)
 
     e = sub.add_parser("estimate", allow_abbrev=False, help="estimate foot loads and joint moments from kinematics",
@@ -720,28 +644,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "weights), <stem>_events.csv (foot strike / off), and the figures <stem>_cfm.png, "
                                    "<stem>_energy.png, <stem>_stance.png, <stem>_cop.png and, with --measured, <stem>_moments.png "
                                    "(docs/outputs.md).")
-    e.add_argument("model", help=".osim (converted on the fly), a URDF made by cfmest convert, an AddBiomechanics .b3d, "
-                                  "or an OpenCap session folder (OpenSimData/Model/*.osim, OpenSimData/Kinematics/*.mot); "
-                                  "a .b3d or a session: each trial's files in OUTDIR/<trial>/")
-    e.add_argument("motion", nargs="?", help="coordinates .mot/.sto (OpenSim IK or RRA output); none for a .b3d")
-    e.add_argument("--trial", metavar="NAME", help="AddBiomechanics .b3d model or OpenCap session folder: the trial to "
-                                                   "estimate (default: all; .b3d needs the b3d extra)")
-    e.add_argument("-o", "--output", required=True, help="output folder")
-    e.add_argument("--measured", metavar="LOADS", help="measured loads to compare with: an ExternalLoads XML (several "
-                   "forces on one foot are summed) or a plain GRF .mot (each plate's stances go to the foot under "
-                   "its centre of pressure; the assignment is printed)")
-    _add_estimator_args(e)
-    e.add_argument("--ground-height", type=_finite, default=DEFAULTS.ground_height, metavar="M",
-                   help="height of the ground plane along the model's up axis (m; default: the model's, 0, unless "
-                        "the feet never come within 0.1 m of it: then the lowest point the soles reach, with a warning)")
-    e.add_argument("--no-plots", action="store_true", help="do not write the figures")
-    e.add_argument("--exo", metavar="SPEC", help="exoskeleton spec (.toml) merged into the model (its masses in the "
-                                                 "dynamics, its device moments in _id.sto)")
-    e.add_argument("--b3d-accelerations", action="store_true",
-                   help="a .b3d file: use its own velocities and accelerations (default: its coordinates filtered and "
-                        "differentiated like any motion)")
-    _add_filter_args(e)
-    _add_model_args(e)
+    add_estimate_arguments(e)
     e.set_defaults(func=cmd_estimate)
 
     k = sub.add_parser("calibrate", allow_abbrev=False, help="fit the joint factors (q1 knee, q2 ankle) to measured loads",
@@ -752,15 +655,15 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("model")
     k.add_argument("motion")
     k.add_argument("--measured", required=True, metavar="LOADS.xml", help="measured loads (ExternalLoads XML)")
-    k.add_argument("--q0", type=_number(0.0, positive=True), default=1.0, help="hip-adduction factor, fixed, > 0 (default 1)")
+    k.add_argument("--q0", type=number(0.0, positive=True), default=1.0, help="hip-adduction factor, fixed, > 0 (default 1)")
     k.add_argument("--q1", default="0.1:5.0:0.1", help="knee factor grid START:STOP:STEP (default 0.1:5.0:0.1)")
     k.add_argument("--q2", default="0.1:5.0:0.1", help="ankle factor grid (default 0.1:5.0:0.1)")
     k.add_argument("--train", metavar="T0:T1", help="fit on frames in this time window only and report the rest out of sample")
-    k.add_argument("--grid", type=_whole(3, 100_000), default=200, help="grid points for a, 3 to 100000 (default 200)")
-    k.add_argument("--flight-force", type=_number(0.0), default=20.0, help="flight threshold (N, >= 0)")
+    k.add_argument("--grid", type=whole(3, 100_000), default=200, help="grid points for a, 3 to 100000 (default 200)")
+    k.add_argument("--flight-force", type=number(0.0), default=20.0, help="flight threshold (N, >= 0)")
     k.add_argument("-o", "--output", default=".", help="output folder")
-    _add_filter_args(k)
-    _add_model_args(k)
+    add_filter_args(k)
+    add_model_args(k)
     k.set_defaults(func=cmd_calibrate)
 
     add_compare_parser(sub)

@@ -152,11 +152,10 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
     """
     import warnings
 
-    from .plausibility import check_model_mass, check_motion_state, check_motion_table
+    from .plausibility import check_motion_state, check_motion_table
 
     clock = _time.perf_counter
-    t0 = clock()
-    check_model_mass(model)
+    t0 = clock()  # the model's mass is checked by the Estimator (once)
     given = motion if isinstance(motion, MotionState) else None
     if motion_path is not None:
         pass
@@ -265,7 +264,16 @@ def choose_ground(model: Model, flags: FrameFlags, contact_height: float) -> tup
 
 # ---------------------------------------------------------------------- measured loads
 def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec | None = None, q=None):
-    """Measured force and CoP per foot at the frame times (``spec``: "matched" filter, else "raw").
+    """Measured force and CoP per foot at the frame times (``spec``: "matched" filter, else "raw"):
+    one of the two pairs of :func:`measured_raw_and_matched`."""
+    raw, matched = measured_raw_and_matched(model, loads, times, spec, q)
+    return raw if spec is None or not spec.enabled else matched
+
+
+def measured_raw_and_matched(model: Model, loads, times: np.ndarray, spec: FilterSpec | None = None, q=None):
+    """Measured force and CoP per foot at the frame times, "raw" and "matched" (``spec``, the
+    kinematics' filter; without one, the matched pair is the raw one), from one interpolation of
+    the measured record.
 
     ``loads`` is a :class:`~cfmest.osim.loads.MeasuredLoads` (read once by
     :func:`~cfmest.osim.loads.read_measured_loads`; a path is read here): an ExternalLoads
@@ -280,7 +288,8 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
     are NaN for that foot (left out of the comparison), named in one warning.
 
     Returns:
-        ``(force, cop)``: dicts ``side → (N, 3)``.
+        ``((force, cop), (force, cop))``, raw then matched: dicts ``side → (N, 3)``; the matched CoP
+        of several loads on one foot is weighted by the matched forces.
     """
     import warnings
 
@@ -293,7 +302,10 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
     if not grf:
         check_load_bodies(model, loads)
     bodies = {model.feet[s].geometry.body: s for s in SIDES}
-    filt = (lambda t, Y: lowpass(t, Y, spec)) if spec is not None and spec.enabled else None
+    filt = None
+    if spec is not None and spec.enabled:
+        def filt(t, Y):
+            return lowpass(t, Y, spec)
     raw_f, raw_p, F = {}, {}, {}
     for name, w in wrenches.items():
         try:
@@ -313,32 +325,38 @@ def measured_at_frames(model: Model, loads, times: np.ndarray, spec: FilterSpec 
     fit = check_loads(model, loads, times, q, raw_f, raw_p)
     if grf:
         lines = []
-        for name, p in fit.plates.items():
-            for a, b in _runs(p.side):
-                lines.append(f"{name} {times[a]:.3f}-{times[b - 1]:.3f} s -> {SIDES[int(p.side[a])]}")
+        for name, plate in fit.plates.items():
+            for a, b in _runs(plate.side):
+                lines.append(f"{name} {times[a]:.3f}-{times[b - 1]:.3f} s -> {SIDES[int(plate.side[a])]}")
         warnings.warn(f"{loads_xml}: plates assigned to the foot under their centre of pressure: "
                       + ("; ".join(lines) or "no plate is ever loaded"), stacklevel=1)
         for name in wrenches:
             side_k = fit.plates[name].side if name in fit.plates else np.full(len(times), -1)
             for k, side in enumerate(SIDES):
                 on = (side_k == k)[:, None]
-                parts[side].append((np.where(on, F[name], 0.0), np.where(on, raw_p[name], np.nan)))
+                parts[side].append((np.where(on, raw_f[name], 0.0), np.where(on, F[name], 0.0),
+                                    np.where(on, raw_p[name], np.nan)))
     else:
         for name, w in wrenches.items():
             foot = bodies.get(w.body) or side_of(w.body)
             if foot not in SIDES:
                 raise InputError(f"measured load on body {w.body!r}, which is neither foot of the model "
                                  f"({', '.join(bodies)})", loads_xml)
-            parts[foot].append((F[name], raw_p[name]))
+            parts[foot].append((raw_f[name], F[name], raw_p[name]))
         missing = [s for s in SIDES if not parts[s]]
         if missing:
             raise InputError(f"no measured load for the {' and '.join(missing)} foot", loads_xml)
-    force, cop = {}, {}
+    raw: tuple[dict, dict] = ({}, {})
+    matched: tuple[dict, dict] = ({}, {})
     for k, side in enumerate(SIDES):
-        f, p = combine([f for f, _ in parts[side]], [p for _, p in parts[side]], up)
         out = fit.excluded[:, k][:, None]
-        force[side], cop[side] = np.where(out, np.nan, f), np.where(out, np.nan, p)
-    return force, cop
+        points = [p for _, _, p in parts[side]]
+        f, c = combine([f for f, _, _ in parts[side]], points, up)
+        raw[0][side], raw[1][side] = np.where(out, np.nan, f), np.where(out, np.nan, c)
+        if filt:
+            f, c = combine([f for _, f, _ in parts[side]], points, up)
+            matched[0][side], matched[1][side] = np.where(out, np.nan, f), np.where(out, np.nan, c)
+    return raw, (matched if filt else raw)
 
 
 def _runs(side: np.ndarray) -> list[tuple[int, int]]:

@@ -248,7 +248,7 @@ def _assign_plates(model, q, pf, pc, pt):
     """Per-foot loads from the plates (module docstring)."""
     import pinocchio as pin
 
-    from ..method.kernel import wrench_at_cop_frames
+    from ..method.central_axis import wrench_at_cop_frames
 
     n, nplates = pf.shape[:2]
     up = np.asarray(model.up, float)
