@@ -46,7 +46,7 @@ import threading
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ..errors import CfmestError, InputError
 
@@ -228,7 +228,8 @@ def _own_trials(source: str, trial: str | None, name: str, measured: str | None,
         if measured:
             raise InputError("--measured does not apply to a .b3d file (its own ground forces are compared)",
                              where[0], line)
-        pairs = [(j.trial, source, j.trial) for j in b3d_jobs(source, ".", trial=trial)]
+        pairs: list[tuple[str, Any, str | None]] = [(str(j.trial), source, str(j.trial))
+                                                    for j in b3d_jobs(source, ".", trial=trial)]
     else:
         _, jobs = session_jobs(source, ".", trial=trial)
         pairs = [(j.name, j.motion, None) for j in jobs]

@@ -74,7 +74,7 @@ def _read_loads(path, grf_ok: bool = True):
     if not path:
         return None
     from ..errors import InputError
-    from ..osim.grf import is_grf_storage
+    from ..osim.loads import is_grf_storage
     from ..osim.loads import read_measured_loads
 
     if not grf_ok and is_grf_storage(path):

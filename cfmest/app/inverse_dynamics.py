@@ -18,6 +18,8 @@ reaction, about the body weight.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -251,7 +253,7 @@ def measured_residual(model: Model, state: MotionState, measured) -> RootResidua
             f, p, t = fi, pi, ti
         else:  # about the first point
             f, t = f + fi, t + ti + np.cross(pi - p, fi)
-    loads = {} if f is None else {body: (f, np.nan_to_num(p), np.nan_to_num(t))}
+    loads = {} if f is None or p is None or t is None else {body: (f, np.nan_to_num(p), np.nan_to_num(t))}
     tau = inverse_dynamics(model, state.q, state.v, state.a, loads)
     return root_residual(model, state.q, tau, state.time, measured.path)
 
@@ -262,7 +264,7 @@ class InverseDynamicsReport:
 
     table: Table
     residual: RootResidual | None
-    fit: object = None  #: :class:`cfmest.app.plate_fit.LoadsFit` of the loads (None without loads)
+    fit: Any = None  #: :class:`cfmest.app.plate_fit.LoadsFit` of the loads (None without loads)
 
 
 def inverse_dynamics_report(model: Model, motion, loads=None, spec: FilterSpec | None = None) -> InverseDynamicsReport:

@@ -34,6 +34,8 @@ frames actually used is reported as ``n``.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
@@ -164,7 +166,7 @@ class ValidationReport:
     body_mass: float
     n_frames: int
     comparison: str
-    residual: object = None
+    residual: Any = None  #: :class:`cfmest.app.inverse_dynamics.RootResidual` or None
 
     def to_dict(self) -> dict:
         """A JSON-serialisable nested dict; NaN (and ±inf) become None."""

@@ -311,7 +311,7 @@ def measured_raw_and_matched(model: Model, loads, times: np.ndarray, spec: Filte
         try:
             raw_f[name] = interpolate_measured(w.time, w.force, times)
             raw_p[name] = interpolate_measured(w.time, w.point, times)
-            F[name] = interpolate_measured(w.time, w.force, times, filt) if filt else raw_f[name]
+            F[name] = interpolate_measured(w.time, w.force, times, filt) if filt is not None else raw_f[name]
         except InputError as exc:
             if exc.path is not None:
                 raise
@@ -353,10 +353,10 @@ def measured_raw_and_matched(model: Model, loads, times: np.ndarray, spec: Filte
         points = [p for _, _, p in parts[side]]
         f, c = combine([f for f, _, _ in parts[side]], points, up)
         raw[0][side], raw[1][side] = np.where(out, np.nan, f), np.where(out, np.nan, c)
-        if filt:
+        if filt is not None:
             f, c = combine([f for _, f, _ in parts[side]], points, up)
             matched[0][side], matched[1][side] = np.where(out, np.nan, f), np.where(out, np.nan, c)
-    return raw, (matched if filt else raw)
+    return raw, (matched if filt is not None else raw)
 
 
 def _runs(side: np.ndarray) -> list[tuple[int, int]]:

@@ -130,9 +130,9 @@ def opensim_to_human(osim: Model, state, human: Model, ground: str = "median") -
         raise ModelError("opensim_to_human maps a converted OpenSim model onto a free-flyer human model")
     om, od, hm = osim.model, osim.data, human.model
     fo = {n: om.getFrameId(n) for n in {OSIM_BASE, *OSIM_PARENT, *OSIM_PARENT.values()}}
-    for n, fid in fo.items():
+    for body, fid in fo.items():
         if fid >= len(om.frames):
-            raise ModelError(f"the OpenSim model has no body {n!r}", osim.source)
+            raise ModelError(f"the OpenSim model has no body {body!r}", osim.source)
     hd = hm.createData()
     pin.framesForwardKinematics(hm, hd, pin.neutral(hm))
     hb = hd.oMf[hm.getFrameId(HUMAN_BASE)]
