@@ -107,19 +107,45 @@ def _read_loads(path, grf_ok: bool = True):
     return read_measured_loads(path)
 
 
-def _check_output(folder) -> None:
-    from ..osim.storage import check_output_folder
+def _check_output(folder, names=(), inputs=()) -> None:
+    """Fail early, before any computing, when ``folder`` cannot take the outputs: not a folder or not
+    writable, or (given the output ``names`` and the command's ``inputs``) the output rule refuses a name
+    (:func:`cfmest.osim.storage.claim_outputs`; the writing checks it again)."""
+    from ..osim.storage import check_output_folder, claim_outputs
 
+    claim_outputs(folder, names, inputs)
     check_output_folder(folder)
 
 
-def cmd_convert(args) -> int:
-    from ..model.convert import sidecar_path, write_urdf
+def _claim_files(paths, inputs) -> None:
+    """The output rule for single files (each checked in its own folder); no two outputs on one path."""
+    import os
+
     from ..errors import InputError
+    from ..osim.storage import claim_outputs
+
+    seen = set()
+    for p in paths:
+        key = os.path.abspath(p)
+        if key in seen:
+            raise InputError("two outputs of this command would be written to this one path", p)
+        seen.add(key)
+        claim_outputs(p.parent, [p.name], inputs)
+
+
+def cmd_convert(args) -> int:
+    from ..errors import InputError
+    from ..model.convert import SIDECAR_SUFFIX, sidecar_path, write_urdf
+    from ..osim.storage import record_outputs
 
     out = Path(args.output) if args.output else Path(args.model).with_suffix(".urdf")
     if out.is_dir():
         raise InputError("the output URDF path is an existing folder", out)
+    if out.name.endswith(SIDECAR_SUFFIX):
+        raise InputError(f"the output URDF path names a sidecar ({SIDECAR_SUFFIX}): give the URDF's own path", out)
+    inputs = [args.model, args.exo]
+    outputs = [out, sidecar_path(out)] + ([Path(args.mjcf)] if getattr(args, "mjcf", None) else [])
+    _claim_files(outputs, inputs)  # never over the model, the spec, or a file cfmest did not write
     spec = None
     if args.exo:  # read the spec before writing anything
         from ..model.exo import load_exo_spec
@@ -144,6 +170,7 @@ def cmd_convert(args) -> int:
         if isinstance(exc, InputError) and exc.path is None:
             raise type(exc)(exc.message, culprit, exc.line) from None
         raise
+    record_outputs(out.parent, [out.name, sidecar_path(out).name])
     if not args.quiet:
         with_exo = f" with {spec.name}" if spec is not None else ""
         print(f"wrote {out} ({len(conv.moving_joints)} joints for {len(conv.model.coordinates)} coordinates, "
@@ -169,9 +196,10 @@ def _build_mjcf(args):
 
 
 def _write_mjcf(args, export) -> None:
-    from ..osim.storage import atomic_write_text
+    from ..osim.storage import atomic_write_text, record_outputs
 
     atomic_write_text(Path(args.mjcf), export.xml)
+    record_outputs(Path(args.mjcf).parent, [Path(args.mjcf).name])
     if not args.quiet:
         worst = max((c.max_error for c in export.couplings), default=0.0)
         soles = (f"sole spheres on {', '.join(export.foot_bodies.values())}" if export.foot_bodies
@@ -184,18 +212,20 @@ def cmd_id(args) -> int:
     t0 = time.perf_counter()
     motion = _read_motion(args.motion)
     loads = _read_loads(args.loads, grf_ok=False)
-    _check_output(args.output)
+    from ..app.outputs import measured_inputs, write_all
+
+    # its own stem: never overwrite the _id.sto (estimated loads) of cfmest estimate in the same folder
+    name = f"{Path(args.motion).stem}_inverse_dynamics.sto"
+    inputs = [args.model, args.motion, *measured_inputs(loads)]
+    _check_output(args.output, [name], inputs)
 
     from ..app.inverse_dynamics import run_inverse_dynamics
-    from ..osim.storage import prepare_output_folder, write_storage
+    from ..osim.storage import write_storage
 
     spec = filter_spec(args, motion)
     model = _load_model(args)
     table = run_inverse_dynamics(model, _complete_motion(model, motion, args), loads, spec)
-    outdir, _ = prepare_output_folder(args.output)
-    # its own stem: never overwrite the _id.sto (estimated loads) of cfmest estimate in the same folder
-    out = outdir / f"{Path(args.motion).stem}_inverse_dynamics.sto"
-    write_storage(out, table)
+    (out,) = write_all(args.output, {name: lambda p: write_storage(p, table)}, inputs=inputs)
     if not args.quiet:
         print(f"wrote {out} ({len(table.time)} frames, {time.perf_counter() - t0:.2f} s)")
     return 0
@@ -641,7 +671,10 @@ def cmd_compare(args) -> int:
                          combined=combined, spec=filter_spec(args), config=_compare_config(args), mu=args.mu,
                          progress=bar)
     bar.close()
-    paths = write_comparison(cmp, args.output, plots=not args.no_plots)
+    from ..app.outputs import measured_inputs
+
+    paths = write_comparison(cmp, args.output, plots=not args.no_plots,
+                             inputs=[args.model, args.motion, *measured_inputs(measured), *measured_inputs(combined)])
     if not getattr(args, "quiet", False):
         print(cmp.markdown())
         print("wrote:")
@@ -671,23 +704,25 @@ def cmd_split(args) -> int:
                           _compare_config(args), args.mu)
     # its own stem: never overwrite the files of cfmest estimate on the same motion in the same folder
     run = dataclasses.replace(run, name=f"{run.stem}_split")
-    paths = write_outputs(run, args.output, measured=measured, plots=False)
     out = Path(args.output)
+    from ..app.outputs import run_inputs, write_all
+
+    extra = [f"{run.stem}.json"] + ([] if args.no_plots else [f"{run.stem}_cfm.png"])
+    _check_output(out, extra, run_inputs(run, measured) + [str(args.combined)])  # before any file: all or nothing
+    paths = write_outputs(run, args.output, measured=measured, plots=False)
+    figs = {}
     if not args.no_plots:
-        from ..app.plots import cfm_figure, save_figure
+        from ..app.plots import cfm_figure
 
         meas = measured_at_frames(model, measured, run.state.time, q=run.state.q)[0] if measured else None
-        p = out / f"{run.stem}_cfm.png"
-        save_figure(cfm_figure(run, meas), p)
-        paths.append(p)
+        figs[f"{run.stem}_cfm.png"] = cfm_figure(run, meas)
     ds = dist.state == int(Support.DOUBLE)
     info = {"method": dist.method, "combined": str(args.combined), "frames": len(dist),
             "double_support_frames": int(ds.sum()), "flagged_frames": int(dist.flagged.sum()),
             "max_residual_force_N": float(np.nanmax(np.abs(dist.residual_force))) if len(dist) else None,
             "max_residual_moment_Nm": float(np.nanmax(np.abs(dist.residual))) if len(dist) else None}
-    p = out / f"{run.stem}.json"
-    atomic_write_text(p, _json.dumps(info, indent=1) + "\n")
-    paths.append(p)
+    text = _json.dumps(info, indent=1) + "\n"
+    paths += write_all(out, {f"{run.stem}.json": lambda p: atomic_write_text(p, text)}, figs)
     if not getattr(args, "quiet", False):
         print(f"{len(dist)} frames split with {LABELS.get(dist.method, dist.method)} "
               f"({int(ds.sum())} double support); wrote:")

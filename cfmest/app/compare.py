@@ -345,30 +345,19 @@ def overlay_figure(cmp: Comparison, mode: str, window=None):
     return fig
 
 
-def write_comparison(cmp: Comparison, outdir, plots: bool = True, stem: str = "comparison") -> list[Path]:
-    """Write ``<stem>.md``, ``<stem>.json`` and (with ``plots``) ``<stem>_<mode>.png`` to ``outdir``."""
+def write_comparison(cmp: Comparison, outdir, plots: bool = True, stem: str = "comparison", inputs=()) -> list[Path]:
+    """Write ``<stem>.md``, ``<stem>.json`` and (with ``plots``) ``<stem>_<mode>.png`` to ``outdir``, all or
+    nothing and never over a file cfmest did not write or one of ``inputs`` (:func:`cfmest.app.outputs.write_all`)."""
     from ..osim.storage import atomic_write_text
+    from .outputs import write_all
 
-    outdir = Path(outdir)
     figs = {}
     if plots:
         for mode in cmp.modes:
             figs[f"{stem}_{mode}.png"] = overlay_figure(cmp, mode)
-    outdir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    p = outdir / f"{stem}.md"
-    atomic_write_text(p, cmp.markdown())
-    paths.append(p)
-    p = outdir / f"{stem}.json"
-    atomic_write_text(p, json.dumps(cmp.to_dict(), indent=1) + "\n")
-    paths.append(p)
-    from ..app.plots import save_figure
-
-    for name, fig in figs.items():
-        p = outdir / name
-        save_figure(fig, p)
-        paths.append(p)
-    return paths
+    md, js = cmp.markdown(), json.dumps(cmp.to_dict(), indent=1) + "\n"
+    return write_all(outdir, {f"{stem}.md": lambda p: atomic_write_text(p, md),
+                              f"{stem}.json": lambda p: atomic_write_text(p, js)}, figs, inputs=inputs)
 
 
 # ---------------------------------------------------------------------- split mode

@@ -21,7 +21,14 @@ import numpy as np
 from ..errors import InputError
 from ..method.support import Support
 from ..osim.loads import ExternalForce, ExternalLoads, format_external_loads, read_measured_loads
-from ..osim.storage import Table, atomic_write_text, format_storage, prepare_output_folder
+from ..osim.storage import (
+    Table,
+    atomic_write_text,
+    claim_outputs,
+    format_storage,
+    prepare_output_folder,
+    record_outputs,
+)
 from .events import detect_events, events_csv, events_summary
 from .grf_table import Normalisation, flag_words, grf_csv, support_words
 from .inverse_dynamics import generalized_force_table
@@ -129,17 +136,20 @@ def summary(run: EstimationRun, report=None, report_matched=None, events: dict |
     return out
 
 
-def write_all(outdir, writers: dict, figures: dict | None = None) -> list[Path]:
-    """Write several files into ``outdir`` all or nothing.
+def write_all(outdir, writers: dict, figures: dict | None = None, inputs=()) -> list[Path]:
+    """Write several files into ``outdir`` all or nothing, never over anything cfmest did not make.
 
     Each ``writers[name](path)`` writes one file; each ``figures[name]`` is a matplotlib
-    figure (saved, then closed). Everything is written into a hidden staging folder
-    inside ``outdir`` and then renamed into place, so a failure before the renames
-    leaves ``outdir`` as it was (and removes it when this call created it); the
-    figures are closed in any case.
+    figure (saved, then closed). First the output rule is checked for every name
+    (:func:`cfmest.osim.storage.claim_outputs`: no file there, or one cfmest wrote and nobody
+    changed; never one of ``inputs``, the command's input files). Everything is then written
+    into a hidden staging folder inside ``outdir`` and renamed into place, so a failure before
+    the renames leaves ``outdir`` as it was (and removes it when this call created it); the
+    files written are added to the folder's ledger (:func:`cfmest.osim.storage.record_outputs`).
+    The figures are closed in any case.
 
     Raises:
-        InputError: When ``outdir`` or a file cannot be written.
+        InputError: When the rule refuses a name, or ``outdir`` or a file cannot be written.
     """
     import shutil
     import tempfile
@@ -149,6 +159,7 @@ def write_all(outdir, writers: dict, figures: dict | None = None) -> list[Path]:
     created = False
     names: list[str] = []
     try:
+        claim_outputs(outdir, [*writers, *figures], inputs)
         outdir, created = prepare_output_folder(outdir)
         try:
             staging = Path(tempfile.mkdtemp(prefix=".cfmest-", suffix=".partial", dir=outdir))
@@ -178,6 +189,7 @@ def write_all(outdir, writers: dict, figures: dict | None = None) -> list[Path]:
                 (staging / name).replace(outdir / name)
             except OSError as exc:
                 raise InputError(f"cannot write file: {exc.strerror or exc}", outdir / name) from None
+        record_outputs(outdir, names)
     except BaseException:
         if figures:
             from ..app.plots import pyplot
@@ -243,7 +255,26 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True)
                                                          report_m, events_summary(ev_est, ev_meas, threshold),
                                                          norm.to_dict()))
     writers = {name: (lambda p, text=text: atomic_write_text(p, text)) for name, text in texts.items()}
-    return write_all(outdir, writers, figs)
+    return write_all(outdir, writers, figs, inputs=run_inputs(run, measured))
+
+
+def run_inputs(run: EstimationRun, measured=None) -> list[str]:
+    """The input files of a run (model, motion, measured loads and their data file): outputs never replace them."""
+    return [str(p) for p in (run.model.source, run.motion_path) if p] + measured_inputs(measured)
+
+
+def measured_inputs(measured) -> list[str]:
+    """The files of measured loads (a :class:`~cfmest.osim.loads.MeasuredLoads`, a path or None): the
+    document and the data file it names."""
+    if measured is None:
+        return []
+    measured = read_measured_loads(measured)
+    out = [measured.path]
+    doc = measured.document
+    if doc is not None and doc.datafile:
+        folder = Path(measured.path).parent
+        out += [str(folder / doc.datafile), str(folder / doc.datafile.replace("\\", "/"))]
+    return out
 
 
 def _storage_text(table: Table, name: str) -> str:

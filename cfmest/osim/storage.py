@@ -32,15 +32,19 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = [
+    "LEDGER",
     "ColumnNotFoundError",
     "HeaderMismatchWarning",
     "Table",
     "atomic_write_text",
     "check_output_folder",
+    "claim_outputs",
+    "foreign_content",
     "format_storage",
     "load_compiled_reader",
     "prepare_output_folder",
     "read_storage",
+    "record_outputs",
     "write_storage",
 ]
 
@@ -675,6 +679,146 @@ def prepare_output_folder(outdir) -> tuple[Path, bool]:
     except OSError as exc:
         raise InputError(f"cannot create the output folder: {exc.strerror or exc}", exc.filename or outdir) from None
     return outdir, not existed
+
+
+# ---------------------------------------------------------------------------
+# What cfmest may write over: the output rule (docs/outputs.md, "What cfmest writes over")
+# ---------------------------------------------------------------------------
+
+#: the hidden file in an output folder that lists the files cfmest wrote there, ``{name: sha256}``
+LEDGER = ".cfmest-files.json"
+
+
+def _sha256(path: PathLike) -> str | None:
+    import hashlib
+
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    except OSError:
+        return None
+    return h.hexdigest()
+
+
+def _ledger(folder: Path) -> dict:
+    import json
+
+    try:
+        d = json.loads((folder / LEDGER).read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeError):
+        return {}
+    files = d.get("files") if isinstance(d, dict) else None
+    return {str(k): str(v) for k, v in files.items()} if isinstance(files, dict) else {}
+
+
+def _same_file(a: os.stat_result, b: os.stat_result) -> bool:
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+def _input_stats(inputs: Iterable) -> list[tuple[str, os.stat_result]]:
+    out = []
+    for p in inputs:
+        if p is None or p == "":
+            continue
+        try:
+            out.append((os.fspath(p), os.stat(p)))
+        except (OSError, TypeError, ValueError):
+            continue
+    return out
+
+
+def _is_cfmest_file(path: Path, ledger: dict) -> bool:
+    """``path`` is a regular file (not a link) that cfmest wrote and nobody changed since."""
+    return (not path.is_symlink() and path.is_file() and path.name in ledger
+            and _sha256(path) == ledger[path.name])
+
+
+def claim_outputs(outdir, names: Iterable[str], inputs: Iterable = ()) -> Path:
+    """The output rule, checked before anything is written: cfmest may write the files ``names``
+    into ``outdir``. Returns ``outdir`` (not created: :func:`prepare_output_folder` does that).
+
+    A file is written only where nothing exists, or over a file that cfmest wrote there itself and
+    that nobody changed since: one listed in the folder's ledger (:data:`LEDGER`, written by
+    :func:`record_outputs`) with the same SHA-256. Never over an input of the command (the same
+    file, links and hard links included), a user's file, a link or a folder. New files beside the
+    user's own are fine.
+
+    Raises:
+        InputError: Naming the first path that breaks the rule (nothing has been written).
+    """
+    outdir = Path(outdir)
+    ins = _input_stats(inputs)
+    if outdir.exists() and not outdir.is_dir():
+        st = os.stat(outdir)
+        if any(_same_file(st, s) for _, s in ins):
+            raise InputError("the output folder is an input file of this command", outdir)
+        raise InputError("the output folder is an existing file", outdir)
+    if not outdir.is_dir():
+        return outdir
+    ledger = _ledger(outdir)
+    for name in names:
+        p = outdir / name
+        if not (p.exists() or p.is_symlink()):
+            continue
+        try:
+            st = os.stat(p)
+        except OSError:
+            st = None
+        hit = next((q for q, s in ins if st is not None and _same_file(st, s)), None)
+        if hit is not None:
+            same = os.path.abspath(hit) == os.path.abspath(p)
+            raise InputError(f"this output path is an input of the command{'' if same else f' (the file {hit})'}: "
+                             "nothing written; choose another output", p)
+        if not _is_cfmest_file(p, ledger):
+            what = ("a folder" if p.is_dir() and not p.is_symlink() else "a link" if p.is_symlink()
+                    else "a file cfmest did not write" if name not in ledger else "a file changed since cfmest wrote it")
+            raise InputError(f"this output path holds {what}, and cfmest writes over nothing it did not make: "
+                             "nothing written; move it or choose another output", p)
+    return outdir
+
+
+def record_outputs(outdir, names: Iterable[str]) -> None:
+    """Add the files ``names`` (just written into ``outdir``) to the folder's ledger, with their SHA-256;
+    files of the ledger that are gone are dropped from it."""
+    import json
+
+    outdir = Path(outdir)
+    ledger = {k: v for k, v in _ledger(outdir).items() if (outdir / k).is_file()}
+    for name in names:
+        digest = _sha256(outdir / name)
+        if digest is not None:
+            ledger[name] = digest
+    text = json.dumps({"written_by": "cfmest", "files": dict(sorted(ledger.items()))}, indent=1)
+    _atomic_write_bytes(outdir / LEDGER, (text + "\n").encode("utf-8"))
+
+
+def foreign_content(folder, inputs: Iterable = ()) -> str:
+    """Why cfmest may not replace ``folder`` as a whole ("" when it may): it must be a real folder
+    (not a link) whose every entry is a regular file listed in its ledger, unchanged since cfmest wrote
+    it, and none of them an input (``inputs``). The first offending entry is named."""
+    folder = Path(folder)
+    if folder.is_symlink():
+        return "it is a link"
+    if not folder.is_dir():
+        return "it is a file"
+    ledger = _ledger(folder)
+    if not ledger:
+        return "it holds no record of files written by cfmest"
+    ins = _input_stats(inputs)
+    for p in sorted(folder.iterdir()):
+        if p.name == LEDGER:
+            continue
+        try:
+            st = os.stat(p)
+        except OSError:
+            st = None
+        if st is not None and any(_same_file(st, s) for _, s in ins):
+            return f"it holds an input, {p.name}"
+        if not _is_cfmest_file(p, ledger):
+            return f"it holds {p.name}, which cfmest did not write" + (" (or which changed since)" if p.name in ledger else "")
+    return ""
 
 
 def _check_writable(table: Table, path: str) -> None:
