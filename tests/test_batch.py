@@ -11,6 +11,7 @@ from conftest import GAIT, TENDOF, need
 
 from cfmest.app.batch import RECORD, WORK, discover, read_manifest, read_table, run_batch
 from cfmest.errors import InputError
+from cfmest.osim.storage import LEDGER
 
 ROWS = [  # name, model, motion, measured, grid (a per-row option)
     ("walk_ik", f"{GAIT}/subject01_simbody.osim", f"{GAIT}/subject01_walk1_ik.mot", f"{GAIT}/subject01_walk1_grf.xml", ""),
@@ -37,7 +38,7 @@ def _files(out: Path) -> dict:
     got = {}
     for p in sorted(out.rglob("*")):
         rel = p.relative_to(out).as_posix()
-        if p.is_dir() or rel.startswith(WORK) or rel == "timings.csv":
+        if p.is_dir() or rel.startswith(WORK) or rel == "timings.csv" or p.name == LEDGER:
             continue
         if p.name.endswith("_summary.json"):
             d = json.loads(p.read_text())
@@ -76,7 +77,7 @@ def test_serial_reports_the_broken_trial_and_does_the_others(serial):
     assert json.loads(next((out / "tendof").glob("*_summary.json")).read_text())["estimator"]["grid_points"] == 100
     assert json.loads(next((out / "walk_ik").glob("*_summary.json")).read_text())["estimator"]["grid_points"] == 200
     # the failed trial's folder holds only its record; no staging is left
-    assert [p.name for p in (out / "broken").iterdir()] == [RECORD]
+    assert sorted(p.name for p in (out / "broken").iterdir()) == [LEDGER, RECORD]
     assert not list((out / WORK / "tmp").glob("*")) if (out / WORK / "tmp").exists() else True
     # each model converted once: two gait2354 models and the 10-DoF one (the broken trial shares walk_ik's)
     assert len(list((out / WORK / "models").iterdir())) == 3
@@ -156,7 +157,8 @@ def test_interrupt_leaves_no_half_written_trial(manifest, tmp_path, monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         run_batch(m, out, options={"no_plots": True})
     assert (out / "a" / RECORD).is_file() and not (out / "b").exists()
-    assert not (out / "trials.csv").exists()
+    # trials.csv says what finished and what was not run
+    assert [(r["name"], r["status"]) for r in read_table(out / "trials.csv")] == [("a", "done"), ("b", "cancelled")]
     assert not (out / WORK / "tmp").exists() or not list((out / WORK / "tmp").iterdir())
     monkeypatch.setattr(pipeline, "write_outputs", real)
     res = run_batch(m, out, options={"no_plots": True})  # resumes

@@ -558,7 +558,7 @@ def run_trial(trial: Trial, key: str, out: str, ref: ModelRef) -> tuple[dict, di
     out_p = Path(out)
     tmp_root = out_p / WORK / "tmp"
     tmp_root.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix="trial-", dir=tmp_root))
+    staging = Path(tempfile.mkdtemp(prefix=f"{key[:16]}.{os.getpid()}.", dir=tmp_root))  # trial and worker
     folder = staging / "trial"
     row = _base_row(trial)
     caught: list = []
@@ -585,10 +585,14 @@ def run_trial(trial: Trial, key: str, out: str, ref: ModelRef) -> tuple[dict, di
             shutil.rmtree(folder, ignore_errors=True)
             folder.mkdir()
         record = {"key": key, "row": row, "warnings": msgs, "argv": trial.argv()[1:]}
-        from ..osim.storage import atomic_write_text
+        from ..osim.storage import atomic_write_text, record_outputs
 
         atomic_write_text(folder / RECORD, json.dumps(record, indent=1, allow_nan=False) + "\n")
-        _publish(folder, out_p / trial.name, staging)
+        record_outputs(folder, [RECORD])  # the folder's ledger: every file in it is cfmest's
+        try:
+            _publish(folder, out_p / trial.name, staging, trial_inputs(trial))
+        except InputError as exc:  # its folder was taken meanwhile: nothing replaced, the trial fails
+            row.update(status="failed", result="failed", error=_error_line(exc))
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     timing = {"name": trial.name, "result": row["result"], "seconds": _time.perf_counter() - t0, **phases,
@@ -629,10 +633,22 @@ def _compute(trial: Trial, ref: ModelRef, folder: Path, phases: dict) -> dict:
     return summary_row(json.loads(summ.read_text()))
 
 
-def _publish(folder: Path, dest: Path, staging: Path) -> None:
-    """Rename a finished trial folder into place (an older one is moved aside first, then removed)."""
+def _publish(folder: Path, dest: Path, staging: Path, inputs=()) -> None:
+    """Rename a finished trial folder into place. A folder already there is replaced only if cfmest made
+    it (:func:`cfmest.osim.storage.foreign_content`: only files cfmest wrote, unchanged, none of ``inputs``):
+    it is moved aside into ``staging`` first, and removed with it.
+
+    Raises:
+        InputError: When the folder there is not cfmest's (nothing is moved or removed).
+    """
+    from ..osim.storage import foreign_content
+
     dest.parent.mkdir(parents=True, exist_ok=True)
     if dest.exists() or dest.is_symlink():
+        why = foreign_content(dest, inputs)
+        if why:
+            raise InputError(f"the trial's folder was not replaced: {why}; cfmest replaces only a trial folder it "
+                             "made", dest)
         dest.rename(staging / "previous")
     folder.rename(dest)
 
@@ -727,70 +743,56 @@ def read_table(path) -> list[dict]:
 
 
 # ---------------------------------------------------------------------- executors
-class _Done:
-    """A finished future (the serial executor runs each call at once, in order)."""
-
-    def __init__(self, fn, args):
-        self._exc = None
-        try:
-            self._value = fn(*args)
-        except BaseException as exc:  # noqa: BLE001 - re-raised by result()
-            if isinstance(exc, KeyboardInterrupt):
-                raise
-            self._exc = exc
-
-    def result(self):
-        if self._exc is not None:
-            raise self._exc
-        return self._value
+class WorkerLost(CfmestError):
+    """The process computing a call died (killed, out of memory, a crash) once in the shared pool and once
+    alone in a fresh one: the call fails, the batch goes on."""
 
 
-class _Serial:
-    def submit(self, fn, *args):
-        return _Lazy(fn, args)
+def _worker_init(parent: int | None = None) -> None:
+    """Process-pool worker start.
 
-    def shutdown(self, **_):
-        pass
-
-
-class _Lazy:
-    """A call run when its result is first asked for (so a serial batch shows progress trial by trial)."""
-
-    def __init__(self, fn, args):
-        self.fn, self.args, self.done = fn, args, None
-
-    def result(self):
-        if self.done is None:
-            self.done = _Done(self.fn, self.args)
-        return self.done.result()
-
-    def cancel(self):
-        return True
-
-
-def _completed(futures, serial: bool):
-    if serial:
-        yield from futures
-        return
-    import concurrent.futures as cf
-
-    yield from cf.as_completed(futures)
-
-
-def _worker_init():
-    """Process-pool worker start. Ctrl-C is the parent's: it cancels the trials not started and lets the
-    running ones finish (each is published whole), so a worker ignores SIGINT."""
+    * Ctrl-C is the parent's (it cancels the trials not started and lets the running ones finish,
+      each published whole), so a worker ignores SIGINT.
+    * A worker dies with its parent: on Linux the kernel sends it SIGKILL when the parent dies
+      (``prctl(PR_SET_PDEATHSIG)``); elsewhere, and as a fallback, a thread checks the parent's pid
+      every second and ends the worker when it has changed (the parent is gone).
+    """
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent is None:
+        return
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            pr_set_pdeathsig = 1
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the line above
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), name="cfmest-parent-watch", daemon=True).start()
+
+
+def _watch_parent(parent: int, every_s: float = 1.0) -> None:
+    while os.getppid() == parent:
+        _time.sleep(every_s)
+    os._exit(1)
 
 
 class _Engine:
-    """Where the trials run: in this process, a process pool (``jobs``), or a Dask cluster."""
+    """Where the calls run: in this process, a process pool (``jobs``), or a Dask cluster.
+
+    :meth:`run` yields ``(index, result, exception)`` per call as they finish. The process pool
+    keeps at most ``jobs`` calls in flight (so nothing waits queued in it: Ctrl-C finds only running
+    calls) and survives a lost worker (:meth:`_pooled`).
+    """
 
     def __init__(self, jobs: int = 1, scheduler: str | None = None, local_cluster: bool = False):
-        self.serial = False
-        self.client = self.cluster = None
+        self.jobs = max(1, jobs)
+        self.client = self.cluster = self.executor = self.pool = None
+        self.mode = "serial"
         if scheduler or local_cluster:
             try:
                 from distributed import Client, LocalCluster
@@ -803,36 +805,136 @@ class _Engine:
                 import logging
 
                 logging.getLogger("distributed").setLevel(logging.ERROR)
-                self.cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True,
+                self.cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True,
                                             dashboard_address=None, silence_logs=logging.ERROR)
                 self.client = Client(self.cluster, set_as_default=False)
-                self.describe = f"Dask LocalCluster of {max(1, jobs)} workers"
+                self.describe = f"Dask LocalCluster of {self.jobs} workers"
             self.executor = self.client.get_executor(pure=False)
+            self.mode = "dask"
         elif jobs > 1:
-            import concurrent.futures as cf
             import multiprocessing as mp
 
-            self.executor = cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+            self.mode = "pool"
             self.describe = f"{jobs} processes"
+            self._others = {p.pid for p in mp.active_children()}  # children that are not this engine's workers
         else:
-            self.serial = True
-            self.executor = _Serial()
             self.describe = "serial"
 
-    def submit(self, fn, *args):
-        return self.executor.submit(fn, *args)
+    @property
+    def serial(self) -> bool:
+        return self.mode == "serial"
+
+    def run(self, fn, calls: list):
+        """Run ``fn(*args)`` for each ``args`` of ``calls``; yield ``(index, result, exception)`` as each finishes.
+
+        A call's exception is yielded, not raised. KeyboardInterrupt (Ctrl-C): no further call starts;
+        the running ones finish and are yielded (a second Ctrl-C stops them at once), then it is raised.
+        """
+        if self.mode == "serial":
+            for i, args in enumerate(calls):
+                try:
+                    value = fn(*args)
+                except Exception as exc:  # noqa: BLE001 - the caller reports it
+                    yield i, None, exc
+                    continue
+                yield i, value, None
+        elif self.mode == "dask":
+            import concurrent.futures as cf
+
+            futures = {self.executor.submit(fn, *args): i for i, args in enumerate(calls)}
+            for f in cf.as_completed(futures):
+                yield (futures[f], *_outcome(f))
+        else:
+            yield from self._pooled(fn, calls)
+
+    def _new_pool(self, workers: int):
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        return cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                      initargs=(os.getpid(),))
+
+    def _pooled(self, fn, calls: list):
+        """The process pool's loop. When a worker dies (``BrokenProcessPool``: every call in flight fails with
+        it), the broken pool is shut down and a fresh one takes the calls not yet started; each call that was
+        in flight is run again once, alone in a fresh pool of one worker, so that a call that kills its worker
+        fails by itself (:class:`WorkerLost`) and no other call with it."""
+        import concurrent.futures as cf
+        from collections import deque
+        from concurrent.futures.process import BrokenProcessPool
+
+        queue, inflight, suspects = deque(range(len(calls))), {}, []
+        try:
+            while queue or inflight:
+                if self.pool is None:
+                    self.pool = self._new_pool(self.jobs)
+                while queue and len(inflight) < self.jobs:
+                    i = queue.popleft()
+                    inflight[self.pool.submit(fn, *calls[i])] = i
+                done, _ = cf.wait(list(inflight), return_when=cf.FIRST_COMPLETED)
+                if not any(isinstance(f.exception(), BrokenProcessPool) for f in done):
+                    for f in done:
+                        yield (inflight.pop(f), *_outcome(f))
+                    continue
+                self.pool.shutdown(wait=True)  # the broken pool's workers are all gone now
+                self.pool = None
+                for f, i in list(inflight.items()):
+                    if isinstance(f.exception(), BrokenProcessPool):
+                        suspects.append(i)
+                    else:  # finished before the worker was lost
+                        yield (i, *_outcome(f))
+                inflight.clear()
+            for i in suspects:
+                self.pool = self._new_pool(1)
+                f = self.pool.submit(fn, *calls[i])
+                inflight[f] = i
+                cf.wait([f])
+                self.pool.shutdown(wait=True)
+                self.pool = None
+                inflight.clear()
+                if isinstance(f.exception(), BrokenProcessPool):
+                    yield i, None, WorkerLost("the worker process died while computing it, twice (killed, out of "
+                                              "memory or a crash); the other trials are not affected")
+                else:
+                    yield (i, *_outcome(f))
+        except KeyboardInterrupt:
+            if self.pool is not None:
+                self.pool.shutdown(wait=False, cancel_futures=True)
+                try:
+                    for f in cf.as_completed(list(inflight)):  # the running calls finish (published whole)
+                        if not isinstance(f.exception(), BrokenProcessPool):
+                            yield (inflight[f], *_outcome(f))
+                except KeyboardInterrupt:  # a second Ctrl-C: stop them now
+                    self._kill_workers()
+            raise
+
+    def _kill_workers(self) -> None:
+        import multiprocessing as mp
+
+        for p in mp.active_children():
+            if p.pid not in self._others:
+                p.kill()
 
     def close(self, cancel: bool = False):
         try:
-            if self.client is not None:
+            if self.mode == "dask":
                 self.executor.shutdown(wait=not cancel)  # Dask: cancels what is left
-            elif not self.serial:
-                self.executor.shutdown(wait=True, cancel_futures=cancel)  # running trials finish
+            elif self.pool is not None:
+                if cancel:
+                    self._kill_workers()
+                self.pool.shutdown(wait=True, cancel_futures=cancel)
+                self.pool = None
         finally:
             if self.client is not None:
                 self.client.close()
             if self.cluster is not None:
                 self.cluster.close()
+
+
+def _outcome(f) -> tuple:
+    """``(result, None)`` or ``(None, exception)`` of a finished future."""
+    exc = f.exception()
+    return (None, exc) if exc is not None else (f.result(), None)
 
 
 # ---------------------------------------------------------------------- the batch
@@ -855,17 +957,24 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
         progress: a progress bar over trials on stderr (on a terminal).
         figure: write the dataset figure ``out/trials.png`` (default: unless ``no_plots``).
 
+    A lost worker process fails (after one retry alone) its own trial only; ``trials.csv`` is always
+    written, also on Ctrl-C (then the trials not run have status ``cancelled``).
+
     Raises:
-        InputError: bad manifest, options or output folder (before any trial runs).
-        KeyboardInterrupt: after the running trials are stopped and their staging removed;
-            finished trials keep their folders (a rerun resumes).
+        InputError: bad manifest, options or output folder, or an output that would replace an input or a
+            file or folder cfmest did not make (:func:`check_batch_output`; before any trial runs).
+        KeyboardInterrupt: on Ctrl-C, once the running trials have finished (a second Ctrl-C stops them) and
+            ``trials.csv`` is written; no trial not started is run; finished trials keep their folders (a
+            rerun resumes).
     """
     import shutil
 
-    from ..osim.storage import atomic_write_text, prepare_output_folder
+    from ..osim.storage import atomic_write_text, prepare_output_folder, record_outputs
 
     t_start = _time.perf_counter()
+    manifest = None
     if isinstance(trials, (str, os.PathLike)):
+        manifest = os.fspath(trials)
         trials = read_manifest(trials, options)
     else:
         trials = tuple(trials)
@@ -884,8 +993,8 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
         except ImportError:
             raise InputError("writing trials.parquet needs pyarrow: pip install pyarrow") from None
     out = Path(out).resolve()
-    prepare_output_folder(out)
-    shutil.rmtree(out / WORK / "tmp", ignore_errors=True)  # a killed run's staging folders
+    if figure is None:
+        figure = not any(t.option("no_plots") for t in trials)
     digests: dict = {}
     keys = {t.name: trial_key(t, digests) for t in trials}
     rows: dict[str, dict] = {}
@@ -896,45 +1005,101 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
             rows[t.name] = {**rec["row"], "status": "skipped"}
         else:
             todo.append(t)
+    own = ["trials.csv", *(["timings.csv"] if todo else []), *(["trials.parquet"] if parquet else []),
+           *(["trials.png"] if figure else [])]
+    check_batch_output(out, trials, todo, own, extra_inputs=[manifest] if manifest else [])
+    prepare_output_folder(out)
+    shutil.rmtree(out / WORK / "tmp", ignore_errors=True)  # a killed run's staging folders
     bar = _Bar(len(trials), progress)
     bar.count(rows.values())
     timings: list[dict] = []
+    interrupted = False
     if todo:
         engine = _Engine(jobs, scheduler, local_cluster)
         try:
             refs = _models(engine, todo, out, digests)
             order = sorted(range(len(todo)), key=lambda i: (refs[todo[i].name].key, i))  # a worker's model stays warm
-            futures = {engine.submit(run_trial, todo[i], keys[todo[i].name], str(out), refs[todo[i].name]): todo[i]
-                       for i in order}
-            for fut in _completed(list(futures), engine.serial):
-                t = futures[fut]
-                row, timing = fut.result()
+            calls = [(todo[i], keys[todo[i].name], str(out), refs[todo[i].name]) for i in order]
+            for j, value, exc in engine.run(run_trial, calls):
+                t = calls[j][0]
+                if exc is None:
+                    row, timing = value
+                else:  # the call itself failed (a lost worker, a Dask error): this trial only
+                    row = {**_base_row(t), "status": "failed", "result": "failed", "error": _error_line(exc)}
+                    timing = {"name": t.name, "result": "failed", "finished_unix": _time.time()}
                 rows[t.name] = row
                 timings.append(timing)
                 bar.count([row])
+        except KeyboardInterrupt:  # the running trials have finished; the table says what was not run
+            interrupted = True
+            engine.close(cancel=True)
         except BaseException:
             bar.close()
             engine.close(cancel=True)
             shutil.rmtree(out / WORK / "tmp", ignore_errors=True)
             raise
-        engine.close()
+        else:
+            engine.close()
     bar.close()
     shutil.rmtree(out / WORK / "tmp", ignore_errors=True)
+    for t in trials:
+        if t.name not in rows:
+            rows[t.name] = {**_base_row(t), "status": "cancelled",
+                            "error": "not run: the batch was interrupted (Ctrl-C) before this trial finished"}
     ordered = tuple(rows[t.name] for t in trials)
     columns = _columns(ordered)
+    written = ["trials.csv"]
     atomic_write_text(out / "trials.csv", table_csv(columns, ordered))
     if timings:
         tcols = _columns_of(timings)
         atomic_write_text(out / "timings.csv", table_csv(tcols, timings))  # in the order the trials finished
-    if parquet:
+        written.append("timings.csv")
+    if parquet and not interrupted:
         _write_parquet(out / "trials.parquet", columns, ordered)
-    if figure is None:
-        figure = not any(t.option("no_plots") for t in trials)
-    if figure:
+        written.append("trials.parquet")
+    if figure and not interrupted:
         from .plots import save_figure
 
         save_figure(dataset_figure(columns, ordered), out / "trials.png")
+        written.append("trials.png")
+    record_outputs(out, written)
+    if interrupted:
+        raise KeyboardInterrupt
     return BatchResult(columns, ordered, str(out / "trials.csv"), _time.perf_counter() - t_start)
+
+
+def trial_inputs(trial: Trial) -> list[str]:
+    """A trial's input files: model, motion, measured loads and their data file, exoskeleton and weights files."""
+    out = [trial.model, trial.motion]
+    if trial.measured:
+        out += [trial.measured, *_loads_files(trial.measured)]
+    for k in ("exo", "weights"):
+        v = trial.option(k)
+        if v and (k == "exo" or v.lower().endswith(".json")):
+            out.append(v)
+    return out
+
+
+def check_batch_output(out: Path, trials, todo, own, extra_inputs=()) -> None:
+    """The output rule for a batch (docs/outputs.md), before anything is written: the batch's own files
+    ``own`` in ``out`` (:func:`cfmest.osim.storage.claim_outputs`), and each trial to compute may replace its
+    folder ``out/<name>`` only if cfmest made it (:func:`cfmest.osim.storage.foreign_content`): never a folder
+    holding an input or a file cfmest did not write.
+
+    Raises:
+        InputError: Naming the first path that breaks the rule.
+    """
+    from ..osim.storage import claim_outputs, foreign_content
+
+    inputs = [p for t in trials for p in trial_inputs(t)] + [str(p) for p in extra_inputs]
+    claim_outputs(out, own, inputs)
+    for t in todo:
+        dest = out / t.name
+        if dest.exists() or dest.is_symlink():
+            why = foreign_content(dest, inputs)
+            if why:
+                raise InputError(f"trial {t.name!r} would replace this folder, but {why}; cfmest replaces only a "
+                                 "trial folder it made: choose another output folder or trial name", dest)
 
 
 def _columns_of(rows) -> tuple:
@@ -946,7 +1111,7 @@ def _columns_of(rows) -> tuple:
 
 def _models(engine: _Engine, trials, out: Path, digests: dict) -> dict[str, ModelRef]:
     """Convert each ``.osim`` once (in parallel on the engine); the model reference of each trial."""
-    pending, refs, by_key = {}, {}, {}
+    calls, refs, by_key = [], {}, {}
     for t in trials:
         k = model_key(t, digests)
         if k not in by_key:
@@ -954,12 +1119,13 @@ def _models(engine: _Engine, trials, out: Path, digests: dict) -> dict[str, Mode
                 dest = out / WORK / "models" / k
                 by_key[k] = ModelRef(t.model, str(dest / "model.urdf"), k)
                 if not (dest / "model.urdf").is_file():
-                    pending[k] = engine.submit(convert_model, t.model, t.option("feet"), str(dest))
+                    calls.append((k, (t.model, t.option("feet"), str(dest))))
             else:
                 by_key[k] = ModelRef(t.model, t.model, k)
         refs[t.name] = k
-    for k, fut in pending.items():
-        err = fut.result()
+    for j, err, exc in engine.run(convert_model, [args for _, args in calls]):
+        k, (source, _, _) = calls[j]
+        err = _error_line(exc, source) if exc is not None else err
         if err:
             by_key[k] = ModelRef(by_key[k].source, by_key[k].urdf, k, err)
     return {name: by_key[k] for name, k in refs.items()}
