@@ -797,15 +797,14 @@ def record_outputs(outdir, names: Iterable[str]) -> None:
 def foreign_content(folder, inputs: Iterable = ()) -> str:
     """Why cfmest may not replace ``folder`` as a whole ("" when it may): it must be a real folder
     (not a link) whose every entry is a regular file listed in its ledger, unchanged since cfmest wrote
-    it, and none of them an input (``inputs``). The first offending entry is named."""
+    it, and none of them an input (``inputs``); an empty folder holds nothing to lose. The first
+    offending entry is named."""
     folder = Path(folder)
     if folder.is_symlink():
         return "it is a link"
     if not folder.is_dir():
         return "it is a file"
     ledger = _ledger(folder)
-    if not ledger:
-        return "it holds no record of files written by cfmest"
     ins = _input_stats(inputs)
     for p in sorted(folder.iterdir()):
         if p.name == LEDGER:
