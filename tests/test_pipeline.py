@@ -36,7 +36,7 @@ def estimated(tmp_path_factory):
 
 
 def test_outputs_written(estimated):
-    names = sorted(p.name for p in estimated.iterdir())
+    names = sorted(p.name for p in estimated.iterdir() if p.name != ".cfmest-files.json")  # the ledger: outputs.md
     assert names == sorted(f"{STEM}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_grf.csv",
                                                   "_events.csv", "_summary.json", "_cfm.png", "_energy.png",
                                                   "_stance.png", "_cop.png", "_moments.png"))

@@ -302,7 +302,7 @@ def test_grf_file_for_id_is_refused(tmp_path, capsys):
 def test_commands_do_not_overwrite_each_other(tmp_path, capsys):
     out = tmp_path / "o"
     assert _cli(["estimate", BIPED, CORPUS / "valid.mot", "-o", out, "--no-plots"], capsys)[0] == 0
-    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".cfmest-files.json"}  # not the ledger
     assert _cli(["id", BIPED, CORPUS / "valid.mot", "--loads", CORPUS / "loads.xml", "-o", out], capsys)[0] == 0
     assert _cli(["split", BIPED, CORPUS / "valid.mot", "--combined", CORPUS / "loads.xml", "-o", out,
                  "--no-plots"], capsys)[0] == 0

@@ -20,7 +20,14 @@ Guarantees:
   computed again (status ``skipped``); a failure is recorded too, and is retried only
   with ``retry_failed`` (a deterministic failure would fail again).
 * **Isolated failures.** A failing trial gives a row with status ``failed`` and its one-line
-  error; the other trials go on.
+  error; the other trials go on. A lost worker process (killed, out of memory) fails no batch:
+  the trials it may have been computing run again, each alone in a fresh worker, and only a
+  trial whose worker dies again fails (:meth:`_Engine.run`). ``trials.csv`` is always written,
+  on Ctrl-C too (trials not run: status ``cancelled``; no trial starts after Ctrl-C).
+* **Nothing of the user's replaced.** A trial folder is replaced only if cfmest made it, and
+  ``OUT``'s own files follow the output rule (:func:`check_batch_output`, docs/outputs.md).
+* **Workers die with the batch** (``prctl(PR_SET_PDEATHSIG)`` on Linux and a parent-pid watch,
+  :func:`_worker_init`): killing ``cfmest batch`` leaves no worker running.
 * **One conversion per model.** An ``.osim`` model is converted once per batch (and kept,
   keyed by its content, in ``OUT/.cfmest-batch/models/`` for later runs) to a URDF and
   sidecar; a worker loads that (a few milliseconds) once and keeps it for the following
@@ -771,14 +778,16 @@ def _worker_init(parent: int | None = None) -> None:
         except (OSError, AttributeError):
             pass
     if os.getppid() != parent:  # the parent died before the line above
-        os._exit(1)
+        os.kill(os.getpid(), getattr(signal, "SIGKILL", signal.SIGTERM))
     threading.Thread(target=_watch_parent, args=(parent,), name="cfmest-parent-watch", daemon=True).start()
 
 
 def _watch_parent(parent: int, every_s: float = 1.0) -> None:
+    import signal
+
     while os.getppid() == parent:
         _time.sleep(every_s)
-    os._exit(1)
+    os.kill(os.getpid(), getattr(signal, "SIGKILL", signal.SIGTERM))  # at once: no cleanup that could wait for the lost parent
 
 
 class _Engine:
@@ -920,9 +929,11 @@ class _Engine:
             if self.mode == "dask":
                 self.executor.shutdown(wait=not cancel)  # Dask: cancels what is left
             elif self.pool is not None:
-                if cancel:
+                try:  # the running calls finish (at most jobs: nothing else is in the pool)
+                    self.pool.shutdown(wait=True, cancel_futures=cancel)
+                except KeyboardInterrupt:  # Ctrl-C while waiting: stop them now
                     self._kill_workers()
-                self.pool.shutdown(wait=True, cancel_futures=cancel)
+                    self.pool.shutdown(wait=True, cancel_futures=True)
                 self.pool = None
         finally:
             if self.client is not None:
