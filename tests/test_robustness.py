@@ -23,6 +23,7 @@ import pytest
 from cfmest.osim.storage import read_storage, write_storage
 from conftest import GAIT, need
 
+LEDGER = ".cfmest-files.json"  #: cfmest.osim.storage.LEDGER, the list of files cfmest wrote in a folder
 CORPUS = Path(__file__).parent / "corpus"
 MODEL = "{C}/tiny_biped.osim"
 WARNING = "cfmest: warning:"
@@ -183,7 +184,7 @@ def run_cli(argv, out: Path, timeout: float = 120) -> Result:
     env["MPLBACKEND"] = "Agg"
     p = subprocess.run([sys.executable, "-m", "cfmest.app.cli", *args], capture_output=True, text=True, env=env,
                        timeout=timeout, cwd=out.parent)
-    files = sorted(os.listdir(out)) if out.is_dir() else []
+    files = sorted(n for n in os.listdir(out) if n != LEDGER) if out.is_dir() else []  # the ledger: outputs.md
     return Result(p.returncode, p.stdout, p.stderr, out, files)
 
 
