@@ -887,12 +887,12 @@ class _Engine:
                     continue
                 self.pool.shutdown(wait=True)  # the broken pool's workers are all gone now
                 self.pool = None
-                for f, i in list(inflight.items()):
+                for f in list(inflight):
+                    i = inflight.pop(f)
                     if isinstance(f.exception(), BrokenProcessPool):
                         suspects.append(i)
                     else:  # finished before the worker was lost
                         yield (i, *_outcome(f))
-                inflight.clear()
             for i in suspects:
                 self.pool = self._new_pool(1)
                 f = self.pool.submit(fn, *calls[i])
@@ -900,7 +900,7 @@ class _Engine:
                 cf.wait([f])
                 self.pool.shutdown(wait=True)
                 self.pool = None
-                inflight.clear()
+                del inflight[f]
                 if isinstance(f.exception(), BrokenProcessPool):
                     yield i, None, WorkerLost("the worker process died while computing it, twice (killed, out of "
                                               "memory or a crash); the other trials are not affected")
@@ -1031,7 +1031,8 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
             refs = _models(engine, todo, out, digests)
             order = sorted(range(len(todo)), key=lambda i: (refs[todo[i].name].key, i))  # a worker's model stays warm
             calls = [(todo[i], keys[todo[i].name], str(out), refs[todo[i].name]) for i in order]
-            for j, value, exc in engine.run(run_trial, calls):
+
+            def record(j, value, exc):
                 t = calls[j][0]
                 if exc is None:
                     row, timing = value
@@ -1041,7 +1042,16 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
                 rows[t.name] = row
                 timings.append(timing)
                 bar.count([row])
-        except KeyboardInterrupt:  # the running trials have finished; the table says what was not run
+
+            results = engine.run(run_trial, calls)
+            try:
+                for item in results:
+                    record(*item)
+            except KeyboardInterrupt:  # the engine stops starting trials; those running finish and are recorded
+                interrupted = True
+                for item in _after_interrupt(results):
+                    record(*item)
+        except KeyboardInterrupt:
             interrupted = True
             engine.close(cancel=True)
         except BaseException:
@@ -1050,7 +1060,7 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
             shutil.rmtree(out / WORK / "tmp", ignore_errors=True)
             raise
         else:
-            engine.close()
+            engine.close(cancel=interrupted)
     bar.close()
     shutil.rmtree(out / WORK / "tmp", ignore_errors=True)
     for t in trials:
@@ -1077,6 +1087,21 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
     if interrupted:
         raise KeyboardInterrupt
     return BatchResult(columns, ordered, str(out / "trials.csv"), _time.perf_counter() - t_start)
+
+
+def _after_interrupt(results):
+    """The rest of :meth:`_Engine.run`'s results after Ctrl-C: the engine is told (the KeyboardInterrupt is
+    thrown in where it waits, when it was raised elsewhere) and yields the calls that were running as they
+    finish; nothing more starts."""
+    try:
+        item = results.throw(KeyboardInterrupt())
+    except (KeyboardInterrupt, StopIteration):  # the engine already knew and has finished
+        return
+    yield item
+    try:
+        yield from results
+    except KeyboardInterrupt:
+        return
 
 
 def trial_inputs(trial: Trial) -> list[str]:
