@@ -100,7 +100,7 @@ def _start(manifest: Path, out: Path, jobs: int = 2):
 
 def _finish(p, timeout: float = 240):
     try:
-        out, err = p.communicate(timeout=timeout)
+        _, err = p.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         os.killpg(p.pid, signal.SIGKILL)
         p.communicate()
@@ -111,7 +111,7 @@ def _finish(p, timeout: float = 240):
 def test_sigkill_of_the_main_process_leaves_no_process_behind(inputs, tmp_path):
     p = _start(_manifest(inputs, tmp_path, 40), tmp_path / "out")
     try:
-        workers = _wait(lambda: (lambda c: c if len(c) >= 2 else None)(_children(p.pid)), timeout=180)
+        workers = _wait(lambda: len(_children(p.pid)) >= 2 and _children(p.pid), timeout=180)
         assert workers and len(workers) >= 2, "the batch never started its two workers"
         assert p.poll() is None
         os.kill(p.pid, signal.SIGKILL)
