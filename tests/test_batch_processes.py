@@ -60,6 +60,19 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _workers(pid: int) -> list[int]:
+    """The pool workers among a process's children (spawned: ``python -c 'from multiprocessing.spawn ...'``)."""
+    out = []
+    for c in _children(pid):
+        try:
+            cmd = Path(f"/proc/{c}/cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if b"spawn_main" in cmd:
+            out.append(c)
+    return out
+
+
 def _wait(cond, timeout: float, every: float = 0.02):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -109,16 +122,20 @@ def _finish(p, timeout: float = 240):
 
 
 def test_sigkill_of_the_main_process_leaves_no_process_behind(inputs, tmp_path):
-    p = _start(_manifest(inputs, tmp_path, 40), tmp_path / "out")
-    try:
-        workers = _wait(lambda: len(_children(p.pid)) >= 2 and _children(p.pid), timeout=180)
-        assert workers and len(workers) >= 2, "the batch never started its two workers"
+    out = tmp_path / "out"
+    p = _start(_manifest(inputs, tmp_path, 40), out)
+    try:  # both workers up and computing trials
+        workers = _wait(lambda: list(out.glob(f"t*/{RECORD}")) and len(_workers(p.pid)) == 2 and _workers(p.pid),
+                        timeout=180)
+        assert workers and len(workers) == 2, "the batch never had its two workers"
         assert p.poll() is None
         os.kill(p.pid, signal.SIGKILL)
         p.wait(timeout=30)
         left = _wait(lambda: not _session(p.pid), timeout=20)
         stray = _session(p.pid)
         assert left and not stray, f"processes left behind after SIGKILL of the batch: {stray}"
+        assert all(_stat(w) is None or _stat(w)[0] == "Z" for w in workers)
+        print(f"SIGKILL of the batch with workers {workers}: {len(stray)} processes left")
     finally:
         for pid in _session(p.pid):
             os.kill(pid, signal.SIGKILL)
