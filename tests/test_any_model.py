@@ -133,9 +133,10 @@ def test_named_feet_equal_the_found_ones(gait_scaled):
         assert a.body == b.body and np.array_equal(a.sole, b.sole) and np.array_equal(a.heel, b.heel)
 
 
-def test_swapped_feet_are_taken_as_named():
-    m = Model.from_osim(need(f"{GAIT}/subject01_simbody.osim"), feet="calcn_r,calcn_l")
-    assert m.feet["left"].geometry.body == "calcn_r"
+def test_swapped_feet_are_refused():
+    with pytest.raises(ModelError, match=r"feet calcn_r,calcn_l refused: the left foot calcn_r is on the model's "
+                                         r"right .*bodies that would fit: left: calcn_l; right: calcn_r"):
+        Model.from_osim(need(f"{GAIT}/subject01_simbody.osim"), feet="calcn_r,calcn_l")
 
 
 def test_a_model_without_feet_loads_and_refuses_only_estimation():

@@ -217,7 +217,9 @@ def same_feet_estimator(human):
     from cfmest.model.model import Model
 
     right = human.feet["right"].geometry
-    return Estimator(Model.human(feet={"left": right, "right": right}))
+    # not a valid model (its feet are one body: Model refuses that by default), built on purpose
+    return Estimator(Model(human.model, None, {"left": right, "right": right}, human.up, name="same feet",
+                           feet_check="off"))
 
 
 def check_frame(r, model):

@@ -128,6 +128,8 @@ def cmd_convert(args) -> int:
     existed = {p: p.exists() for p in (out, sidecar_path(out))}
     culprit = args.model
     mjcf = _build_mjcf(args) if getattr(args, "mjcf", None) else None  # issue 16: before writing anything
+    if args.feet:  # named feet checked against the model (cfmest.model.feet.check_feet) before writing
+        _load_model(args)
     try:
         conv = write_urdf(args.model, out, feet=args.feet)
         mass = conv.model.total_mass

@@ -188,3 +188,121 @@ def geometry_from_markers(body: str, side: str, markers: dict[str, np.ndarray]) 
     half = 0.25 * across  # heel points half a forefoot width apart
     sole = np.array([heel + half, mid_lat, lat, tip, med, heel - half])
     return FootGeometry(body, heel, toe, sole)
+
+
+#: A body whose origin lies more than this below the foot body's origin in the reference pose (upright,
+#: feet flat) is a segment under the foot: the toes of the gait models lie within 2–5 mm of the calcaneus
+#: origin's level, the calcaneus 4 cm under the talus and 40 cm under the tibia (m).
+BELOW_FOOT = 0.02
+#: A foot body's origin lies at most this above the model's lowest body origin in the reference pose: the
+#: feet are a standing model's lowest parts (the ankle stands ~8 cm, the knee ~45 cm above the heel) (m).
+ABOVE_GROUND = 0.15
+
+
+@dataclass(frozen=True)
+class BodyLayout:
+    """A model's bodies in its reference pose (world frame), for :func:`check_feet`.
+
+    Attributes:
+        names: body names.
+        origin: (B, 3) each body's origin.
+        parent: index into ``names`` of each body's parent body, -1 for a body fixed to the world's root.
+        up: unit up axis.
+        massive: which bodies have mass; massless links (the intermediate links of a multi-axis joint,
+            at the joint's position, e.g. the root's first translation at the ground's origin) are left out
+            of the heights compared.
+    """
+
+    names: tuple[str, ...]
+    origin: np.ndarray
+    parent: tuple[int, ...]
+    up: np.ndarray
+    massive: np.ndarray  #: (B,) bool: the body has mass (not a massless link of a multi-axis joint)
+
+    def descendants(self, i: int) -> list[int]:
+        """Indices of the bodies below body ``i`` in the tree (children, their children, ...)."""
+        out, frontier = [], [i]
+        while frontier:
+            kids = [k for k, p in enumerate(self.parent) if p in frontier]
+            out += kids
+            frontier = kids
+        return out
+
+    def tree(self, i: int) -> list[int]:
+        """The bodies of body ``i``'s tree: its topmost ancestor (a body on the world's root) and all below it
+        (a model's separate trees, e.g. a platform beside the human, are apart)."""
+        while self.parent[i] >= 0:
+            i = self.parent[i]
+        return [i] + self.descendants(i)
+
+    def height(self) -> np.ndarray:
+        return self.origin @ self.up
+
+    def fits(self, i: int) -> bool:
+        """Body ``i`` is the lowest of its own chain and among the lowest bodies of its tree."""
+        h = self.height()
+        below = [k for k in self.descendants(i) if self.massive[k]]
+        return (not below or h[below].min() >= h[i] - BELOW_FOOT) and h[i] <= self.lowest(i) + ABOVE_GROUND
+
+    def lowest(self, i: int) -> float:
+        """Height of the lowest body with mass of body ``i``'s tree (``i`` itself included)."""
+        h = self.height()
+        return float(min(h[i], min((h[k] for k in self.tree(i) if self.massive[k]), default=h[i])))
+
+
+def check_feet(layout: BodyLayout, feet: dict[str, FootGeometry], points: dict[str, np.ndarray]) -> str:
+    """Why the feet ``feet`` do not fit the model, or ``""``.
+
+    Feet fit when they are two distinct bodies, neither on the other's chain, each the lowest body of its
+    own leg (:meth:`BodyLayout.fits`: no body below it lies more than :data:`BELOW_FOOT` lower, and it lies
+    within :data:`ABOVE_GROUND` of the lowest body of its tree), and the left one on the model's left. With the
+    forward axis ``f`` the mean heel→toe direction of the two feet on the ground plane and the left axis
+    ``l = up × f`` (right-handed axes: forward × left = up), the left foot's centre (the mean of its
+    geometry's points ``points[side]``, world frame) must have the larger ``l``-coordinate.
+    """
+    left, right = feet["left"].body, feet["right"].body
+    idx = {n: i for i, n in enumerate(layout.names)}
+    if left == right:
+        return f"the left and right feet are one body ({left})"
+    problems = []
+    for side, body in (("left", left), ("right", right)):
+        if body not in idx:
+            continue
+        i = idx[body]
+        other = idx.get(right if side == "left" else left)
+        if other is not None and other in layout.descendants(i):
+            return f"the {side} foot {body} and the other foot are on one leg (the other is below it)"
+        if not layout.fits(i):
+            h = layout.height()
+            below = [layout.names[k] for k in layout.descendants(i) if layout.massive[k] and h[k] < h[i] - BELOW_FOOT]
+            problems.append(f"the {side} foot {body} is not the lowest body of its leg "
+                            + (f"({', '.join(below)} below it)" if below else
+                               f"(it stands {h[i] - layout.lowest(i):.2f} m above the lowest body)"))
+    if problems:
+        return "; ".join(problems)
+    up = layout.up
+    forward = np.zeros(3)
+    for side in SIDES:
+        forward += points[side][1] - points[side][0]  # toe − heel (points: heel, toe, sole...)
+    forward -= (forward @ up) * up
+    if np.linalg.norm(forward) < 1e-6:
+        return ""
+    lateral = np.cross(up, forward / np.linalg.norm(forward))
+    offset = (points["left"].mean(axis=0) - points["right"].mean(axis=0)) @ lateral
+    if offset <= 0:
+        return (f"the left foot {left} is on the model's right of the right foot {right} "
+                f"({-offset:.3f} m; left and right swapped?)")
+    return ""
+
+
+def fitting_feet(layout: BodyLayout) -> str:
+    """The bodies that would fit as feet (:meth:`BodyLayout.fits`; of a chain of fitting bodies, e.g. a
+    calcaneus and its toes, the topmost), as ``"left: a, b; right: c, d"`` (the
+    side from the name, :func:`side_of`; bodies whose name names no side are listed as ``other``); massless
+    bodies are left out."""
+    out: dict[str, list[str]] = {"left": [], "right": [], "other": []}
+    for i, name in enumerate(layout.names):
+        p = layout.parent[i]
+        if layout.massive[i] and layout.fits(i) and not (p >= 0 and layout.fits(p)):  # the chain's topmost fitting body
+            out[side_of(name) or "other"].append(name)
+    return "; ".join(f"{side}: {', '.join(names)}" for side, names in out.items() if names) or "none"

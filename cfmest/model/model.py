@@ -28,7 +28,7 @@ import pinocchio as pin
 from ..model.convert import SIDECAR_FORMAT, convert, sidecar_path, to_urdf_string
 from ..model.coordinates import CoordinateMap, Dependent
 from ..errors import InputError, ModelError
-from ..model.feet import SIDES, FootGeometry, find_foot_bodies
+from ..model.feet import SIDES, BodyLayout, FootGeometry, check_feet, find_foot_bodies, fitting_feet
 from ..osim.functions import function_from_dict
 
 STANDARD_GRAVITY = 9.80665
@@ -81,7 +81,7 @@ class Model:
 
     def __init__(self, pin_model: pin.Model, cmap: CoordinateMap | None, feet: dict[str, FootGeometry],
                  up, gravity: float = STANDARD_GRAVITY, name: str = "", source: str = "",
-                 ground_height: float = 0.0, feet_note: str = ""):
+                 ground_height: float = 0.0, feet_note: str = "", *, feet_check: str = "refuse"):
         self.model = pin_model
         self.up = np.asarray(up, dtype=float) / np.linalg.norm(up)
         self.model.gravity = pin.Motion(-gravity * self.up, np.zeros(3))
@@ -115,6 +115,15 @@ class Model:
         #: why the model has no feet (empty when it has both)
         self.feet_note = "" if self.feet else (feet_note or "the model has no feet")
         self.total_mass = float(sum(I.mass for I in self.model.inertias))
+        # feet that do not fit the model (cfmest.model.feet.check_feet): named ones are refused, found ones
+        # ("drop") leave the model without feet (the note says why); "off": a deliberately odd model
+        if feet_check not in ("refuse", "drop", "off"):
+            raise ValueError(f"feet_check must be 'refuse', 'drop' or 'off', got {feet_check!r}")
+        why = self._check_feet() if self.feet and feet_check != "off" else ""
+        if why and feet_check == "refuse":
+            raise ModelError(why, source or None)
+        if why:
+            self.feet, self.feet_note = {}, f"the feet found by name do not fit: {why}; name them with --feet LEFT,RIGHT"
 
     def require_feet(self) -> None:
         """Raise unless the model has a left and a right foot (estimation needs them).
@@ -126,6 +135,58 @@ class Model:
             raise ModelError(f"cannot estimate foot loads: {self.feet_note}", self.source or None)
 
     # ------------------------------------------------------------------ construction
+    def reference_pose(self) -> np.ndarray:
+        """Pinocchio ``q`` of the model's reference pose: its default coordinates with every rotational one
+        at 0 (clipped to its range), i.e. OpenSim's upright pose with the feet flat (a model's defaults
+        may hold a posture, e.g. a landing's plantar-flexed ankles); neutral ``q`` for a free-flyer model."""
+        if self.cmap is None:
+            return pin.neutral(self.model)
+        c = np.array(self.cmap.defaults, float)
+        rot = np.array([t == "rotational" for t in self.cmap.motion_types])
+        zero = np.zeros(rot.sum())
+        if self.cmap.ranges is not None:
+            lo, hi = self.cmap.ranges[rot].min(axis=1), self.cmap.ranges[rot].max(axis=1)
+            zero = np.clip(zero, lo, hi)
+        c[rot] = zero
+        return self.cmap.map(c)
+
+    def body_layout(self) -> BodyLayout:
+        """The bodies in the :meth:`reference_pose` (:class:`cfmest.model.feet.BodyLayout`); bodies fixed to
+        the world (OpenSim's ground) are left out."""
+        pm = self.model
+        data = pm.createData()
+        pin.framesForwardKinematics(pm, data, self.reference_pose())
+        frames = [i for i, f in enumerate(pm.frames) if f.type == pin.FrameType.BODY and f.parentJoint > 0]
+        index = {fid: k for k, fid in enumerate(frames)}
+
+        def parent(fid):
+            f = pm.frames[fid].parentFrame
+            while f > 0 and f not in index:
+                f = pm.frames[f].parentFrame
+            return index.get(f, -1)
+
+        return BodyLayout(tuple(pm.frames[i].name for i in frames), np.array([data.oMf[i].translation for i in frames]),
+                          tuple(parent(i) for i in frames), self.up,
+                          np.array([pm.inertias[pm.frames[i].parentJoint].mass > 0 for i in frames]))
+
+    def _check_feet(self) -> str:
+        """Why the feet do not fit: one body, not each the lowest body of its leg, or swapped
+        (:func:`cfmest.model.feet.check_feet`), naming the bodies that would fit; ``""`` when they fit."""
+        layout = self.body_layout()
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, self.reference_pose())
+        points = {}
+        for side, foot in self.feet.items():
+            g, M = foot.geometry, data.oMf[foot.frame_id]
+            local = np.vstack([g.heel, g.toe, g.sole])
+            points[side] = local @ M.rotation.T + M.translation
+        geometry = {side: foot.geometry for side, foot in self.feet.items()}
+        why = check_feet(layout, geometry, points)
+        if not why:
+            return ""
+        return (f"feet {geometry['left'].body},{geometry['right'].body} refused: {why}; bodies that would fit: "
+                f"{fitting_feet(layout)}")
+
     def _foot(self, side: str, g: FootGeometry) -> Foot:
         if not self.model.existFrame(g.body):
             frames = ", ".join(f.name for f in self.model.frames if f.type == pin.FrameType.BODY)
@@ -182,7 +243,8 @@ class Model:
             conv = convert(osim_path, feet)
             _check_finite(conv, osim_path)
             pm = _build_pinocchio_model(to_urdf_string(conv), osim_path, False)
-            return cls._assemble(pm, conv.sidecar(), False, None, None, str(osim_path), ground_height)
+            return cls._assemble(pm, conv.sidecar(), False, None, None, str(osim_path), ground_height,
+                                 "drop" if feet is None else "refuse")
 
     @classmethod
     def load(cls, path: str | Path, **kw) -> "Model":
@@ -200,7 +262,11 @@ class Model:
         return cls.from_urdf(_human_urdf(), free_flyer=True, **kw)
 
     @classmethod
-    def _assemble(cls, pm, side, free_flyer, up, feet, source, ground_height):
+    def _assemble(cls, pm, side, free_flyer, up, feet, source, ground_height, feet_check=None):
+        # feet_check (Model): named feet are refused when they do not fit, found ones dropped (the sidecar's
+        # were found or named when converting, and named ones checked then)
+        if feet_check is None:
+            feet_check = "refuse" if feet is not None else "drop"
         if side is not None:
             if side.get("format") != SIDECAR_FORMAT:
                 raise ModelError(f"sidecar format {side.get('format')!r} is not {SIDECAR_FORMAT!r}", source)
@@ -219,7 +285,7 @@ class Model:
             if feet is None:
                 feet = feet_from_urdf_geometry(source, pm, up)
         note = side.get("feet_note", "") if side is not None else ""
-        model = cls(pm, cmap, feet, up, gravity, name, source, ground_height, note)
+        model = cls(pm, cmap, feet, up, gravity, name, source, ground_height, note, feet_check=feet_check)
         if side is not None:
             model.dependent_coordinates = tuple(c["dependent"] for c in side.get("couplers", []))
             model.locked_coordinates = tuple(c["name"] for c in side["coordinates"] if c.get("locked"))
