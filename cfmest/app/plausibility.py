@@ -79,12 +79,28 @@ def check_motion_state(model, state, path) -> None:
     for k, (name, kind) in enumerate(zip(names, types)):
         if kind == "translational":
             _limit(state, k, name, np.abs(state.cd[:, k]), MAX_SPEED, "speed", "m/s",
-                   "no human moves that fast; are the translations in millimetres?", where)
+                   "no human moves that fast" + _why_fast(state, k, MAX_SPEED, "are the translations in millimetres?"),
+                   where)
             _limit(state, k, name, np.abs(state.cdd[:, k]), MAX_ACCELERATION, "acceleration", "m/s²",
                    "no human movement reaches that (about 200 g)", where)
         elif kind == "rotational":
             _limit(state, k, name, np.abs(state.cd[:, k]), MAX_ANGULAR_SPEED, "angular speed", "rad/s",
-                   "faster than any human joint (a pitcher's shoulder: ~130 rad/s); wrong units?", where)
+                   "faster than any human joint (a pitcher's shoulder: ~130 rad/s)"
+                   + _why_fast(state, k, MAX_ANGULAR_SPEED, "wrong units?"), where)
+
+
+def _why_fast(state, k, limit, units: str) -> str:
+    """The likely cause of a speed above ``limit``: the unit (``units``) when the coordinate's whole excursion
+    over the motion's duration is itself that fast; else the differentiation (noise or a jump in the values,
+    amplified by a low-pass cut-off too high for the data, or no filter)."""
+    c, t = state.c[:, k], state.time
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    mean = float(np.ptp(c)) / duration if duration > 0 else np.inf
+    if mean > limit:
+        return f"; {units}"
+    return (f"; its values change by {np.ptp(c):.3g} over the {duration:.3g} s motion, so the peak comes from "
+            "differentiating noise or a jump in them: lower the low-pass cut-off (--cutoff) or check the data "
+            "near that time")
 
 
 def _limit(state, k, name, values, limit, what, unit, why, where):

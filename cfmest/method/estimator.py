@@ -51,6 +51,7 @@ import pinocchio as pin
 
 from ..errors import InputError, ModelError
 from ..model.model import Model
+from ..model.units import PlausibleBounds, check_sampling
 from ..osim.functions import Linear
 from . import kernel
 from .contact import ContactConfig, flat_stance, foot_placements, foot_points, point_heights, rest_heights
@@ -279,6 +280,7 @@ class Estimator:
                 if k > 0:
                     self._foot_columns[s, pm.joints[k].idx_v:pm.joints[k].idx_v + pm.joints[k].nv] = True
         self._setup_coordinates()
+        self._bounds = PlausibleBounds.of(model)  # degrees where radians are expected (cfmest.model.units)
         self.settings = self._settings(weights)
         self._nc = len(model.output_coordinates) if model.cmap is not None else model.nv  # free flyer: forces on v
         # 0 · x sums to NaN exactly when an entry of x is inf or NaN (step's finiteness test, one BLAS call each)
@@ -450,6 +452,7 @@ class Estimator:
         q, v, a = self._arrays(q, v, a)
         if math.isnan(q.dot(self._zeros_q) + v.dot(self._zeros_v) + a.dot(self._zeros_v)):  # NaN or inf: flagged, not raised
             return self._invalid(time)
+        self._bounds.check_q(q, "Estimator.step")
         with self._lock:
             b = self._one
             self._dynamics(q, v, a, b, 0)
@@ -484,6 +487,7 @@ class Estimator:
             arrs.append(arr)
         if m.cmap is None:
             return self.step(*arrs, time=time)
+        self._bounds.check_c(arrs[0], "Estimator.step_coordinates")
         q, v, a = m.state(*arrs)
         return self.step(q, v, a, arrs[0], time)
 
@@ -538,6 +542,11 @@ class Estimator:
             if c_all.shape != (n, len(m.coordinates)):
                 raise InputError(f"Estimator.estimate: state.c has shape {c_all.shape}, expected ({n}, "
                                  f"{len(m.coordinates)}): the coordinates {', '.join(m.coordinates)}")
+        check_sampling(time, "Estimator.estimate")  # seconds, not milliseconds (cfmest.model.units)
+        with np.errstate(invalid="ignore"):  # NaN frames are invalid, not refused
+            bad = np.flatnonzero(((Q < self._bounds.q_lo) | (Q > self._bounds.q_hi)).any(axis=1))
+        if len(bad):
+            self._bounds.check_q(Q[bad[0]], f"Estimator.estimate, frame {bad[0]}")
         if self.config.mode == "contact":  # cfmest.method.contact, cfmest.method.phases
             with self._lock:
                 return self._estimate_contact(state, time, Q, V, A, c_all, progress)

@@ -23,13 +23,10 @@ from ..errors import InputError
 from ..osim.storage import Table, read_storage
 from ..motion.kinematics import FilterSpec, differentiate
 from ..model.model import Model
+from ..model.units import (DEGREES_EVIDENCE_RAD, MAX_PLAUSIBLE_RADIANS, bounded_range, check_sampling,
+                           root_coordinates)
 
-#: A rotational coordinate beyond this (rad) in a file that says radians is taken for degrees.
-MAX_PLAUSIBLE_RADIANS = 4 * np.pi
-#: A joint coordinate this far (rad, ~57 deg) outside its range in a file that says radians,
-#: but inside it when read as degrees, is taken for degrees.
-DEGREES_EVIDENCE_RAD = 1.0
-
+__all__ = ["DEGREES_EVIDENCE_RAD", "MAX_PLAUSIBLE_RADIANS", "root_coordinates"]  # re-exported (cfmest.model.units)
 
 class ExtrapolationWarning(UserWarning):
     """A motion goes outside the model's coordinate ranges."""
@@ -57,33 +54,6 @@ class MotionState:
         return self.time.shape[0]
 
 
-def root_coordinates(model: Model) -> frozenset[str]:
-    """Coordinates of the joint between ground and the first body (pelvis): they place the whole model.
-
-    A joint belongs to that root chain when every joint before it in Pinocchio's
-    depth-first order is its ancestor and every joint after it is in its subtree. Such coordinates (pelvis rotation,
-    translations) have no anatomical limit: a subject may turn any amount.
-    """
-    if model.cmap is None:
-        return frozenset()
-    pm = model.model
-    names = model.cmap.coordinates
-    out = set()
-    for j, jname in enumerate(model.cmap.joint_names):
-        if not pm.existJointName(jname):
-            continue
-        jid = pm.getJointId(jname)
-        # on the chain from ground to the first branch: every joint before it is its ancestor and
-        # every joint after it is in its subtree (the last branch, e.g. the lumbar joints, is not)
-        if len(pm.subtrees[jid]) == pm.njoints - jid and list(pm.supports[jid]) == list(range(jid + 1)):
-            out.add(names[int(model.cmap.source[j])])
-    return frozenset(out)
-
-
-def _bounded_range(lo: float, hi: float) -> bool:
-    return bool(np.isfinite(lo) and np.isfinite(hi) and 0 < hi - lo <= 2 * np.pi + 1e-9)
-
-
 def _check_units(model: Model, table: Table, present: list[str], warn: bool) -> None:
     """Refuse degrees in a file that says radians; warn about radians in a file that says degrees.
 
@@ -92,7 +62,11 @@ def _check_units(model: Model, table: Table, present: list[str], warn: bool) -> 
     * file says radians and a value exceeds :data:`MAX_PLAUSIBLE_RADIANS` (4 pi): error;
     * file says radians and a joint coordinate (not of the ground-pelvis joint) with a
       bounded range lies more than :data:`DEGREES_EVIDENCE_RAD` outside that range,
-      while the same values read as degrees lie inside it (+5 %): error;
+      while the same values read as degrees lie inside it (+5 %) and they span more than the
+      range (no offset or sign brings them inside it in radians): error, degrees;
+    * the same, but the values with the opposite sign lie inside the range: error, a motion
+      with another sign convention (another model's; e.g. OpenCap's knee flexion is positive,
+      gait2354's negative);
     * file says degrees and every joint angle stays within +-pi (degrees, i.e. the
       joints hardly move): warning, as radians would look like that.
 
@@ -106,27 +80,35 @@ def _check_units(model: Model, table: Table, present: list[str], warn: bool) -> 
         return
     root = root_coordinates(model)
     if not table.in_degrees:
+        says = ("the file says inDegrees=no" if table.in_degrees is False
+                else "the file has no inDegrees line, so it is read as radians")
         for name in rot:
             col = np.asarray(table.column(name), float)
             peak = float(np.max(np.abs(col)))
             if peak > MAX_PLAUSIBLE_RADIANS:
                 raise InputError(f"column {name!r} reaches {peak:.1f}, implausible in radians: "
-                                 "the file says inDegrees=no but the values look like degrees", table.path)
+                                 f"{says} but the values look like degrees", table.path)
         for name in rot:
             if name in root or cmap.ranges is None:
                 continue
             lo, hi = (float(x) for x in cmap.ranges[cmap.index(name)])
-            if not _bounded_range(lo, hi):
+            if not bounded_range(lo, hi):
                 continue
             col = np.asarray(table.column(name), float)
             excess = max(lo - float(col.min()), float(col.max()) - hi, 0.0)
+            if excess <= DEGREES_EVIDENCE_RAD:
+                continue
             tol = 1e-6 + 0.05 * (hi - lo)
+            span = f"column {name!r} spans {col.min():.3g} to {col.max():.3g} rad, {excess:.2f} rad outside the " \
+                   f"model's range [{lo:.3g}, {hi:.3g}] rad"
             as_deg = np.deg2rad(col)
-            if excess > DEGREES_EVIDENCE_RAD and as_deg.min() >= lo - tol and as_deg.max() <= hi + tol:
-                raise InputError(
-                    f"column {name!r} spans {col.min():.3g} to {col.max():.3g}, {excess:.2f} rad outside the model's "
-                    f"range [{lo:.3g}, {hi:.3g}] rad but inside it if read as degrees: the file says inDegrees=no "
-                    "but the values look like degrees", table.path)
+            if (float(col.max() - col.min()) > hi - lo + tol and as_deg.min() >= lo - tol
+                    and as_deg.max() <= hi + tol):
+                raise InputError(f"{span} but inside it if read as degrees: {says} but the values look like degrees",
+                                 table.path)
+            if -float(col.max()) >= lo - tol and -float(col.min()) <= hi + tol:
+                raise InputError(f"{span} but inside it with the opposite sign: a motion with another sign "
+                                 "convention for this joint (made for another model?)", table.path)
         return
     joints = [n for n in rot if n not in root] or rot
     peak = max(float(np.max(np.abs(table.column(n)))) for n in joints)
@@ -183,6 +165,10 @@ def _check_dependents(model: Model, table: Table, c: np.ndarray) -> None:
         if table.in_degrees and d.motion_type == "rotational":  # OpenSim converts rotational columns only
             col = np.deg2rad(col)
         err = np.abs(col - expected[:, i])
+        if table.in_degrees and d.motion_type != "translational":
+            # a coupled angle (OpenSim keeps it as it is) may be written in degrees like the other angles
+            # (OpenSim's own IK output does): either unit agrees
+            err = np.minimum(err, np.abs(np.deg2rad(col) - expected[:, i]))
         worst = int(np.argmax(err)) if len(err) else 0
         if len(err) and not err[worst] <= COUPLING_TOLERANCE:
             warnings.warn(f"{table.path}: column {d.name!r} differs from its coupling to "
@@ -281,6 +267,7 @@ def motion_kinematics(model: Model, motion: Table | str | Path, spec: FilterSpec
         times: Output times (default: the file's frames), inside the data's range.
     """
     table = motion if isinstance(motion, Table) else read_storage(motion)
+    check_sampling(table.time, table.path or None)
     c_raw = coordinates_from_table(model, table)
     t, keep = _merge_coincident(table.time)
     if not keep.all():
