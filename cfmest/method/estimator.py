@@ -285,6 +285,7 @@ class Estimator:
         self._nc = len(model.output_coordinates) if model.cmap is not None else model.nv  # free flyer: forces on v
         # 0 · x sums to NaN exactly when an entry of x is inf or NaN (step's finiteness test, one BLAS call each)
         self._zeros_q, self._zeros_v = np.zeros(model.nq), np.zeros(model.nv)
+        self._zeros_c = np.zeros(len(model.coordinates))
         self._one = _Buffers(self, 1)
 
     # ------------------------------------------------------------------ set-up
@@ -331,16 +332,27 @@ class Estimator:
                         **self._setup_contact(K))
 
     def _setup_coordinates(self):
+        """Where each coordinate is read from ``q`` (:meth:`coordinates_from_q`): a joint of its own
+        whose function is linear and invertible, ``q_j = s c_k + b`` (an identity first; a left hip's
+        mirrored axis has ``s = −1``), so that ``c_k = (q_j − b)/s``."""
         m = self.model
-        self._ident_index = None
-        if m.cmap is not None:  # coordinates recoverable from q: those with an identity joint
-            ident = {}
-            for j, (k, fn) in enumerate(zip(m.cmap.source, m.cmap.functions)):
-                if isinstance(fn, Linear) and fn.is_identity and k not in ident:
-                    ident[int(k)] = j
-            self._ident = ident
-            if len(ident) == m.cmap.nc:
-                self._ident_index = np.array([ident[k] for k in range(m.cmap.nc)])
+        self._from_q = None
+        self._unreadable: list[str] = []
+        if m.cmap is None:
+            return
+        cm = m.cmap
+        best: dict[int, tuple[int, int, float, float]] = {}  # k -> (rank, joint, slope, intercept)
+        for j, (k, fn) in enumerate(zip(cm.source, cm.functions)):
+            if cm.via[j] >= 0 or not isinstance(fn, Linear) or fn.slope == 0:
+                continue
+            rank = 0 if fn.is_identity else 1
+            if int(k) not in best or rank < best[int(k)][0]:
+                best[int(k)] = (rank, j, float(fn.slope), float(fn.intercept))
+        self._unreadable = [cm.coordinates[k] for k in range(cm.nc) if k not in best]
+        if not self._unreadable:
+            rows = [best[k] for k in range(cm.nc)]
+            self._from_q = (np.array([r[1] for r in rows]), np.array([r[2] for r in rows]),
+                            np.array([r[3] for r in rows]), all(r[0] == 0 for r in rows))
 
     @property
     def energy_coordinates(self) -> tuple[str, ...]:
@@ -353,13 +365,15 @@ class Estimator:
         return np.array([self.settings.e1, self.settings.e2])
 
     def coordinates_from_q(self, q) -> np.ndarray:
-        """The model's coordinates ``c`` from Pinocchio ``q`` (..., nq), where every coordinate has an
-        identity joint; else a :class:`ModelError` naming those that do not (pass ``c`` then)."""
-        cm = self.model.cmap
-        if self._ident_index is None:
-            missing = [cm.coordinates[k] for k in range(cm.nc) if k not in self._ident]
-            raise ModelError(f"coordinates {', '.join(missing)} cannot be read from q: pass c")
-        return np.asarray(q)[..., self._ident_index]
+        """The model's coordinates ``c`` from Pinocchio ``q`` (..., nq), where every coordinate has a joint of
+        its own with an invertible linear function (:meth:`_setup_coordinates`); else a :class:`ModelError`
+        naming those that do not (pass ``c`` then)."""
+        if self._from_q is None:
+            raise ModelError(f"coordinates {', '.join(self._unreadable)} cannot be read from q (no joint of "
+                             "their own with an invertible linear function): pass c", self.model.source or None)
+        joints, slope, icpt, identity = self._from_q
+        x = np.asarray(q)[..., joints]
+        return x if identity else (x - icpt) / slope
 
     def selection(self, slopes: np.ndarray) -> np.ndarray:
         """``G`` (n, nsel, nv): the energy's rows of ``Φ'ᵀ`` for frames with coordinate-map slopes
@@ -447,19 +461,51 @@ class Estimator:
     # ------------------------------------------------------------------ the two entry points
     def step(self, q, v, a, c=None, time: float = float("nan")) -> FrameEstimate:
         """Estimate one frame from Pinocchio ``q, v, a`` (and coordinates ``c`` when the model's
-        coordinate map is not recoverable from ``q``)."""
+        coordinate map is not recoverable from ``q``, :meth:`coordinates_from_q`)."""
         m = self.model
         q, v, a = self._arrays(q, v, a)
         if math.isnan(q.dot(self._zeros_q) + v.dot(self._zeros_v) + a.dot(self._zeros_v)):  # NaN or inf: flagged, not raised
             return self._invalid(time)
         self._bounds.check_q(q, "Estimator.step")
+        slopes = None
+        if m.cmap is not None:
+            slopes = m.cmap.own_derivatives(self.coordinates_from_q(q) if c is None else np.asarray(c, float))
+        return self._step(q, v, a, slopes, time)
+
+    def step_coordinates(self, c, cd, cdd, time: float = float("nan")) -> FrameEstimate:
+        """:meth:`step` from the model's own (OpenSim) coordinates, in :attr:`Model.coordinates` order,
+        SI units (rad, m): ``c``, their velocities ``cd`` and accelerations ``cdd`` (each ``(nc,)``).
+        Pinocchio's ``q`` is ``model.state(c, cd, cdd)[0]``: one entry per joint of the converted
+        model, which is not one per coordinate (a coupled knee has several); the map and its slopes
+        come from one pass over its functions (:meth:`CoordinateMap.map_one_with_slopes`)."""
+        m = self.model
+        nc = len(m.coordinates)
+        arrs = []
+        for name, x in (("c", c), ("cd", cd), ("cdd", cdd)):
+            arr = x if type(x) is np.ndarray and x.dtype == np.float64 else _as_float(x, name, "Estimator.step_coordinates")
+            if arr.shape != (nc,):
+                raise InputError(f"Estimator.step_coordinates: {name} has shape {arr.shape}, expected ({nc},): one value "
+                                 f"per coordinate of the model, in this order: {', '.join(m.coordinates)}")
+            arrs.append(arr)
+        if m.cmap is None:
+            return self.step(*arrs, time=time)
+        c, cd, cdd = arrs
+        if math.isnan(c.dot(self._zeros_c) + cd.dot(self._zeros_c) + cdd.dot(self._zeros_c)):
+            return self._invalid(time)
+        self._bounds.check_c(c, "Estimator.step_coordinates")
+        q, v, a, slopes = m.cmap.map_one_with_slopes(c, cd, cdd)
+        return self._step(q, v, a, slopes, time)
+
+    def _step(self, q, v, a, slopes, time) -> FrameEstimate:
+        """One checked frame: the Pinocchio calls, the kernel's inputs (``slopes``: the coordinate map's
+        own derivatives, None for a free-flyer model) and the kernel."""
         with self._lock:
             b = self._one
             self._dynamics(q, v, a, b, 0)
             b.velocity[0] = v
             x = self._inputs(b, 1)
-            if m.cmap is not None:
-                b.slopes[0] = m.cmap.own_derivatives(self.coordinates_from_q(q) if c is None else np.asarray(c, float))
+            if slopes is not None:
+                b.slopes[0] = slopes
             if self._contact_options[4] != 0.0:  # mode "contact": streaming continuity (cfmest.method.phases)
                 b.continuity[0] = causal_gain(time - self._last_time, self.config.continuity.time_constant)
                 self._last_time = time
@@ -470,26 +516,6 @@ class Estimator:
                                  float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
                                  o.total_moment[0], bool(o.projected[0]), o.shift[0],
                                  o.joint_moments[0] if self.config.joint_moments else None, placement)
-
-    def step_coordinates(self, c, cd, cdd, time: float = float("nan")) -> FrameEstimate:
-        """:meth:`step` from the model's own (OpenSim) coordinates, in :attr:`Model.coordinates` order,
-        SI units (rad, m): ``c``, their velocities ``cd`` and accelerations ``cdd`` (each ``(nc,)``).
-        Pinocchio's ``q`` is ``model.state(c, cd, cdd)[0]``: one entry per joint of the converted
-        model, which is not one per coordinate (a coupled knee has several)."""
-        m = self.model
-        nc = len(m.coordinates)
-        arrs = []
-        for name, x in (("c", c), ("cd", cd), ("cdd", cdd)):
-            arr = _as_float(x, name, "Estimator.step_coordinates")
-            if arr.shape != (nc,):
-                raise InputError(f"Estimator.step_coordinates: {name} has shape {arr.shape}, expected ({nc},): one value "
-                                 f"per coordinate of the model, in this order: {', '.join(m.coordinates)}")
-            arrs.append(arr)
-        if m.cmap is None:
-            return self.step(*arrs, time=time)
-        self._bounds.check_c(arrs[0], "Estimator.step_coordinates")
-        q, v, a = m.state(*arrs)
-        return self.step(q, v, a, arrs[0], time)
 
     def _arrays(self, q, v, a):
         """``q, v, a`` as float arrays of the model's sizes, or an :class:`InputError` that says what q is."""

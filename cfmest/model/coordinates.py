@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..osim.functions import Composite, Constant, Function, Linear, Multiplier, PiecewiseCubic
+from ..osim.functions import Composite, Constant, Function, Linear, Multiplier, PiecewiseCubic, Polynomial
 
 
 def scalar_kernel(fn: Function):
@@ -68,6 +68,23 @@ def scalar_kernel(fn: Function):
             return (ys[i] + d * (b[i] + d * (c[i] + d * e[i])), b[i] + d * (2 * c[i] + 3 * d * e[i]),
                     2 * c[i] + 6 * d * e[i])
         return piecewise
+
+    if isinstance(fn, Polynomial):
+        # numpy's own coefficients (np.poly1d trims leading zeros; np.polyder), evaluated as np.polyval does
+        # (Horner from 0: y = y x + c), and the derivatives plus ``0 x`` as Polynomial.__call__ adds
+        p = np.poly1d(fn.coefficients)
+        c0, c1, c2 = (np.poly1d(p).coeffs.tolist(), np.polyder(p, 1).coeffs.tolist(), np.polyder(p, 2).coeffs.tolist())
+
+        def polynomial(x):
+            f = df = ddf = 0.0
+            for c in c0:
+                f = f * x + c
+            for c in c1:
+                df = df * x + c
+            for c in c2:
+                ddf = ddf * x + c
+            return f, df + 0 * x, ddf + 0 * x
+        return polynomial
 
     def generic(x):
         f, df, ddf = fn(x)
@@ -151,6 +168,10 @@ class CoordinateMap:
         object.__setattr__(self, "_d_linear", d)
         object.__setattr__(self, "_kernels", [(int(j), int(src[j]), scalar_kernel(self.functions[j]))
                                               for j in self._nonlin])
+        # map_one_with_slopes: a dependent coordinate's joint (outer ∘ inner) evaluates inner and outer once,
+        # for both its composite derivatives and its own (outer') derivative
+        own = {j: (kin, kout) for j, _k, _i, _o, kin, kout in own_kernels}
+        object.__setattr__(self, "_one_pass", [(j, k, kernel, *own.get(j, (None, None))) for j, k, kernel in self._kernels])
 
     def reordered(self, joint_names) -> "CoordinateMap":
         """The same map with joints in the order ``joint_names`` (e.g. Pinocchio's)."""
@@ -279,6 +300,29 @@ class CoordinateMap:
             f, df, ddf = kernel(cl[k])
             q[j], v[j], a[j] = f, df * cdl[k], df * cddl[k] + ddf * cdl[k] ** 2
         return q, v, a
+
+    def map_one_with_slopes(self, c, cd, cdd):
+        """:meth:`map` of one frame and :meth:`own_derivatives` at it, in one pass over the non-linear
+        functions (a controller's step: each function evaluated once), bit for bit the two calls."""
+        q, v, a = np.empty(self.nq), np.empty(self.nq), np.empty(self.nq)
+        L = self._lin
+        src = self.source[L]
+        q[L] = self._slope * c[src] + self._icpt
+        v[L] = self._slope * cd[src]
+        a[L] = self._slope * cdd[src]
+        d = self._d_linear.copy()
+        cl, cdl, cddl = c.tolist(), cd.tolist(), cdd.tolist()
+        for j, k, kernel, kin, kout in self._one_pass:
+            if kin is None:
+                f, df, ddf = kernel(cl[k])
+                d[j] = df
+            else:  # Composite's arithmetic (scalar_kernel), its outer derivative kept as the own one
+                g, dg, ddg = kin(cl[k])
+                f, dfo, ddfo = kout(g)
+                df, ddf = dfo * dg, ddfo * dg * dg + dfo * ddg
+                d[j] = dfo
+            q[j], v[j], a[j] = f, df * cdl[k], df * cddl[k] + ddf * cdl[k] ** 2
+        return q, v, a, d
 
     def jacobian(self, c) -> np.ndarray:
         """``Φ'(c)``, shape ``(..., nq, nc)``."""

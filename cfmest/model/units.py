@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..errors import InputError
 from ..osim.functions import Linear
@@ -62,6 +63,16 @@ def root_coordinates(model) -> frozenset[str]:
         if len(pm.subtrees[jid]) == pm.njoints - jid and list(pm.supports[jid]) == list(range(jid + 1)):
             out.add(names[int(model.cmap.source[j])])
     return frozenset(out)
+
+
+@njit(cache=True, nogil=True)
+def first_outside(x, lo, hi) -> int:
+    """Index of the first ``x[i]`` outside ``[lo[i], hi[i]]``, else −1 (NaN is never outside): the per-frame
+    test of :class:`PlausibleBounds`, one compiled loop (a controller's tick; ~0.3 µs)."""
+    for i in range(x.shape[0]):
+        if x[i] < lo[i] or x[i] > hi[i]:
+            return i
+    return -1
 
 
 @dataclass(frozen=True)
@@ -110,15 +121,15 @@ class PlausibleBounds:
         return cls(tuple(cm.coordinates), lo, hi, ranges, q_lo, q_hi, np.asarray(cm.source, np.int64))
 
     def check_c(self, c: np.ndarray, where: str) -> None:
-        """Refuse coordinates ``c`` (nc,) that are not radians (two comparisons; the message only on failure)."""
-        if (c < self.lo).any() or (c > self.hi).any():
-            k = int(np.argmax((c < self.lo) | (c > self.hi)))
+        """Refuse coordinates ``c`` (nc,) that are not radians (:func:`first_outside`; the message only on failure)."""
+        k = first_outside(c, self.lo, self.hi)
+        if k >= 0:
             raise InputError(self._message(k, float(c[k]), where))
 
     def check_q(self, q: np.ndarray, where: str) -> None:
         """Refuse Pinocchio ``q`` (nq,) whose joints that are coordinates are not radians."""
-        if (q < self.q_lo).any() or (q > self.q_hi).any():
-            j = int(np.argmax((q < self.q_lo) | (q > self.q_hi)))
+        j = first_outside(q, self.q_lo, self.q_hi)
+        if j >= 0:
             raise InputError(self._message(int(self.q_source[j]), float(q[j]), where))
 
     def _message(self, k: int, value: float, where: str) -> str:
