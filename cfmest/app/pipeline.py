@@ -22,7 +22,7 @@ from ..motion.kinematics import warm_up as kinematics_warm_up
 from ..motion.motion import MotionState, motion_kinematics
 from ..osim.loads import read_measured_loads
 from ..osim.storage import Table
-from .flags import FrameFlags, frame_flags
+from .flags import FrameFlags
 from .inverse_dynamics import check_load_bodies
 
 SIDES = ("left", "right")
@@ -42,7 +42,7 @@ class EstimationRun:
     config: EstimatorConfig
     spec: FilterSpec
     timings: dict = field(default_factory=dict)
-    flags: FrameFlags | None = None  #: plausibility flags per frame (:mod:`cfmest.app.flags`)
+    flags: FrameFlags | None = None  #: plausibility flags per frame (:mod:`cfmest.method.flags`)
     ground: dict = field(default_factory=dict)  #: how the ground height was chosen
     name: str = ""  #: stem of the output files (default: the motion's); ``cfmest split`` uses ``<stem>_split``
     weights: dict = field(default_factory=dict)  #: the energy's weights used (``{coordinate: weight}``)
@@ -153,7 +153,7 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
     estimate = _estimate(est, state, bar, motion_path)
     t_flags = clock()
     ground = {"height_m": model.ground_height, "chosen": "given" if ground_height is not None else "model"}
-    flags = frame_flags(model, estimate, est.config.support)
+    flags = estimate.flags  # cfmest.method.flags: the estimator's model and support thresholds
     t_done = clock()
     estimation_s, flags_s = t_flags - t_est, t_done - t_flags
     if ground_height is None:
@@ -165,7 +165,7 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
             t1 = clock()
             estimate = _estimate(est, state, bar, motion_path)
             t2 = clock()
-            flags = frame_flags(model, estimate, est.config.support)
+            flags = estimate.flags  # cfmest.method.flags: the estimator's model and support thresholds
             estimation_s, flags_s = estimation_s + (t2 - t1), flags_s + (clock() - t2)
             ground = {"height_m": h, "chosen": "automatic", "reason": why}
     bar.close()

@@ -45,6 +45,7 @@ import warnings
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
@@ -55,6 +56,7 @@ from ..model.units import PlausibleBounds, check_sampling
 from ..osim.functions import Linear
 from . import kernel
 from .contact import ContactConfig, flat_stance, foot_placements, foot_points, point_heights, rest_heights
+from .flags import FrameFlags, frame_flags
 from .kernel import FrameInputs, Outputs, Settings
 from .phases import ContinuityConfig, causal_gain, phase_targets
 from .support import Support, SupportConfig, ground_basis
@@ -144,7 +146,8 @@ class FrameEstimate:
             is then ``T_X X − shift × f``.
         joint_moments: (nc,) generalised forces on the model's coordinates (None if not computed).
         placement: (2, 4, 4) world placements of the left and right foot joints (NaN for an
-            invalid frame), for the plausibility flags (:mod:`cfmest.app.flags`).
+            invalid frame), for the plausibility flags (:mod:`cfmest.method.flags`).
+        context: ``(model, support config)`` of the estimator that made it (for :attr:`flags`).
     """
 
     time: float
@@ -162,6 +165,15 @@ class FrameEstimate:
     shift: np.ndarray = field(default_factory=lambda: np.zeros(3))
     joint_moments: np.ndarray | None = None
     placement: np.ndarray | None = None
+    context: tuple | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def flags(self) -> tuple[str, ...]:
+        """The plausibility flags of this frame (:mod:`cfmest.method.flags`; docs/flags.md), e.g.
+        ``("cop_outside_sole",)``, ``()`` when none: the reasons of the ``flags`` column of
+        ``_states.csv`` (joined by ``|`` there). Computed on first access (~0.2 ms: not in a
+        controller's tick unless wanted)."""
+        return _labels(Estimate.stack([self]).flags.labels()[0])
 
     @classmethod
     def _of(cls, *values) -> "FrameEstimate":
@@ -198,6 +210,8 @@ class Estimate:
     joint_moments: np.ndarray | None
     coordinates: tuple[str, ...] = ()
     placement: np.ndarray | None = None  #: (N, 2, 4, 4) foot joint placements (None if not kept)
+    #: ``(model, support config)`` of the estimator that made it (for :attr:`flags`)
+    context: tuple | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def stack(cls, frames: list[FrameEstimate], coordinates=()) -> "Estimate":
@@ -206,17 +220,41 @@ class Estimate:
 
         jm = None if not frames or frames[0].joint_moments is None else arr("joint_moments")
         pl = arr("placement") if frames and all(f.placement is not None for f in frames) else None
+        context = frames[0].context if frames else None
         return cls(arr("time"), np.array([int(f.state) for f in frames], int), arr("force"), arr("cop"),
                    arr("free_moment"), arr("a"), arr("k"), arr("energy"), arr("residual"), arr("total_force"),
-                   arr("total_moment"), arr("projected"), arr("shift"), jm, tuple(coordinates), pl)
+                   arr("total_moment"), arr("projected"), arr("shift"), jm, tuple(coordinates), pl, context)
 
     def __len__(self):
         return self.time.shape[0]
 
+    @cached_property
+    def flags(self) -> FrameFlags:
+        """The plausibility flags of every frame (:func:`cfmest.method.flags.frame_flags`; docs/flags.md):
+        ``flags.labels()[i]`` is frame ``i``'s entry of the ``flags`` column of ``_states.csv``,
+        ``flags.masks[name]`` each flag's frames, ``flags.counts()`` how many. Computed on first access
+        from the model and support thresholds of the estimator that made the estimate.
+
+        Raises:
+            InputError: An estimate not made by an :class:`Estimator` (no model to check it against).
+        """
+        if self.context is None:
+            raise InputError("this Estimate was not made by an Estimator, so it has no model to flag it against: "
+                             "use cfmest.method.flags.frame_flags(model, estimate, support_config)")
+        model, support = self.context
+        return frame_flags(model, self, support)
+
     def foot(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(force, cop, free_moment)`` of one foot, each (N, 3)."""
+        """``(force, cop, free_moment)`` of one foot (``"left"`` or ``"right"``), each (N, 3)."""
+        if side not in FOOT_INDEX:
+            raise InputError(f"Estimate.foot: side must be 'left' or 'right', got {side!r}")
         i = FOOT_INDEX[side]
         return self.force[:, i], self.cop[:, i], self.free_moment[:, i]
+
+
+def _labels(word: str) -> tuple[str, ...]:
+    """A ``flags`` column entry (``"a|b"``, ``""``) as a tuple of reasons."""
+    return tuple(word.split("|")) if word else ()
 
 
 
@@ -258,6 +296,7 @@ class Estimator:
         self.config = config or EstimatorConfig()
         if not isinstance(self.config, EstimatorConfig):
             raise InputError(f"config must be an EstimatorConfig, got {type(self.config).__name__}")
+        self._context = (model, self.config.support)  # what the estimates' flags are checked against
         weights = check_weights(self.config.weights) if self.config.weights else default_weights(model.coordinates)
         self.weights = dict(weights)
         self._data = model.model.createData()  # its own: estimators on one model run in parallel threads
@@ -515,7 +554,8 @@ class Estimator:
         return FrameEstimate._of(float(time), _SUPPORT[int(o.state[0])], o.force[0], o.cop[0], o.free_moment[0],
                                  float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
                                  o.total_moment[0], bool(o.projected[0]), o.shift[0],
-                                 o.joint_moments[0] if self.config.joint_moments else None, placement)
+                                 o.joint_moments[0] if self.config.joint_moments else None, placement,
+                                 self._context)
 
     def _arrays(self, q, v, a):
         """``q, v, a`` as float arrays of the model's sizes, or an :class:`InputError` that says what q is."""
@@ -759,13 +799,14 @@ class Estimator:
                         np.full((n, 2, 3), np.nan), np.zeros((n, 2, 3)), np.full(n, np.nan), np.full(n, np.nan),
                         np.full(n, np.nan), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, bool),
                         np.zeros((n, 3)), np.zeros((n, self._nc)) if self.config.joint_moments else None,
-                        tuple(self.model.output_coordinates), np.full((n, 2, 4, 4), np.nan))
+                        tuple(self.model.output_coordinates), np.full((n, 2, 4, 4), np.nan), self._context)
 
     def _invalid(self, time) -> FrameEstimate:
         z = np.zeros((2, 3))
         return FrameEstimate(float(time), Support.INVALID, z, np.full((2, 3), np.nan), z.copy(), np.nan, np.nan, np.nan,
                              np.zeros(3), np.zeros(3), np.zeros(3), False, np.zeros(3),
-                             np.zeros(self._nc) if self.config.joint_moments else None, np.full((2, 4, 4), np.nan))
+                             np.zeros(self._nc) if self.config.joint_moments else None, np.full((2, 4, 4), np.nan),
+                             self._context)
 
     # ------------------------------------------------------------------ analysis
     def energy_profile(self, q, v, a, c=None):
