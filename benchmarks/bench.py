@@ -326,7 +326,7 @@ def bench_calibration(model, state):
     from cfmest.app.pipeline import measured_at_frames
 
     mf, _ = measured_at_frames(model, _data(GRF), state.time)
-    est = Estimator(model, EstimatorConfig(refine=False, joint_moments=False))
+    est = Estimator(model, EstimatorConfig(mode="paper", refine=False, joint_moments=False))
     t0 = time.perf_counter()
     cal = calibrate(est, state, mf)
     return {"seconds": time.perf_counter() - t0, "weight_sets": int(cal.rmse.size), "frames": cal.frames,

@@ -38,7 +38,7 @@ JOINTS = ("hip_flexion", "hip_adduction", "knee_angle", "ankle_angle")
 out: list[str] = []
 TENDOF = "opensim-gait10dof18musc-subject01"
 SIDES = ("left", "right")
-CONTACT_MODES = {"paper": EstimatorConfig(joint_moments=False),
+CONTACT_MODES = {"paper": EstimatorConfig(mode="paper", joint_moments=False),
                  "contact, per frame": EstimatorConfig(mode="contact", continuity=ContinuityConfig("none"), joint_moments=False),
                  "contact, causal (streaming)": EstimatorConfig(mode="contact", continuity=ContinuityConfig("causal"), joint_moments=False),
                  "contact, whole phase (offline)": EstimatorConfig(mode="contact", continuity=ContinuityConfig("phase"), joint_moments=False)}
@@ -258,7 +258,7 @@ def main():
     # (a) RRA + adjusted model, paper's factors
     adj = Model.from_osim(p("subject01_simbody_adjusted.osim"))
     rra = p("subject01_walk1_RRA_full_Kinematics_q.sto")
-    run_a = run_estimation(adj, rra, EstimatorConfig(), FilterSpec(None))
+    run_a = run_estimation(adj, rra, EstimatorConfig(mode="paper"), FilterSpec(None))
     say("## (a) subject01 walk1, RRA kinematics, adjusted model, the paper's joint factors")
     say()
     say("`cfmest estimate subject01_simbody_adjusted.osim subject01_walk1_RRA_full_Kinematics_q.sto --cutoff 0 "
@@ -278,7 +278,7 @@ def main():
     save_figure(cfm_figure(run_a, measured_at_frames(adj, loads, run_a.state.time)[0]), FIG / "walk_rra_cfm.png")
     say("![estimated vs measured, RRA](figures/walk_rra_cfm.png)")
     say()
-    run_a6 = run_estimation(adj, rra, EstimatorConfig(), DEFAULT_FILTER)
+    run_a6 = run_estimation(adj, rra, EstimatorConfig(mode="paper"), DEFAULT_FILTER)
     rep6 = compare(run_a6, loads)
     say(f"With the default 6 Hz filter on the RRA kinematics instead, the total vertical error rises to "
         f"{rep6.total['vertical'].mae:.2f} N (from {compare(run_a, loads).total['vertical'].mae:.2f} N) and the "
@@ -296,7 +296,7 @@ def main():
     say("| q2 | left vertical | right vertical | left AP | right AP |")
     say("|---|---|---|---|---|")
     for q2 in (0.1, 0.5, 1.0, 2.0, 5.0):
-        e = Estimator(adj, EstimatorConfig(weights=factors_to_weights(adj.coordinates, 1.0, 2.1, q2), joint_moments=False)).estimate(state)
+        e = Estimator(adj, EstimatorConfig(mode="paper", weights=factors_to_weights(adj.coordinates, 1.0, 2.1, q2), joint_moments=False)).estimate(state)
         err = [np.abs(e.force[:, i, k] - mfa[s][:, k]).mean() for k in (1, 0) for i, s in enumerate(("left", "right"))]
         say(f"| {q2:g} | {err[0]:.2f} | {err[1]:.2f} | {err[2]:.2f} | {err[3]:.2f} |")
     say()
@@ -317,7 +317,7 @@ def main():
         say(f"- fitted on the {name} half ({cal.frames} double-support frames, {cal.rmse.size} weight sets in "
             f"{cal.seconds:.1f} s): q1 = {cal.best[1]:g}, q2 = {cal.best[2]:g}")
     say()
-    runs = {n: Estimator(adj, EstimatorConfig(weights=c.weights)).estimate(state) for n, c in cals.items()}
+    runs = {n: Estimator(adj, EstimatorConfig(mode="paper", weights=c.weights)).estimate(state) for n, c in cals.items()}
     force = np.where(first[:, None, None], runs["second"].force, runs["first"].force)
     cop = np.where(first[:, None, None], runs["second"].cop, runs["first"].cop)
     mcop = measured_at_frames(adj, loads, state.time)[1]
@@ -329,7 +329,7 @@ def main():
     say("## (c) Sensor-free regime: IK kinematics, scaled model, default 6 Hz filter")
     say()
     sc = Model.from_osim(p("subject01_simbody.osim"))
-    run_c = run_estimation(sc, p("subject01_walk1_ik.mot"), EstimatorConfig(), DEFAULT_FILTER)
+    run_c = run_estimation(sc, p("subject01_walk1_ik.mot"), EstimatorConfig(mode="paper"), DEFAULT_FILTER)
     say(table_of(run_c, loads, paper=PAPER_LI2023))
     say("Matched comparison (force plates through the same 6 Hz filter):")
     say()
@@ -348,7 +348,7 @@ def main():
             ("RRA kinematics, RRA-adjusted model, no further filter", "subject02_RRA_Adjusted.osim", "rra_run_1_Kinematics_q.sto", FilterSpec(None)),
             ("IK kinematics, scaled model, 6 Hz", "subject02_scaled.osim", "subject02_running_ik.mot", DEFAULT_FILTER)):
         m = Model.from_osim(p(model_name, HAMNER))
-        run = run_estimation(m, p(motion, HAMNER), EstimatorConfig(), spec)
+        run = run_estimation(m, p(motion, HAMNER), EstimatorConfig(mode="paper"), spec)
         e = run.estimate
         counts = {Support(s).label: int((e.state == s).sum()) for s in (Support.FLIGHT, Support.LEFT, Support.RIGHT, Support.DOUBLE)}
         say(f"## (d) Hamner running, {label}")

@@ -112,10 +112,12 @@ def test_flight_is_zero_on_the_run():
     assert np.all(e.force[flight] == 0.0)
 
 
-def test_paper_mode_is_the_default_and_unchanged(gait_adjusted, walk):
+def test_contact_is_the_default_and_paper_mode_is_unchanged(gait_adjusted, walk):
+    """The library's default is the command line's (mode "contact"); mode "paper" ignores every contact
+    setting (the paper's method, unchanged)."""
     cfg = EstimatorConfig()
-    assert cfg.mode == "paper"
-    a = Estimator(gait_adjusted).estimate(walk)
+    assert cfg.mode == "contact"
+    a = Estimator(gait_adjusted, EstimatorConfig(mode="paper")).estimate(walk)
     b = Estimator(gait_adjusted, EstimatorConfig(mode="paper", contact=contact().contact)).estimate(walk)
     for name in ("force", "cop", "residual", "shift", "a", "k"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
@@ -148,15 +150,17 @@ def test_phase_continuity_is_the_kernel_again_with_the_targets(gait_adjusted, wa
     searching again (kernel.phase_continuity): bit for bit what the kernel's full pass with the targets
     (contact_options[4] = 2) gives on those frames, and the per-frame pass elsewhere."""
     est = Estimator(gait_adjusted, contact("none"))
-    first = est.estimate(walk)  # the per-frame shares; sets the rest heights from the motion
+    first = est.estimate(walk)  # the per-frame shares, with the rest heights from the motion
     with np.errstate(divide="ignore", invalid="ignore"):
         share = (first.force[:, 0] @ gait_adjusted.up) / (first.total_force @ gait_adjusted.up)
     targets = phase_targets(walk.time, first.state, share, ContinuityConfig().time_constant)
     rows = np.flatnonzero(np.isfinite(targets))
     assert len(rows) > 50 and (first.state[rows] == int(Support.DOUBLE)).all()
     x = est.frame_inputs(walk.q[rows], walk.v[rows], walk.a[rows], walk.c[rows])._replace(continuity=targets[rows])
-    est.settings.contact_options[4] = 2.0  # kind "phase": the target share of each frame
-    again = est.solve(x)
+    stream = est.stream()
+    stream.prime(walk.q)  # the rest heights estimate() took from the motion
+    stream.options[4] = 2.0  # kind "phase": the target share of each frame
+    again = est.solve(x, stream)
     others = np.setdiff1d(np.arange(len(walk)), rows)
     for name in ("state", "force", "cop", "free_moment", "a", "k", "energy", "residual", "shift", "joint_moments"):
         np.testing.assert_array_equal(getattr(walk_phase, name)[rows], getattr(again, name), err_msg=name)
@@ -225,16 +229,14 @@ def test_mirror_symmetry(tmp_path, gait_adjusted, walk):
     sub = {k: (v[frames] if isinstance(v, np.ndarray) and len(v) == len(walk.time) else v) for k, v in vars(walk).items()}
     cfg = contact("phase", refine_rounds=8)
     eo = Estimator(gait_adjusted, cfg)
-    eo.prime(walk.q)
     em = Estimator(mm, cfg)
     cm = walk.c[:, perm]
-    em.prime(np.array([mm.state(ci, ci * 0, ci * 0)[0] for ci in cm]))
-    e0 = eo.estimate(type(walk)(**sub))
+    e0 = eo.estimate(type(walk)(**sub), rest_from=walk.q)  # the rest heights of the whole walk
     c, cd, cdd = sub["c"][:, perm], sub["cd"][:, perm], sub["cdd"][:, perm]
     st = [mm.state(*x) for x in zip(c, cd, cdd)]
     mirrored = type(walk)(**{**sub, "c": c, "cd": cd, "cdd": cdd, "q": np.array([s[0] for s in st]),
                              "v": np.array([s[1] for s in st]), "a": np.array([s[2] for s in st])})
-    e = em.estimate(mirrored)
+    e = em.estimate(mirrored, rest_from=np.array([mm.state(ci, ci * 0, ci * 0)[0] for ci in cm]))
     assert (e0.state == Support.DOUBLE).sum() > 100
     np.testing.assert_array_equal(e.state, np.array([{1: 2, 2: 1}.get(int(s), int(s)) for s in e0.state]))
     scale = np.abs(e0.force).max()

@@ -252,7 +252,7 @@ def test_parse_methods():
 # ---------------------------------------------------------------------- subject01 walk1
 @pytest.fixture(scope="module")
 def walk(gait_adjusted):
-    from cfmest.method.estimator import Estimator
+    from cfmest.method.estimator import Estimator, EstimatorConfig
     from cfmest.motion.kinematics import FilterSpec
     from cfmest.motion.motion import motion_kinematics
 
@@ -261,7 +261,7 @@ def walk(gait_adjusted):
         state = motion_kinematics(gait_adjusted, need(f"{GAIT}/subject01_walk1_RRA_full_Kinematics_q.sto"),
                                   FilterSpec(None))
     loads = need(f"{GAIT}/subject01_walk1_grf.xml")
-    est = Estimator(gait_adjusted)
+    est = Estimator(gait_adjusted, EstimatorConfig(mode="paper"))
     f, tau = combined_wrench(loads, state.time)
     return {"model": gait_adjusted, "state": state, "est": est, "loads": loads, "f": f, "tau": tau,
             "kinematics": D.contexts_from_kinematics(est, state),

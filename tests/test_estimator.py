@@ -22,7 +22,7 @@ RRA = f"{GAIT}/subject01_walk1_RRA_full_Kinematics_q.sto"
 @pytest.fixture(scope="module")
 def walk(gait_adjusted):
     state = motion_kinematics(gait_adjusted, need(RRA), FilterSpec(None))
-    return state, Estimator(gait_adjusted).estimate(state)
+    return state, Estimator(gait_adjusted, EstimatorConfig(mode="paper")).estimate(state)
 
 
 # ---------------------------------------------------------------- 1. synthetic exactness
@@ -80,7 +80,7 @@ def test_grid_minimum_equals_brute_force_rnea(gait_adjusted, walk):
     state, est = walk
     m = gait_adjusted
     i = int(np.flatnonzero((est.state == Support.DOUBLE) & ~est.projected)[5])
-    cfg = EstimatorConfig(grid_points=60, refine=False)
+    cfg = EstimatorConfig(mode="paper", grid_points=60, refine=False)
     e = Estimator(m, cfg).step(state.q[i], state.v[i], state.a[i], state.c[i])
     # brute force: for each (a, k), forces at M, N applied through RNEA (no Jacobians)
     f, tau_o = e.total_force, e.total_moment
@@ -93,7 +93,7 @@ def test_grid_minimum_equals_brute_force_rnea(gait_adjusted, walk):
         pts[side] = [oMf.act(foot.geometry.heel), oMf.act(foot.geometry.toe)]
     A, B, C, D = (p - (p @ m.up) * m.up for p in (*pts["left"], *pts["right"]))
     L = np.linalg.norm(B - A)
-    weights = Estimator(m).weights
+    weights = Estimator(m, EstimatorConfig(mode="paper")).weights
     names = list(weights)
     idx = [m.coordinates.index(n) for n in names]
     w = np.array([weights[n] for n in names])
@@ -135,7 +135,7 @@ def test_refinement_converges(gait_adjusted, walk):
     """Default grid: refining further changes E by < 1e-6 relative."""
     state, est = walk
     frames = np.flatnonzero(est.state == Support.DOUBLE)[::15]
-    fine = Estimator(gait_adjusted, EstimatorConfig(grid_points=2000, refine_points=41, refine_rounds=8))
+    fine = Estimator(gait_adjusted, EstimatorConfig(mode="paper", grid_points=2000, refine_points=41, refine_rounds=8))
     worst = 0.0
     for i in frames:
         e0 = est.energy[i]
@@ -188,7 +188,7 @@ def test_flight_is_exact(human):
     v = np.zeros(human.nv)
     a = np.zeros(human.nv)
     a[:3] = human.model.gravity.linear  # base in free fall (local = world at neutral)
-    e = Estimator(human).step(q, v, a)
+    e = Estimator(human, EstimatorConfig(mode="paper")).step(q, v, a)
     assert e.state == Support.FLIGHT
     assert np.all(e.force == 0) and np.all(e.free_moment == 0)
     assert np.linalg.norm(e.total_force) < 1e-9
@@ -210,7 +210,7 @@ def _human_double_support_state(human):
 
 def test_invariance_rotation_translation(human):
     q, v, a = _human_double_support_state(human)
-    est = Estimator(human)
+    est = Estimator(human, EstimatorConfig(mode="paper"))
     e0 = est.step(q, v, a)
     assert e0.state == Support.DOUBLE
     for angle, shift in ((0.7, np.array([0.3, 0.0, -1.2])), (-2.0, np.array([-5.0, 0.0, 2.0]))):
@@ -233,7 +233,7 @@ def test_invariance_translation_converted_model(gait_adjusted, walk):
     """Translating the pelvis (tx, tz) translates every estimate, on the converted OpenSim model."""
     state, est = walk
     m = gait_adjusted
-    e = Estimator(m)
+    e = Estimator(m, EstimatorConfig(mode="paper"))
     ix, iz = m.coordinates.index("pelvis_tx"), m.coordinates.index("pelvis_tz")
     for i in np.flatnonzero(est.state == Support.DOUBLE)[::40]:
         c = state.c[i].copy()
@@ -257,7 +257,7 @@ def test_mirror_symmetry(tmp_path, walk):
     mm = Model.from_urdf(tmp_path / "m.urdf", side)
     orig = Model.from_osim(need(f"{GAIT}/subject01_simbody_adjusted.osim"))
     perm = [orig.coordinates.index(swap(n)) for n in mm.coordinates]
-    exact = EstimatorConfig(refine_rounds=8)  # the grid lies on the left sole: mirror-exact only at convergence
+    exact = EstimatorConfig(mode="paper", refine_rounds=8)  # the grid lies on the left sole: mirror-exact only at convergence
     em = Estimator(mm, exact)
     eo = Estimator(orig, exact)
     frames = np.flatnonzero(est.state == Support.DOUBLE)[::30].tolist() + np.flatnonzero(est.state == Support.LEFT)[::100].tolist()
@@ -278,7 +278,7 @@ def test_mirror_symmetry(tmp_path, walk):
 def test_runs_on_hamner_with_arms_no_double_support():
     m = Model.from_osim(need(f"{HAMNER}/subject02_RRA_Adjusted.osim"))
     state = motion_kinematics(m, need(f"{HAMNER}/rra_run_1_Kinematics_q.sto"), FilterSpec(None))
-    est = Estimator(m).estimate(state)
+    est = Estimator(m, EstimatorConfig(mode="paper")).estimate(state)
     loaded = est.state != Support.FLIGHT
     assert loaded.sum() > 400 and (~loaded).sum() > 50
     # running has no double support: planted-feet gating must not invent it
@@ -288,7 +288,7 @@ def test_runs_on_hamner_with_arms_no_double_support():
 
 def test_runs_on_free_flyer_human(human):
     q, v, a = _human_double_support_state(human)
-    e = Estimator(human).step(q, v, a)
+    e = Estimator(human, EstimatorConfig(mode="paper")).step(q, v, a)
     assert e.state == Support.DOUBLE and np.all(np.isfinite(e.force))
     np.testing.assert_allclose(e.force.sum(0), e.total_force, rtol=1e-9)
     assert 0 < e.force[0, 1] < e.total_force[1] and 0 < e.force[1, 1] < e.total_force[1]
@@ -304,7 +304,7 @@ def test_step_result_is_an_ordinary_frozen_frame_estimate(human):
     from cfmest.method.estimator import FrameEstimate
 
     q = pin.neutral(human.model)
-    e = Estimator(human).step(q, np.zeros(human.nv), np.zeros(human.nv), time=0.5)
+    e = Estimator(human, EstimatorConfig(mode="paper")).step(q, np.zeros(human.nv), np.zeros(human.nv), time=0.5)
     values = [getattr(e, f.name) for f in dataclasses.fields(FrameEstimate)]
     ref = FrameEstimate(*values)
     assert type(e) is FrameEstimate and vars(e).keys() == vars(ref).keys()

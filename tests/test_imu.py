@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from cfmest.errors import InputError
-from cfmest.method.estimator import Estimator
+from cfmest.method.estimator import Estimator, EstimatorConfig
 from cfmest.motion.sensors import (AdaptiveDifferentiator, ImuMount, ImuSample, ImuStateObserver, KalmanDifferentiator,
                         ObserverConfig, SensorNoise, run, synthesise)
 from cfmest.motion.kinematics import FilterSpec
@@ -94,7 +94,7 @@ def test_observer_reproduces_orientation_joints_and_ground_contact(gait_adjusted
 def test_estimate_does_not_depend_on_the_base_velocity(gait_adjusted, walk):
     """Galilean invariance: the no-slip and the integrated base velocities give the same loads."""
     st = _sub(walk[0], 400)
-    est = Estimator(gait_adjusted)
+    est = Estimator(gait_adjusted, EstimatorConfig(mode="paper"))
     log = synthesise(gait_adjusted, st, PELVIS_IMU)
     e1, s1 = run(est, log, ObserverConfig(velocity="no_slip"), True, stream=False)
     e2, s2 = run(est, log, ObserverConfig(velocity="imu", leak=0.2), True, stream=False)
@@ -109,7 +109,7 @@ def test_observer_momentum_rate_is_exact_with_perfect_sensors(gait_adjusted, wal
     exact kinematics to within that filter's own distortion: the momentum it builds from encoder rates, gyro and
     accelerometer is the true one, and the base accelerations reproduce its rate."""
     st = _sub(walk[0], 450)
-    est = Estimator(gait_adjusted)
+    est = Estimator(gait_adjusted, EstimatorConfig(mode="paper"))
     e0 = est.estimate(st)
     log = synthesise(gait_adjusted, st, PELVIS_IMU, EXACT)
     e, states = run(est, log, ObserverConfig(noise=EXACT), True, stream=False)
@@ -135,7 +135,7 @@ def _vector_error(e, mf):
 @pytest.fixture(scope="module")
 def mocap(gait_adjusted, walk):
     st, mf, mc = walk
-    e = Estimator(gait_adjusted).estimate(st)
+    e = Estimator(gait_adjusted, EstimatorConfig(mode="paper")).estimate(st)
     return e, _report(gait_adjusted, e, mf, mc)
 
 
@@ -145,7 +145,7 @@ def test_pelvis_imu_and_encoders_within_1_5x_of_motion_capture(gait_adjusted, wa
     AP, vertical and ML within 1.5x on both feet."""
     st, mf, mc = walk
     e0, r0 = mocap
-    est = Estimator(gait_adjusted)
+    est = Estimator(gait_adjusted, EstimatorConfig(mode="paper"))
     ratios, vector = [], []
     for seed in range(5):  # realisations of the same sensor noise
         log = synthesise(gait_adjusted, st, PELVIS_IMU, SensorNoise(), seed=seed)
@@ -171,7 +171,7 @@ def test_adaptive_bandwidth_follows_the_task_on_running():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # one duplicated frame in the file
         st = motion_kinematics(m, need(f"{HAMNER}/rra_run_1_Kinematics_q.sto"), FilterSpec(None))
-    est = Estimator(m)
+    est = Estimator(m, EstimatorConfig(mode="paper"))
     f0 = est.estimate(st).total_force
     log = synthesise(m, st, PELVIS_IMU, SensorNoise(), seed=1)
     err = {}
@@ -188,7 +188,7 @@ def test_other_sensor_options_cost_what_the_docs_say(gait_adjusted, walk, mocap)
     the bound documented in docs/exoskeleton.md (they cost more than the pelvis IMU with velocities)."""
     st, mf, mc = walk
     _, r0 = mocap
-    est = Estimator(gait_adjusted)
+    est = Estimator(gait_adjusted, EstimatorConfig(mode="paper"))
     bw = gait_adjusted.total_mass * 9.80665
     trunk = synthesise(gait_adjusted, st, TRUNK_IMU, SensorNoise(), seed=2)
     pelvis = synthesise(gait_adjusted, st, PELVIS_IMU, SensorNoise(), seed=1)
@@ -211,7 +211,7 @@ def test_free_flyer_observer_on_the_generic_human(gait_adjusted, walk, human):
     hm = opensim_to_human(gait_adjusted, _sub(walk[0], 300), human)
     mount = ImuMount("middle_pelvis", pin.rpy.rpyToMatrix(0.0, 0.2, 0.4), [-0.12, 0.0, 0.0])
     log = synthesise(human, hm, mount, EXACT)
-    est = Estimator(human)
+    est = Estimator(human, EstimatorConfig(mode="paper"))
     e, states = run(est, log, ObserverConfig(), use_velocities=True)
     for s, q in zip(states, hm.q):
         assert np.allclose(pin.Quaternion(s.q[3:7]).toRotationMatrix(), pin.Quaternion(q[3:7]).toRotationMatrix(), atol=1e-9)

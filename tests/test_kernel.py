@@ -9,7 +9,7 @@ from cfmest.method import kernel as K
 from reference.central_axis import central_axis, subpoint, wrench_at_cop
 from reference.ddcs import boundary_points, ddcs, nearest_in_convex
 from reference.energy import EnergyFrame, FootJacobians
-from cfmest.method.estimator import Estimator
+from cfmest.method.estimator import Estimator, EstimatorConfig
 from cfmest.motion.kinematics import FilterSpec
 from cfmest.model.model import Model
 from cfmest.motion.motion import motion_kinematics
@@ -149,7 +149,7 @@ def test_support_states_equal_the_reference_rule(trial, gait_adjusted):
         model = gait_adjusted
         name = "subject01_walk1_RRA_full_Kinematics_q.sto" if trial == "walk1" else "subject01_walk1_ik.mot"
         state = motion_kinematics(model, need(f"{GAIT}/{name}"), FilterSpec(None if trial == "walk1" else 6.0))
-    est = Estimator(model)
+    est = Estimator(model, EstimatorConfig(mode="paper"))
     result = est.estimate(state)
     x = est.frame_inputs(state.q, state.v, state.a, state.c)
     cfg = est.settings
@@ -182,7 +182,7 @@ def test_estimate_equals_step_bit_for_bit(gait_adjusted):
     """``estimate`` (blocks, kernel in a worker thread) returns exactly what ``step`` returns for
     every frame, whatever the block size (one block, blocks of 7 with a short last one)."""
     state = motion_kinematics(gait_adjusted, need(f"{GAIT}/subject01_walk1_ik.mot"), FilterSpec(6.0))
-    est = Estimator(gait_adjusted)
+    est = Estimator(gait_adjusted, EstimatorConfig(mode="paper"))
     est.block_frames = 2048
     whole = est.estimate(state)
     est.block_frames = 7

@@ -90,14 +90,14 @@ def test_calibration_trick_equals_rerunning_the_estimator(gait_adjusted, refine)
     frames = np.zeros(len(state.time), bool)
     frames[190:260:7] = True
     frames[1240 - 420:1400 - 420:9] = True
-    cfg = EstimatorConfig(refine=refine, joint_moments=False)
+    cfg = EstimatorConfig(mode="paper", refine=refine, joint_moments=False)
     est = Estimator(m, cfg)
     q1, q2 = np.array([0.5, 2.1, 4.0]), np.array([0.1, 1.0, 3.0])
     cal = calibrate(est, state, mf, frames, q1=q1, q2=q2)
     assert cal.frames > 10
     for a, x1 in enumerate(q1):
         for b, x2 in enumerate(q2):
-            e = Estimator(m, EstimatorConfig(weights=factors_to_weights(m.coordinates, 1.0, x1, x2), refine=refine,
+            e = Estimator(m, EstimatorConfig(mode="paper", weights=factors_to_weights(m.coordinates, 1.0, x1, x2), refine=refine,
                                              joint_moments=False))
             sq, n = 0.0, 0
             for i in np.flatnonzero(frames):

@@ -226,7 +226,8 @@ def test_no_false_alarm_on_shared_trials(model_path, motion_path, cutoff):
     run, said = _run(model, need(motion_path), config=config, spec=spec)
     assert run.flags.counts() == {}, run.flags.counts()
     assert run.ground["chosen"] == "model"
-    assert not [s for s in said if "flagged" in s or "ground" in s]
+    # (mode "contact" on an RRA trial whose feet are never flat says it uses the paper's method: not a flag)
+    assert not [s for s in said if ("flagged" in s or "ground" in s) and "is never flat" not in s]
 
 
 # ---------------------------------------------------------------------------------------------- the table

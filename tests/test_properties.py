@@ -205,21 +205,21 @@ def human():
 
 @pytest.fixture(scope="module")
 def estimator(human):
-    from cfmest.method.estimator import Estimator
+    from cfmest.method.estimator import Estimator, EstimatorConfig
 
-    return Estimator(human)
+    return Estimator(human, EstimatorConfig(mode="paper"))
 
 
 @pytest.fixture(scope="module")
 def same_feet_estimator(human):
     """The human with its left foot defined as its right one: both feet always at the same place."""
-    from cfmest.method.estimator import Estimator
+    from cfmest.method.estimator import Estimator, EstimatorConfig
     from cfmest.model.model import Model
 
     right = human.feet["right"].geometry
     # not a valid model (its feet are one body: Model refuses that by default), built on purpose
     return Estimator(Model(human.model, None, {"left": right, "right": right}, human.up, name="same feet",
-                           feet_check="off"))
+                           feet_check="off"), EstimatorConfig(mode="paper"))
 
 
 def check_frame(r, model):
@@ -405,7 +405,7 @@ def _no_moments_estimator(human):
     from cfmest.method.estimator import Estimator, EstimatorConfig
 
     if "e" not in _NO_MOMENTS:
-        _NO_MOMENTS["e"] = Estimator(human, EstimatorConfig(joint_moments=False))
+        _NO_MOMENTS["e"] = Estimator(human, EstimatorConfig(mode="paper", joint_moments=False))
     return _NO_MOMENTS["e"]
 
 
@@ -547,13 +547,13 @@ def test_range_warning_names_exactly_the_coordinates_outside(biped, biped_motion
 @pytest.mark.parametrize("motion", ["valid.mot", "uneven_sampling.mot", "outside_ranges.mot", "radians_says_degrees.mot"])
 def test_batch_equals_step_on_corpus_motions(biped, motion):
     """On the biped (a coordinate-map model), the batch estimate of a corpus motion is its frame-by-frame estimate."""
-    from cfmest.method.estimator import Estimator
+    from cfmest.method.estimator import Estimator, EstimatorConfig
     from cfmest.motion.motion import motion_kinematics
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         state = motion_kinematics(biped, read_storage(CORPUS / motion))
-    est = Estimator(biped)
+    est = Estimator(biped, EstimatorConfig(mode="paper"))
     batch = est.estimate(state)
     for i in range(len(state)):
         r = est.step(state.q[i], state.v[i], state.a[i], state.c[i], state.time[i])

@@ -7,6 +7,7 @@ import threading
 import numpy as np
 
 from cfmest import Estimator, FilterSpec, motion_kinematics
+from cfmest.method.estimator import EstimatorConfig
 from conftest import GAIT, need
 
 FIELDS = ("state", "force", "cop", "free_moment", "a", "k", "energy", "residual", "total_force", "total_moment",
@@ -56,10 +57,10 @@ def _same_frames(got, want):
 def test_four_threads_own_estimators_on_one_model(gait_adjusted):
     model = gait_adjusted
     state = _motion(model)
-    serial = Estimator(model)
+    serial = Estimator(model, EstimatorConfig(mode="paper"))
     want = serial.estimate(state)
     want_steps = _steps(serial, state, range(len(state.time)))
-    estimators = [Estimator(model) for _ in range(4)]
+    estimators = [Estimator(model, EstimatorConfig(mode="paper")) for _ in range(4)]
     for _ in range(3):  # a few rounds: interleavings differ
         got = _run_threads(lambda k: (estimators[k].estimate(state),
                                       _steps(estimators[k], state, range(len(state.time)))))
@@ -72,8 +73,8 @@ def test_four_threads_own_estimators_on_one_model(gait_adjusted):
 def test_one_estimator_shared_by_four_threads(gait_adjusted):
     model = gait_adjusted
     state = _motion(model)
-    want = Estimator(model).estimate(state)
-    shared = Estimator(model)
+    want = Estimator(model, EstimatorConfig(mode="paper")).estimate(state)
+    shared = Estimator(model, EstimatorConfig(mode="paper"))
     n = len(state.time)
     for _ in range(3):
         got = _run_threads(lambda k: (shared.estimate(state), _steps(shared, state, range(k, n, 4))))

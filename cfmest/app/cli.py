@@ -615,7 +615,7 @@ def _compare_config(args):
     from ..method.support import SupportConfig
 
     try:
-        return EstimatorConfig(support=SupportConfig(flight_force=args.flight_force))
+        return EstimatorConfig(support=SupportConfig(flight_force=args.flight_force), mode="paper")
     except ValueError as exc:
         raise InputError(str(exc)) from None
 

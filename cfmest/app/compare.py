@@ -281,7 +281,7 @@ def run_comparison(model: Model, motion, measured, methods=None, modes=MODES, co
     if not modes:
         raise InputError("no mode to run")
     state = window_state(motion_kinematics(model, motion, spec), window)
-    est = Estimator(model, config)
+    est = Estimator(model, config or EstimatorConfig(mode="paper"))  # compare and split: the paper's mode
     measured = read_measured_loads(measured)
     combined = None if combined is None else read_measured_loads(combined)
     mf, mc = measured_at_frames(model, measured, state.time, q=state.q)
@@ -390,7 +390,7 @@ def run_split(model: Model, motion, combined, method: str = "ddcs", spec: Filter
     t0 = _time.perf_counter()
     state = motion_kinematics(model, motion, spec)
     t1 = _time.perf_counter()
-    est = Estimator(model, config)
+    est = Estimator(model, config or EstimatorConfig(mode="paper"))  # compare and split: the paper's mode
     f, tau = combined_wrench(combined, state.time)
     ctxs = contexts_from_wrench(est, state, f, tau)
     dist = distribute(make_distributor(method, est, mu=mu), ctxs)

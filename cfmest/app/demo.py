@@ -34,7 +34,7 @@ def run_demo(args) -> int:
     except DataNotFoundError as exc:  # the CLI's one-line error on stderr, exit 2
         raise DataNotFoundError(f"cfmest demo needs OpenSim's gait2354 example: {exc}") from None
     model = Model.from_osim(model_path)
-    run = run_estimation(model, motion, EstimatorConfig(), FilterSpec(None), progress=not args.quiet)
+    run = run_estimation(model, motion, EstimatorConfig(mode="paper"), FilterSpec(None), progress=not args.quiet)
     outdir = Path(args.output) if args.output else Path(tempfile.mkdtemp(prefix="cfmest-demo-"))
     paths = write_outputs(run, outdir, measured=loads)
     report = compare(run, loads, "raw")

@@ -31,6 +31,12 @@ central axis parallel to itself so that its subpoint is the nearest point of
 that quadrilateral (2 mm inside): the least change of the moment that makes the
 DDCS feasible. That change is reported in the residual moment and flagged.
 
+State: mode "contact" carries the feet's rest heights and the previous frame's shares from frame to
+frame; that state is a :class:`Stream` a controller owns (:meth:`Estimator.stream`; ``reset``,
+``copy``, ``prime``), :meth:`Estimator.step` runs on the estimator's default stream, and
+:meth:`Estimator.estimate` on a fresh stream of its own: a batch call never reads or changes a stream,
+and :attr:`Estimator.settings`, the kernel's constant inputs, are never written.
+
 Threads: an Estimator has its own Pinocchio ``Data`` and buffers, so several
 Estimators on one :class:`~cfmest.model.model.Model` run in parallel threads; one
 Estimator shared by threads is safe too (its calls take a lock, so they run one at a
@@ -83,9 +89,10 @@ class EstimatorConfig:
             docstring) or "skip" (leave such frames unsolved, flagged, loads on the nearer foot).
         shrink: how far inside the quadrilateral the moved subpoint goes (m).
         joint_moments: also compute joint moments with the estimated loads.
-        mode: "paper" (the method of Li et al. 2023 as METHOD.md states it) or "contact" (each
-            foot's sole segment shortened to its part on the ground and the support state from the
-            feet's contact, :mod:`cfmest.method.contact`; docs/method.md §8).
+        mode: "contact" (the default, as ``cfmest estimate``'s: each foot's sole segment shortened to
+            its part on the ground and the support state from the feet's contact,
+            :mod:`cfmest.method.contact`; docs/method.md §8) or "paper" (the method of Li et al. 2023
+            as METHOD.md states it, unchanged: ``EstimatorConfig(mode="paper")`` reproduces the paper).
         contact: thresholds of mode "contact".
         continuity: mode "contact": continuity of the shares through double support
             (:mod:`cfmest.method.phases`; docs/method.md §9).
@@ -100,7 +107,7 @@ class EstimatorConfig:
     infeasible: str = "project"
     shrink: float = 0.002
     joint_moments: bool = True
-    mode: str = "paper"
+    mode: str = "contact"
     contact: ContactConfig = field(default_factory=ContactConfig)
     continuity: ContinuityConfig = field(default_factory=ContinuityConfig)
 
@@ -280,7 +287,9 @@ class Estimator:
         model: the model (shared, read only: the estimator has its own Pinocchio ``Data``).
         config: the :class:`EstimatorConfig`.
         weights: ``{coordinate: weight}`` of the energy.
-        settings: the kernel's constant inputs (:data:`cfmest.method.kernel.Settings`).
+        settings: the kernel's constant inputs (:data:`cfmest.method.kernel.Settings`; never written:
+            the kernel gets a :class:`Stream`'s own copies of the contact state).
+        default_stream: the :class:`Stream` of :meth:`step` and :meth:`step_coordinates`.
     """
 
     #: at most this many frames' Pinocchio results are buffered before each kernel call of
@@ -326,6 +335,7 @@ class Estimator:
         self._zeros_q, self._zeros_v = np.zeros(model.nq), np.zeros(model.nv)
         self._zeros_c = np.zeros(len(model.coordinates))
         self._one = _Buffers(self, 1)
+        self._stream = Stream(self)  # the default stream of Estimator.step (a controller may own others)
 
     # ------------------------------------------------------------------ set-up
     def _settings(self, weights: Mapping[str, float]) -> Settings:
@@ -475,11 +485,12 @@ class Estimator:
         return self._inputs(b, len(Q))
 
     # ------------------------------------------------------------------ the kernel
-    def solve(self, inputs: FrameInputs) -> Outputs:
+    def solve(self, inputs: FrameInputs, stream: "Stream | None" = None) -> Outputs:
         """The kernel (:func:`cfmest.method.kernel.solve_frames`) on per-frame inputs: fresh
-        :data:`~cfmest.method.kernel.Outputs` arrays, one row per frame."""
+        :data:`~cfmest.method.kernel.Outputs` arrays, one row per frame. Mode "contact": on ``stream``'s
+        state (updated as :meth:`Stream.step` would), default a fresh stream's (nothing kept)."""
         out = _outputs(len(inputs.wrench), self._nc, self.config.joint_moments)
-        kernel.solve_frames(inputs, self.settings, out)
+        kernel.solve_frames(inputs, (stream if stream is not None else Stream(self)).settings, out)
         return out
 
     _compile_seconds: float | None = None  # per process: the kernel is compiled or loaded once
@@ -493,14 +504,19 @@ class Estimator:
         b = _Buffers(self, 1)
         x = FrameInputs(*(np.zeros_like(arr) for arr in b.inputs))
         # the same compiled signature without mode "contact" (its rest heights and shares are not touched)
-        kernel.solve_frames(x, self.settings._replace(contact_options=np.zeros(5)), b.out)
+        kernel.solve_frames(x, Stream(self).settings._replace(contact_options=np.zeros(5)), b.out)
         Estimator._compile_seconds = _time.perf_counter() - t0
         return Estimator._compile_seconds
 
     # ------------------------------------------------------------------ the two entry points
     def step(self, q, v, a, c=None, time: float = float("nan")) -> FrameEstimate:
         """Estimate one frame from Pinocchio ``q, v, a`` (and coordinates ``c`` when the model's
-        coordinate map is not recoverable from ``q``, :meth:`coordinates_from_q`)."""
+        coordinate map is not recoverable from ``q``, :meth:`coordinates_from_q`), on the estimator's
+        default :class:`Stream` (mode "contact": the rest heights and the previous frame's share carried
+        from call to call; :meth:`stream` makes a stream of one's own)."""
+        return self._step_q(self._stream, q, v, a, c, time)
+
+    def _step_q(self, stream: "Stream", q, v, a, c, time) -> FrameEstimate:
         m = self.model
         q, v, a = self._arrays(q, v, a)
         if math.isnan(q.dot(self._zeros_q) + v.dot(self._zeros_v) + a.dot(self._zeros_v)):  # NaN or inf: flagged, not raised
@@ -509,7 +525,7 @@ class Estimator:
         slopes = None
         if m.cmap is not None:
             slopes = m.cmap.own_derivatives(self.coordinates_from_q(q) if c is None else np.asarray(c, float))
-        return self._step(q, v, a, slopes, time)
+        return self._step(stream, q, v, a, slopes, time)
 
     def step_coordinates(self, c, cd, cdd, time: float = float("nan")) -> FrameEstimate:
         """:meth:`step` from the model's own (OpenSim) coordinates, in :attr:`Model.coordinates` order,
@@ -517,6 +533,9 @@ class Estimator:
         Pinocchio's ``q`` is ``model.state(c, cd, cdd)[0]``: one entry per joint of the converted
         model, which is not one per coordinate (a coupled knee has several); the map and its slopes
         come from one pass over its functions (:meth:`CoordinateMap.map_one_with_slopes`)."""
+        return self._step_c(self._stream, c, cd, cdd, time)
+
+    def _step_c(self, stream: "Stream", c, cd, cdd, time) -> FrameEstimate:
         m = self.model
         nc = len(m.coordinates)
         arrs = []
@@ -527,17 +546,20 @@ class Estimator:
                                  f"per coordinate of the model, in this order: {', '.join(m.coordinates)}")
             arrs.append(arr)
         if m.cmap is None:
-            return self.step(*arrs, time=time)
+            return self._step_q(stream, *arrs, None, time)
         c, cd, cdd = arrs
         if math.isnan(c.dot(self._zeros_c) + cd.dot(self._zeros_c) + cdd.dot(self._zeros_c)):
             return self._invalid(time)
         self._bounds.check_c(c, "Estimator.step_coordinates")
         q, v, a, slopes = m.cmap.map_one_with_slopes(c, cd, cdd)
-        return self._step(q, v, a, slopes, time)
+        return self._step(stream, q, v, a, slopes, time)
 
-    def _step(self, q, v, a, slopes, time) -> FrameEstimate:
-        """One checked frame: the Pinocchio calls, the kernel's inputs (``slopes``: the coordinate map's
-        own derivatives, None for a free-flyer model) and the kernel."""
+    def _step(self, stream: "Stream", q, v, a, slopes, time) -> FrameEstimate:
+        """One checked frame on ``stream``: the Pinocchio calls, the kernel's inputs (``slopes``: the
+        coordinate map's own derivatives, None for a free-flyer model) and the kernel, which reads and
+        updates the stream's state (mode "contact") and nothing else."""
+        if stream.estimator is not self:
+            raise InputError("this Stream belongs to another Estimator: make one with this estimator's stream()")
         with self._lock:
             b = self._one
             self._dynamics(q, v, a, b, 0)
@@ -545,11 +567,11 @@ class Estimator:
             x = self._inputs(b, 1)
             if slopes is not None:
                 b.slopes[0] = slopes
-            if self._contact_options[4] != 0.0:  # mode "contact": streaming continuity (cfmest.method.phases)
-                b.continuity[0] = causal_gain(time - self._last_time, self.config.continuity.time_constant)
-                self._last_time = time
+            if stream.options[4] != 0.0:  # mode "contact": streaming continuity (cfmest.method.phases)
+                b.continuity[0] = causal_gain(time - stream.last_time, self.config.continuity.time_constant)
+                stream.last_time = time
             o = _outputs(1, self._nc, self.config.joint_moments)  # fresh arrays: the result owns them
-            kernel.solve_frames(x, self.settings, o)
+            kernel.solve_frames(x, stream.settings, o)
             placement = b.placement[0].copy()
         return FrameEstimate._of(float(time), _SUPPORT[int(o.state[0])], o.force[0], o.cop[0], o.free_moment[0],
                                  float(o.a[0]), float(o.k[0]), float(o.energy[0]), o.residual[0], o.total_force[0],
@@ -579,7 +601,7 @@ class Estimator:
         text += "; for a whole motion (2-D arrays) use Estimator.estimate(state)"
         return text
 
-    def estimate(self, state, progress: Callable[[int, int], None] | None = None) -> Estimate:
+    def estimate(self, state, progress: Callable[[int, int], None] | None = None, *, rest_from=None) -> Estimate:
         """Estimate every frame of a motion (a :class:`~cfmest.motion.motion.MotionState` or anything
         with ``time, q, v, a`` and optionally ``c``): frame for frame what :meth:`step` returns.
 
@@ -589,6 +611,11 @@ class Estimator:
 
         Args:
             progress: called as ``progress(done, total)`` (frames) after each block.
+            rest_from: mode "contact": frames ``q`` (N, nq) to take the feet's rest heights from
+                (:meth:`Stream.prime`) instead of the motion's own, e.g. the whole trial of a part.
+
+        A batch call: it starts from a fresh stream's state (or ``rest_from``'s rest heights) and
+        neither reads nor changes the estimator's streams (:meth:`step`'s), nor :attr:`settings`.
         """
         m = self.model
         c_all = getattr(state, "c", None)
@@ -615,14 +642,15 @@ class Estimator:
             self._bounds.check_q(Q[bad[0]], f"Estimator.estimate, frame {bad[0]}")
         if self.config.mode == "contact":  # cfmest.method.contact, cfmest.method.phases
             with self._lock:
-                return self._estimate_contact(state, time, Q, V, A, c_all, progress)
-        return self._estimate(time, Q, V, A, c_all, progress=progress)
+                return self._estimate_contact(state, time, Q, V, A, c_all, progress, rest_from)
+        return self._estimate(time, Q, V, A, c_all, progress=progress, settings=Stream(self).settings)
 
     def _estimate(self, time, Q, V, A, c_all, continuity=None, progress=None, placement=None,
-                  keep_double=False):
+                  keep_double=False, settings=None):
         """:meth:`estimate` of checked arrays in one pass.
 
         Args:
+            settings: the kernel's settings with this call's own contact state (a :class:`Stream`'s).
             continuity: the kernel's per-frame continuity input (mode "contact"), (n,).
             placement: (n, 2, 4, 4) the feet's placements when already known (mode "contact" took
                 its rest heights from them): not fetched again.
@@ -684,7 +712,7 @@ class Estimator:
                 if C is not None:
                     b.slopes[:len(idx)] = m.cmap.own_derivatives(C[rows_of])
                 target = Outputs(*(x[idx[0]:idx[-1] + 1] for x in rows)) if direct else None
-                jobs.append((worker.submit(self._run, b, len(idx), target), idx, b, direct))
+                jobs.append((worker.submit(self._run, b, len(idx), settings, target), idx, b, direct))
             for job in jobs:
                 collect(job)
         if not keep_double:
@@ -696,78 +724,75 @@ class Estimator:
 
     # ------------------------------------------------------------------ mode "contact" (cfmest.method.contact, .phases)
     def _setup_contact(self, K: int) -> dict:
-        """The kernel's contact inputs: rest heights (lowered frame by frame until :meth:`prime`),
-        ``(on, update, clearance, min_length, continuity kind)`` and the previous frame's share."""
+        """The kernel's contact inputs as constants: rest heights at +inf (a fresh stream's, lowered frame by
+        frame until primed), ``(on, update, clearance, min_length, continuity kind)`` and no previous share.
+        They are templates: the kernel only ever receives a :class:`Stream`'s own copies (or a batch call's),
+        so :attr:`settings` stays constant."""
         cc, kind = self.config.contact, self.config.continuity.kind
-        self._rest = np.full((2, K), np.inf)
         on = self.config.mode == "contact"
-        self._contact_options = np.array([on, 1.0, cc.clearance, cc.min_length,
-                                          {"none": 0.0, "causal": 1.0, "phase": 1.0}[kind] if on else 0.0], float)
-        self._contact_state = np.full(2, np.nan)
-        self._primed = False
-        self._last_time = math.nan
-        return {"contact_rest": self._rest, "contact_options": self._contact_options,
-                "contact_state": self._contact_state}
+        options = np.array([on, 1.0, cc.clearance, cc.min_length,
+                            {"none": 0.0, "causal": 1.0, "phase": 1.0}[kind] if on else 0.0], float)
+        return {"contact_rest": np.full((2, K), np.inf), "contact_options": options,
+                "contact_state": np.full(2, np.nan)}
 
-    def _estimate_contact(self, state, time, Q, V, A, c_all, progress) -> Estimate:
-        """Mode "contact" over a motion: the feet's placements of every frame first (forward kinematics)
-        and the rest heights from them (``contact.rest = "motion"``), then the one batched path
-        (:meth:`_estimate`): continuity "none"/"causal" one pass, frame for frame what :meth:`step`
-        returns; "phase": the per-frame shares, then the double-support frames' shares moved to their
-        whole-phase targets (:func:`cfmest.method.phases.phase_targets`,
+    def _estimate_contact(self, state, time, Q, V, A, c_all, progress, rest_from=None) -> Estimate:
+        """Mode "contact" over a motion, on a stream of its own (fresh: nothing of the estimator's streams is
+        read or changed): the feet's placements of every frame first (forward kinematics) and the rest heights
+        from them (``contact.rest = "motion"``; from ``rest_from``'s frames when given), then the one batched
+        path (:meth:`_estimate`): continuity "none"/"causal" one pass, frame for frame what :meth:`step`
+        returns on a stream primed alike; "phase": the per-frame shares, then the double-support frames'
+        shares moved to their whole-phase targets (:func:`cfmest.method.phases.phase_targets`,
         :func:`cfmest.method.kernel.phase_continuity`)."""
         cont = self.config.continuity
         n = len(time)
+        run = Stream(self)
         valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
         placement = None
-        if self.config.contact.rest == "motion" and not self._primed:
+        if rest_from is not None:
+            run.prime(rest_from)
+        elif self.config.contact.rest == "motion":
             placement = foot_placements(self.model, Q)
             heights = point_heights(self.model, placement[valid])
-            self._rest[:] = rest_heights(self.model, heights=heights)
-            self._contact_options[1] = 0.0
-            flat = flat_stance(self.model, None, self._rest, self.config.contact.clearance, heights=heights)
+            run.rest[:] = rest_heights(self.model, heights=heights)
+            run.options[1] = 0.0
+            flat = flat_stance(self.model, None, run.rest, self.config.contact.clearance, heights=heights)
             if not flat.all():
                 return self._estimate_without_flat_stance(state, flat, progress)
-        self._contact_state[:] = np.nan
         if cont.kind == "none":
-            return self._estimate(time, Q, V, A, c_all, None, progress, placement)
+            return self._estimate(time, Q, V, A, c_all, None, progress, placement, settings=run.settings)
         if cont.kind == "causal":
             gains = np.full(n, np.nan)
             gains[valid] = [causal_gain(dt, cont.time_constant) for dt in np.diff(time[valid], prepend=np.nan)]
-            return self._estimate(time, Q, V, A, c_all, gains, progress, placement)
-        saved = self._contact_options[4]
-        try:
-            self._contact_options[4] = 0.0
-            first, (frames, x) = self._estimate(time, Q, V, A, c_all, None, progress, placement, keep_double=True)
-            fu = first.total_force @ self.model.up
-            with np.errstate(divide="ignore", invalid="ignore"):
-                share = (first.force[:, 0] @ self.model.up) / fu
-            # only frames with a target change (double support); the others are the first pass's
-            # (phase_targets sets them on double-support frames only, whose inputs were kept)
-            targets = phase_targets(time, first.state, share, cont.time_constant)
-            sel = np.flatnonzero(np.isfinite(targets[frames]))
-            if not len(sel):
-                return first
-            rows = frames[sel]
-            x = FrameInputs(*(arr[sel] for arr in x))._replace(continuity=targets[rows])
-            jm = first.joint_moments if first.joint_moments is not None else np.empty((n, 0))
-            o = Outputs(*((jm if name == "joint_moments" else getattr(first, name))[rows] for name in Outputs._fields))
-            self._contact_options[4] = 2.0
-            self._contact_state[:] = np.nan
-            kernel.phase_continuity(x, self.settings, o)
-            for name in Outputs._fields:
-                dst = getattr(first, name)
-                if dst is not None:
-                    dst[rows] = getattr(o, name)
+            return self._estimate(time, Q, V, A, c_all, gains, progress, placement, settings=run.settings)
+        run.options[4] = 0.0  # the per-frame shares first
+        first, (frames, x) = self._estimate(time, Q, V, A, c_all, None, progress, placement, keep_double=True,
+                                            settings=run.settings)
+        fu = first.total_force @ self.model.up
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = (first.force[:, 0] @ self.model.up) / fu
+        # only frames with a target change (double support); the others are the first pass's
+        # (phase_targets sets them on double-support frames only, whose inputs were kept)
+        targets = phase_targets(time, first.state, share, cont.time_constant)
+        sel = np.flatnonzero(np.isfinite(targets[frames]))
+        if not len(sel):
             return first
-        finally:
-            self._contact_options[4] = saved
+        rows = frames[sel]
+        x = FrameInputs(*(arr[sel] for arr in x))._replace(continuity=targets[rows])
+        jm = first.joint_moments if first.joint_moments is not None else np.empty((n, 0))
+        o = Outputs(*((jm if name == "joint_moments" else getattr(first, name))[rows] for name in Outputs._fields))
+        run.options[4] = 2.0  # kind "phase": each frame's target share
+        run.share[:] = np.nan
+        kernel.phase_continuity(x, run.settings, o)
+        for name in Outputs._fields:
+            dst = getattr(first, name)
+            if dst is not None:
+                dst[rows] = getattr(o, name)
+        return first
 
     def _estimate_without_flat_stance(self, state, flat, progress) -> Estimate:
         """Mode "contact" on a motion where a foot is never flat (:func:`cfmest.method.contact.flat_stance`):
         its rest heights are not the ground's, so where the modes differ (double support) the paper's
         method is used, with a warning; without double support the two modes are the same."""
-        self._primed = False
         paper = Estimator(self.model, replace(self.config, mode="paper")).estimate(state, progress)
         if (paper.state == int(Support.DOUBLE)).any():
             feet = " and ".join(s for s, ok in zip(("left", "right"), flat) if not ok)
@@ -777,20 +802,32 @@ class Estimator:
                           "stance of each foot)", stacklevel=3)
         return paper
 
-    def prime(self, q) -> None:
-        """Mode "contact": fix the feet's rest heights to their lowest over the frames ``q`` (N, nq)
-        (:func:`cfmest.method.contact.rest_heights`; offline). Until then :meth:`step` uses the lowest
-        height seen so far (causal)."""
-        with self._lock:
-            self._rest[:] = rest_heights(self.model, q)
-            self._contact_options[1] = 0.0
-            self._primed = True
+    # ------------------------------------------------------------------ streams
+    def stream(self) -> "Stream":
+        """A fresh :class:`Stream` of this estimator: the state a controller's frame-by-frame calls carry
+        (mode "contact"), owned by the caller (reset, copied, primed as it likes)."""
+        return Stream(self)
 
-    def _run(self, b: "_Buffers", n: int, target: Outputs | None = None):
+    @property
+    def default_stream(self) -> "Stream":
+        """The stream :meth:`step` and :meth:`step_coordinates` run on."""
+        return self._stream
+
+    def reset(self) -> None:
+        """Reset the default stream (:meth:`Stream.reset`)."""
+        self._stream.reset()
+
+    def prime(self, q) -> None:
+        """Prime the default stream (:meth:`Stream.prime`): mode "contact", the feet's rest heights fixed to
+        their lowest over the frames ``q`` (N, nq). Until then :meth:`step` uses the lowest height seen so
+        far (causal). :meth:`estimate` does not read it (its ``rest_from`` does the same for a batch)."""
+        self._stream.prime(q)
+
+    def _run(self, b: "_Buffers", n: int, settings: Settings, target: Outputs | None = None):
         """The kernel's inputs of the first ``n`` rows of ``b`` from their Pinocchio results
         (:func:`cfmest.method.kernel.pinocchio_inputs`), then the kernel on them, into ``target``
         (default: ``b``'s outputs). Both are compiled and release the GIL (:meth:`_estimate`'s worker)."""
-        kernel.solve_frames(self._inputs(b, n), self.settings,
+        kernel.solve_frames(self._inputs(b, n), settings,
                             Outputs(*(arr[:n] for arr in b.out)) if target is None else target)
 
     def _invalid_estimate(self, time) -> "Estimate":
@@ -826,6 +863,77 @@ class Estimator:
         grid, E = grid[keep], E[keep]
         order = np.argsort(grid, kind="stable")
         return grid[order], E[order]
+
+
+class Stream:
+    """The streaming state of an :class:`Estimator`: what its frame-by-frame calls carry from one frame to
+    the next, held apart from the estimator (whose :attr:`~Estimator.settings` are constant) so that a
+    controller owns it: makes it (:meth:`Estimator.stream`), resets, copies and primes it.
+
+    Mode "contact" (docs/method.md §8–9) carries the feet's rest heights (``rest``, (2, 2 + K) m: the lowest
+    height each heel, toe and sole point has had, lowered frame by frame until :meth:`prime` fixes them),
+    the previous frame's shares (``share``, (2,): the left foot's share and the double-support share, NaN
+    after a frame without) and the previous frame's time (``last_time``, s, for the causal continuity's
+    gain); ``options`` is ``(on, update rest, clearance, min_length, continuity kind)``. Mode "paper" carries
+    nothing: every frame is independent. A stream runs on its estimator only; two streams of one
+    estimator are independent (their calls take the estimator's lock, one at a time).
+
+    Example:
+        >>> s = est.stream()
+        >>> for q, v, a, t in samples:
+        ...     frame = s.step(q, v, a, time=t)
+        >>> checkpoint = s.copy()     # e.g. before a trial; s.reset() to start again
+    """
+
+    def __init__(self, estimator: Estimator):
+        self.estimator = estimator
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to a fresh stream's state: rest heights unknown (+inf), no previous share or time."""
+        base = self.estimator.settings
+        self.rest = base.contact_rest.copy()
+        self.options = base.contact_options.copy()
+        self.share = base.contact_state.copy()
+        self.last_time = math.nan
+        self.primed = False
+        self._bind()
+
+    def _bind(self) -> None:
+        # the kernel's settings with this stream's arrays (its contact state is read and written in place)
+        self.settings = self.estimator.settings._replace(contact_rest=self.rest, contact_options=self.options,
+                                                         contact_state=self.share)
+
+    def copy(self) -> "Stream":
+        """An independent stream in this stream's state (the same estimator)."""
+        new = object.__new__(Stream)
+        new.estimator = self.estimator
+        new.rest, new.options, new.share = self.rest.copy(), self.options.copy(), self.share.copy()
+        new.last_time, new.primed = self.last_time, self.primed
+        new._bind()
+        return new
+
+    def prime(self, q) -> None:
+        """Mode "contact": fix the feet's rest heights to their lowest over the frames ``q`` (N, nq)
+        (:func:`cfmest.method.contact.rest_heights`; offline). Until then :meth:`step` uses the lowest
+        height seen so far (causal)."""
+        heights = rest_heights(self.estimator.model, np.atleast_2d(np.asarray(q, float)))
+        with self.estimator._lock:
+            self.rest[:] = heights
+            self.options[1] = 0.0
+            self.primed = True
+
+    def step(self, q, v, a, c=None, time: float = float("nan")) -> FrameEstimate:
+        """:meth:`Estimator.step` on this stream."""
+        return self.estimator._step_q(self, q, v, a, c, time)
+
+    def step_coordinates(self, c, cd, cdd, time: float = float("nan")) -> FrameEstimate:
+        """:meth:`Estimator.step_coordinates` on this stream."""
+        return self.estimator._step_c(self, c, cd, cdd, time)
+
+    def __repr__(self):
+        state = "primed" if self.primed else "running" if np.isfinite(self.rest).any() else "fresh"
+        return f"Stream({self.estimator.config.mode}, {state}, last_time={self.last_time:g})"
 
 
 def _outputs(n: int, nc: int, joint_moments: bool) -> Outputs:
