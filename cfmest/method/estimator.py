@@ -917,9 +917,8 @@ class Stream:
         """Mode "contact": fix the feet's rest heights to their lowest over the frames ``q`` (N, nq)
         (:func:`cfmest.method.contact.rest_heights`; offline). Until then :meth:`step` uses the lowest
         height seen so far (causal)."""
-        heights = rest_heights(self.estimator.model, np.atleast_2d(np.asarray(q, float)))
         with self.estimator._lock:
-            self.rest[:] = heights
+            self.rest[:] = rest_heights(self.estimator.model, np.atleast_2d(np.asarray(q, float)))
             self.options[1] = 0.0
             self.primed = True
 
