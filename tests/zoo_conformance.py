@@ -26,6 +26,17 @@ model, each against OpenSim itself (:mod:`opensim_ref`):
    difference over the frames inside ``[EDGE, 1 - EDGE]`` of the duration,
    as a fraction of the OpenSim column's range there.
 
+Besides the data folder's models, :func:`made_models` writes models made here
+(``made/...`` ids): ``tiny_biped_free_bodies`` (the corpus biped, whose pelvis is a
+``FreeJoint``, with a free ball on a second ``FreeJoint`` and a racket on a
+``BallJoint`` in a rotated frame). For ``FreeJoint`` and ``BallJoint``
+rotations OpenSim's generalized speeds ``u`` are the angular velocity in the
+joint's parent frame, not the coordinates' derivatives; the exact comparisons
+and the power balance feed OpenSim's solver the motion's own ``u = N⁻¹ q̇``
+(Simbody's kinematic matrix, :func:`os_speeds`). OpenSim's InverseDynamicsTool
+instead takes the spline derivatives of the file as ``u``: on such coordinates it
+is off its own solver, and the test holds cfmest to the solver (see the ID test).
+
 Everything is cached per model (``functools.lru_cache``) so that the tests and
 the table cost one OpenSim and one cfmest run per model. A failure of cfmest
 (a model it refuses) is cached as the exception and re-raised by the caller.
@@ -79,7 +90,8 @@ def data_dir() -> Path | None:
 
 
 def model_paths() -> dict[str, Path]:
-    """``{id: path}`` of every zoo model (globbed) and every trial model present; empty without data."""
+    """``{id: path}`` of every zoo model (globbed), every trial model present and :func:`made_models`;
+    empty without data."""
     root = data_dir()
     if root is None:
         return {}
@@ -88,6 +100,64 @@ def model_paths() -> dict[str, Path]:
         p = root / rel
         if p.is_file():
             out[f"{p.parent.name.removeprefix('opensim-')}/{p.stem}"] = p
+    out.update(made_models())
+    return out
+
+
+CORPUS = Path(__file__).resolve().parent / "corpus"
+
+
+def _free_bodies_osim() -> str:
+    """The corpus biped (FreeJoint pelvis) plus a ball on a FreeJoint from ground and a racket on a
+    BallJoint from the pelvis, whose parent frame is rotated and offset; both with full, off-diagonal inertias."""
+    base = (CORPUS / "tiny_biped.osim").read_text()
+
+    def body(name, mass, com, inertia):
+        return (f'\t\t\t\t<Body name="{name}">\n\t\t\t\t\t<mass>{mass}</mass>\n\t\t\t\t\t<mass_center>{com}</mass_center>\n'
+                f'\t\t\t\t\t<inertia>{inertia}</inertia>\n\t\t\t\t</Body>\n')
+
+    def joint(kind, name, parent, child, at, orientation, coords):
+        parent_path = parent if parent == "ground" else f"bodyset/{parent}"
+        frames = "".join(f'\t\t\t\t\t\t<PhysicalOffsetFrame name="{n}">\n\t\t\t\t\t\t\t<socket_parent>/{sp}</socket_parent>\n'
+                         f'\t\t\t\t\t\t\t<translation>{tr}</translation>\n\t\t\t\t\t\t\t<orientation>{o}</orientation>\n'
+                         '\t\t\t\t\t\t</PhysicalOffsetFrame>\n'
+                         for n, sp, tr, o in ((f"{parent}_offset", parent_path, at, orientation),
+                                              (f"{child}_offset", f"bodyset/{child}", "0.01 -0.02 0.03", "0.2 0 -0.1")))
+        cs = "".join(f'\t\t\t\t\t\t<Coordinate name="{n}">\n\t\t\t\t\t\t\t<default_value>{d}</default_value>\n'
+                     f'\t\t\t\t\t\t\t<range>{lo} {hi}</range>\n\t\t\t\t\t\t</Coordinate>\n' for n, lo, hi, d in coords)
+        return (f'\t\t\t\t<{kind} name="{name}">\n\t\t\t\t\t<socket_parent_frame>{parent}_offset</socket_parent_frame>\n'
+                f'\t\t\t\t\t<socket_child_frame>{child}_offset</socket_child_frame>\n\t\t\t\t\t<coordinates>\n{cs}'
+                f'\t\t\t\t\t</coordinates>\n\t\t\t\t\t<frames>\n{frames}\t\t\t\t\t</frames>\n\t\t\t\t</{kind}>\n')
+
+    bodies = (body("ball", 0.43, "0.01 0.02 -0.01", "0.0021 0.0017 0.0019 0.0001 0.0002 -0.0001")
+              + body("racket", 0.9, "0.05 -0.2 0.01", "0.012 0.003 0.011 0.0005 -0.0004 0.0008"))
+    joints = (joint("FreeJoint", "ground_ball", "ground", "ball", "0.3 0.1 0.2", "0 0 0",
+                    [("ball_rx", -3, 3, 0.1), ("ball_ry", -1.2, 1.2, -0.2), ("ball_rz", -3, 3, 0.3),
+                     ("ball_tx", -5, 5, 0.5), ("ball_ty", -1, 2, 0.11), ("ball_tz", -3, 3, 0.2)])
+              + joint("BallJoint", "shoulder_racket", "pelvis", "racket", "0.05 0.3 0.2", "0.3 -0.4 0.5",
+                      [("racket_x", -1.5, 1.5, 0.2), ("racket_y", -1.2, 1.2, 0.1), ("racket_z", -1.5, 1.5, -0.3)]))
+    end_bodies, end_joints = "\t\t\t</objects>\n\t\t</BodySet>", "\t\t\t</objects>\n\t\t</JointSet>"
+    assert base.count(end_bodies) == 1 and base.count(end_joints) == 1
+    text = base.replace(end_bodies, bodies + end_bodies).replace(end_joints, joints + end_joints)
+    return text.replace('<Model name="tiny_biped">', '<Model name="tiny_biped_free_bodies">')
+
+
+#: Models made here: ``{id: (file name, text maker)}``.
+MADE = {
+    "made/tiny_biped_free_bodies": ("tiny_biped_free_bodies.osim", _free_bodies_osim),
+}
+
+
+@functools.lru_cache(maxsize=1)
+def made_models() -> dict[str, Path]:
+    """``{id: path}`` of :data:`MADE`, written once per process to the scratch folder."""
+    folder = Path(_scratch()) / "made"
+    folder.mkdir(exist_ok=True)
+    out = {}
+    for model_id, (name, make) in MADE.items():
+        p = folder / name
+        p.write_text(make())
+        out[model_id] = p
     return out
 
 
@@ -154,6 +224,60 @@ def os_coordinates(path: Path) -> tuple[Coord, ...]:
     deps = {c["dependent"] for c in osr.coupler_constraints(path)}
     return tuple(Coord(n, d["motion_type"], d["default"], d["range"][0], d["range"][1], d["locked"], n in deps)
                  for n, d in osr.coordinate_info(path).items())
+
+
+@functools.lru_cache(maxsize=None)
+def spherical_groups(path: Path) -> tuple[tuple[str, ...], ...]:
+    """The rotational coordinates of each FreeJoint and BallJoint (OpenSim's own joint classes)."""
+    model = osr._load(path)[0]
+    js = model.getJointSet()
+    out = []
+    for i in range(js.getSize()):
+        j = js.get(i)
+        if j.getConcreteClassName() in ("FreeJoint", "BallJoint"):
+            out.append(tuple(j.get_coordinates(k).getName() for k in range(3)))
+    return tuple(out)
+
+
+def os_speeds(path: Path, q: dict[str, np.ndarray], qd: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """OpenSim's generalized speeds ``u = N(q)⁻¹ q̇`` of every coordinate (Simbody's ``multiplyByNInv``):
+    ``qd`` itself except on the rotations of FreeJoints and BallJoints (their angular velocity in F)."""
+    groups = spherical_groups(path)
+    if not groups:
+        return dict(qd)
+    model, state = osr._load(path)
+    cset = model.getCoordinateSet()
+    coords = [cset.get(i) for i in range(cset.getSize())]
+    qidx = {c.getName(): _q_index(state, c) for c in coords}
+    uidx = {c.getName(): osr._u_index(state, c) for c in coords}
+    matter = model.getMatterSubsystem()
+    n = len(next(iter(q.values())))
+    out = {k: np.array(v, float) for k, v in qd.items()}
+    for k in range(n):
+        for c in coords:
+            c.setValue(state, float(q[c.getName()][k]), False)
+        model.realizePosition(state)
+        qdot = osr.opensim.Vector(state.getNQ(), 0.0)
+        for c in coords:
+            qdot.set(qidx[c.getName()], float(qd[c.getName()][k]))
+        u = osr.opensim.Vector(state.getNU(), 0.0)
+        matter.multiplyByNInv(state, False, qdot, u)
+        for g in groups:
+            for name in g:
+                out[name][k] = u.get(uidx[name])
+    return out
+
+
+def _q_index(state, coord) -> int:
+    """Index in the system's q of a coordinate's value (found by changing that value alone)."""
+    before = osr.opensim.Vector(state.getQ())
+    coord.setValue(state, coord.getValue(state) + 0.125, False)
+    after = state.getQ()
+    hits = [i for i in range(state.getNQ()) if after.get(i) != before.get(i)]
+    state.setQ(before)
+    if len(hits) != 1:
+        raise RuntimeError(f"coordinate {coord.getName()}: value is not one q ({hits})")
+    return hits[0]
 
 
 def _limit(c: Coord) -> float:
@@ -223,6 +347,24 @@ class Motion:
         for store, dep in zip((q, qd, qdd), osr.coupled_kinematics(path, q, qd, qdd)):
             store.update(dep)
         return q, qd, qdd
+
+    SPEED_STEP = 1e-4  #: s, step of the five-point difference of the speeds
+
+    def speeds(self, path: Path, t) -> tuple[dict, dict, dict]:
+        """``(q, u, u̇)`` at times ``t`` as OpenSim's state holds them: :func:`os_speeds` of the exact motion,
+        ``u̇`` by a five-point difference of ``u`` (exact ``q̇, q̈`` for a model without FreeJoints or BallJoints)."""
+        q, qd, qdd = self.at(path, t)
+        if not spherical_groups(path):
+            return q, qd, qdd
+        t = np.atleast_1d(np.asarray(t, float))
+        h = self.SPEED_STEP
+        u = os_speeds(path, q, qd)
+        near = []
+        for dt in (-2 * h, -h, h, 2 * h):
+            qs, qds, _ = self.at(path, t + dt)
+            near.append(os_speeds(path, qs, qds))
+        ud = {n: (near[0][n] - 8 * near[1][n] + 8 * near[2][n] - near[3][n]) / (12 * h) for n in u}
+        return q, u, ud
 
 
 def _amplitude(c: Coord) -> float:
@@ -473,8 +615,8 @@ def os_inverse_dynamics_exact(path: Path, model_id: str) -> tuple[np.ndarray, tu
     mo = synthetic_motion(path, model_id)
     t, labels, _ = os_inverse_dynamics(path, model_id)
     names = [c.name for c in os_coordinates(path)]
-    exact = osr.inverse_dynamics_exact(path, names, *(np.column_stack([getattr(mo, k)[n] for n in names])
-                                                     for k in ("q", "qd", "qdd")))
+    exact = osr.inverse_dynamics_exact(path, names, *(np.column_stack([x[n] for n in names])
+                                                     for x in mo.speeds(path, mo.time)))
     rows = np.searchsorted(mo.time, t - 1e-9)
     return t, labels, np.column_stack([exact[label.rsplit("_", 1)[0]][rows] for label in labels])
 
@@ -513,19 +655,21 @@ def power_residuals(path: Path, model_id: str) -> dict[str, float]:
     h = POWER_STEP
     offsets = np.array([-2, -1, 1, 2]) * h
     q, qd, _ = mo.at(path, (t_mid[:, None] + offsets[None, :]).ravel())
+    u = os_speeds(path, q, qd)
     E = osr.mechanical_energy(path, names, np.column_stack([q[n] for n in names]),
-                              np.column_stack([qd[n] for n in names])).reshape(POWER_TIMES, 4)
+                              np.column_stack([u[n] for n in names])).reshape(POWER_TIMES, 4)
     dE = (E[:, 0] - 8 * E[:, 1] + 8 * E[:, 2] - E[:, 3]) / (12 * h)
     scale = float(np.max(np.abs(dE)))
     q, qd, qdd = mo.at(path, t_mid)
-    exact = osr.inverse_dynamics_exact(path, names, *(np.column_stack([x[n] for n in names]) for x in (q, qd, qdd)))
-    p_os = sum(exact[n] * qd[n] for n in names)
+    _, u, ud = mo.speeds(path, t_mid)
+    exact = osr.inverse_dynamics_exact(path, names, *(np.column_stack([x[n] for n in names]) for x in (q, u, ud)))
+    p_os = sum(exact[n] * u[n] for n in names)
     out = {"opensim": float(np.max(np.abs(p_os - dE)) / scale)}
     m = cf_model(path)
     c, cd, cdd = (np.column_stack([x[n] for n in m.coordinates]) for x in (q, qd, qdd))
     qq, v, a = m.state(c, cd, cdd)
     gen = m.cmap.mobility_forces(c, inverse_dynamics(m, qq, v, a, {}))
     labels = generalized_force_labels(m)
-    p_cf = sum(gen[:, j] * qd[label.rsplit("_", 1)[0]] for j, label in enumerate(labels))
+    p_cf = sum(gen[:, j] * u[label.rsplit("_", 1)[0]] for j, label in enumerate(labels))
     out["cfmest"] = float(np.max(np.abs(p_cf - dE)) / scale)
     return out

@@ -104,10 +104,34 @@ class Conversion:
                 for j in self.moving_joints
             ],
             "multibody_order": list(m.multibody_order()),
+            **({"spherical": [list(names) for names in spherical_coordinates(m)]} if spherical_coordinates(m) else {}),
             "feet": {side: g.to_dict() for side, g in self.feet.items()},
             **({"feet_note": self.feet_note} if self.feet_note else {}),
             **({"feet_from_bodies": list(self.feet_from_bodies)} if self.feet_from_bodies else {}),
         }
+
+
+#: OpenSim joints whose rotational generalized speeds are the angular velocity in the parent frame
+#: (Simbody's Free and Ball mobilizers), not the coordinates' derivatives (cfmest.model.coordinates, eq. C4).
+SPHERICAL_JOINTS = ("FreeJoint", "BallJoint")
+
+
+def spherical_coordinates(model: OsimModel) -> tuple[tuple[str, str, str], ...]:
+    """The x, y, z rotation coordinates of each :data:`SPHERICAL_JOINTS` joint, in JointSet order.
+
+    Raises:
+        ModelError: When one of them is the dependent coordinate of a coupler constraint.
+    """
+    dependent = {c.dependent for c in model.couplers}
+    out = []
+    for j in model.joints:
+        if j.type in SPHERICAL_JOINTS:
+            names = tuple(c.name for c in j.coordinates[:3])
+            if dependent & set(names):
+                raise ModelError(f"{j.type} {j.name!r}: a rotation coordinate coupled by a CoordinateCouplerConstraint "
+                                 f"({', '.join(sorted(dependent & set(names)))}) is not supported", model.path)
+            out.append(names)
+    return tuple(out)
 
 
 def _sha256(path: str) -> str:
@@ -218,6 +242,7 @@ def convert(model: OsimModel | str | Path, feet: FeetSpec = None) -> Conversion:
                               Composite(j.function, cp.function), j.limits, via=cp.dependent)
             composed.append(j)
         joints = composed
+    spherical_coordinates(model)  # refuses what the coordinate map cannot represent
     bare: list[str] = []
     feet, note = resolve_feet(model, feet, from_bodies=bare)
     return Conversion(model, tuple(joints), tuple(links), feet, note, tuple(sorted(bare)))

@@ -17,6 +17,20 @@ For one frame (a 1-D ``c``, the streaming estimator's case) :meth:`CoordinateMap
 evaluates the non-linear functions on Python floats through :func:`scalar_kernel`,
 the same arithmetic as their array evaluation in :mod:`cfmest.osim.functions` without
 its per-call array overhead (~15 µs per spline, docs/performance.md).
+
+Spherical joints (OpenSim's ``FreeJoint`` and ``BallJoint``, Simbody's ``Free`` and
+``Ball`` mobilizers) have three rotational coordinates ``(α, β, γ)``, body-fixed
+x-y-z angles, whose *generalized speeds* in OpenSim are not their time derivatives
+but the angular velocity of the child frame M in the parent frame F, expressed in F:
+
+    u = E(α, β) ċ,   E = [e_x,  R_x(α) e_y,  R_x(α) R_y(β) e_z]        (method.md, eq. C4)
+
+(translations keep ``u = ċ``). OpenSim's generalized forces on those coordinates are
+conjugate to ``u`` (the moment about M's origin, in F): with the converted chain's
+revolute torques ``τ_q`` (conjugate to ``ċ``), power ``τ_qᵀ ċ = τ_uᵀ u`` gives
+``τ_u = E⁻ᵀ τ_q`` (:meth:`CoordinateMap.mobility_forces`). :meth:`CoordinateMap.derivatives_from_speeds`
+is the inverse map, ``ċ = E⁻¹ u`` and ``c̈ = E⁻¹ (u̇ − Ė ċ)``, for speeds given as OpenSim
+defines them.
 """
 from __future__ import annotations
 
@@ -27,6 +41,30 @@ import numpy as np
 
 from ..errors import InputError
 from ..osim.functions import Composite, Constant, Function, Linear, Multiplier, PiecewiseCubic
+
+
+def spherical_basis(angles) -> np.ndarray:
+    """``E(α, β)`` of eq. C4 for body-fixed x-y-z angles ``(..., 3)``: shape ``(..., 3, 3)``, ``u = E ċ``."""
+    a = np.asarray(angles, float)
+    ca, sa, cb, sb = np.cos(a[..., 0]), np.sin(a[..., 0]), np.cos(a[..., 1]), np.sin(a[..., 1])
+    E = np.zeros(a.shape[:-1] + (3, 3))
+    E[..., 0, 0] = 1.0
+    E[..., 1, 1], E[..., 2, 1] = ca, sa  # R_x(α) e_y
+    E[..., 0, 2], E[..., 1, 2], E[..., 2, 2] = sb, -sa * cb, ca * cb  # R_x(α) R_y(β) e_z
+    return E
+
+
+def spherical_basis_rate(angles, rates) -> np.ndarray:
+    """``Ė`` (``(..., 3, 3)``) of :func:`spherical_basis` for angles and their time derivatives."""
+    a, r = np.asarray(angles, float), np.asarray(rates, float)
+    ca, sa, cb, sb = np.cos(a[..., 0]), np.sin(a[..., 0]), np.cos(a[..., 1]), np.sin(a[..., 1])
+    ad, bd = r[..., 0], r[..., 1]
+    Ed = np.zeros(a.shape[:-1] + (3, 3))
+    Ed[..., 1, 1], Ed[..., 2, 1] = -sa * ad, ca * ad
+    Ed[..., 0, 2] = cb * bd
+    Ed[..., 1, 2] = -ca * cb * ad + sa * sb * bd
+    Ed[..., 2, 2] = -sa * cb * ad - ca * sb * bd
+    return Ed
 
 
 def scalar_kernel(fn: Function):
@@ -100,6 +138,8 @@ class CoordinateMap:
         dependents: The dependent coordinates of coupler constraints (they are not in ``c``).
         via: For each joint, the index into ``dependents`` of the dependent coordinate whose
             axis it is, or -1 for a joint of an independent coordinate.
+        spherical: ``(k, 3)`` indices into ``c`` of the x, y, z rotation coordinates of each
+            spherical joint (FreeJoint, BallJoint; eq. C4), empty when there is none.
 
     A joint's *own* coordinate is the one its OpenSim axis names: ``c[source[j]]``, or the
     dependent ``dependents[via[j]]``. OpenSim's generalised forces are per own coordinate
@@ -116,8 +156,11 @@ class CoordinateMap:
     ranges: np.ndarray | None = None
     dependents: tuple[Dependent, ...] = ()
     via: np.ndarray | None = None
+    spherical: np.ndarray | None = None
 
     def __post_init__(self):
+        sph = np.zeros((0, 3), int) if self.spherical is None else np.asarray(self.spherical, dtype=int).reshape(-1, 3)
+        object.__setattr__(self, "spherical", sph)
         src = np.asarray(self.source, dtype=int)
         object.__setattr__(self, "source", src)
         via = np.full(len(src), -1, int) if self.via is None else np.asarray(self.via, dtype=int)
@@ -160,7 +203,8 @@ class CoordinateMap:
             raise InputError(f"joint names differ between model and coordinate map: {', '.join(sorted(extra))}")
         perm = [self.joint_names.index(n) for n in joint_names]
         return CoordinateMap(self.coordinates, joint_names, self.source[perm], tuple(self.functions[i] for i in perm),
-                             self.defaults, self.motion_types, self.ranges, self.dependents, self.via[perm])
+                             self.defaults, self.motion_types, self.ranges, self.dependents, self.via[perm],
+                             self.spherical)
 
     @property
     def all_coordinates(self) -> tuple[str, ...]:
@@ -210,7 +254,30 @@ class CoordinateMap:
         (what OpenSim's inverse dynamics reports, dependent coordinates included)."""
         tau = np.asarray(tau, dtype=float)
         w = (self.own_derivatives(c) if own_derivatives is None else own_derivatives) * tau
-        return w @ self._S_own
+        out = w @ self._S_own
+        if len(self.spherical):  # spherical joints: conjugate to the angular velocity (eq. C4)
+            c = np.asarray(c, dtype=float)
+            for idx in self.spherical:
+                E = spherical_basis(c[..., idx])
+                out[..., idx] = np.linalg.solve(np.swapaxes(E, -1, -2), out[..., idx][..., None])[..., 0]
+        return out
+
+    def derivatives_from_speeds(self, c, u, udot) -> tuple[np.ndarray, np.ndarray]:
+        """Coordinate derivatives ``(ċ, c̈)`` from OpenSim's generalized speeds and their rates, ``(..., nc)``.
+
+        The identity except on the rotations of spherical joints (eq. C4):
+        ``ċ = E⁻¹ u``, ``c̈ = E⁻¹ (u̇ − Ė ċ)``. Near ``β = ±π/2`` (gimbal lock) ``E`` is singular.
+        """
+        c = np.asarray(c, dtype=float)
+        cd, cdd = np.array(u, dtype=float), np.array(udot, dtype=float)
+        for idx in self.spherical:
+            E = spherical_basis(c[..., idx])
+            rates = np.linalg.solve(E, cd[..., idx][..., None])[..., 0]
+            Ed = spherical_basis_rate(c[..., idx], rates)
+            cdd[..., idx] = np.linalg.solve(E, (cdd[..., idx] - (Ed @ rates[..., None])[..., 0])[..., None])[..., 0]
+            cd[..., idx] = rates
+        return cd, cdd
+
     @property
     def nc(self) -> int:
         return len(self.coordinates)

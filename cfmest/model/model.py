@@ -402,6 +402,7 @@ def _cmap_from_sidecar(side: dict) -> CoordinateMap:
         ranges=np.array([c["range"] for c in coords], float),
         dependents=dependents,
         via=np.array([dep_index[j["via"]] if j.get("via") else -1 for j in joints], dtype=int),
+        spherical=np.array([[index[n] for n in names] for names in side.get("spherical", [])], dtype=int).reshape(-1, 3),
     )
 
 
