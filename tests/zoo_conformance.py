@@ -226,7 +226,7 @@ def os_coordinates(path: Path) -> tuple[Coord, ...]:
                  for n, d in osr.coordinate_info(path).items())
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def spherical_groups(path: Path) -> tuple[tuple[str, ...], ...]:
     """The rotational coordinates of each FreeJoint and BallJoint (OpenSim's own joint classes)."""
     model = osr._load(path)[0]
