@@ -244,6 +244,17 @@ def test_every_joint_type_matches_opensim(chain_file, tmp_path):
 
 
 @requires_opensim
+@pytest.mark.parametrize("version", ["20302", "20001"])
+def test_2x_document_matches_opensim(version, tmp_path):
+    """An OpenSim 2.x document (the chain saved with a 2.x Version) is read as OpenSim 4.6 reads it:
+    the same model as the 4.x file OpenSim writes for it, poses and RNEA to 1e-9."""
+    p = tmp_path / f"chain_v{version}.osim"
+    p.write_text(chain_document(version=version))
+    figures = check_against_opensim(p, tmp_path, seed=2)
+    print(version, figures)
+
+
+@requires_opensim
 def test_function_tables_keep_all_their_digits(tmp_path):
     """OpenSim computes with every digit of a spline table (it rounds only when printing it)."""
     p = tmp_path / "chain_long.osim"
@@ -413,7 +424,7 @@ BROKEN = {
                    "to itself"),
     "unknown function element": (lambda d: d.replace("<function><SimmSpline>", "<Function><SimmSpline>", 1)
                                  .replace("</SimmSpline></function>", "</SimmSpline></Function>", 1), "<Function>"),
-    "too old": (lambda d: d.replace('Version="30000"', 'Version="20302"'), "older than OpenSim 3.0"),
+    "too old": (lambda d: d.replace('Version="30000"', 'Version="10600"'), "older than OpenSim 2.0"),
     "4.0 pre-release": (lambda d: d.replace('Version="30000"', 'Version="30510"'), "pre-release model format"),
     "ground with joint": (lambda d: d.replace("<Joint /></Body>", '<Joint><WeldJoint name="g"><parent_body>base'
                                               "</parent_body></WeldJoint></Joint></Body>", 1), "ground body has a joint"),

@@ -27,7 +27,8 @@ model, each against OpenSim itself (:mod:`opensim_ref`):
    as a fraction of the OpenSim column's range there.
 
 Besides the data folder's models, :func:`made_models` writes models made here
-(``made/...`` ids): ``tiny_biped_free_bodies`` (the corpus biped, whose pelvis is a
+(``made/...`` ids): ``gait10dof18musc_v20302`` (the zoo's OpenSim 3.0 file as an
+OpenSim 2.x document) and ``tiny_biped_free_bodies`` (the corpus biped, whose pelvis is a
 ``FreeJoint``, with a free ball on a second ``FreeJoint`` and a racket on a
 ``BallJoint`` in a rotated frame). For ``FreeJoint`` and ``BallJoint``
 rotations OpenSim's generalized speeds ``u`` are the angular velocity in the
@@ -142,9 +143,20 @@ def _free_bodies_osim() -> str:
     return text.replace('<Model name="tiny_biped">', '<Model name="tiny_biped_free_bodies">')
 
 
+def _v2_osim() -> str:
+    """The zoo's OpenSim 3.0 ``gait10dof18musc_v30000.osim`` as an OpenSim 2.x (2.4, Version 20302) document.
+
+    OpenSim 4.6 takes no update step between 20000 and 30000 (cfmest.osim.upgrade), so the 2.x
+    layout of everything a model's dynamics reads is the 3.0 one: only the Version differs."""
+    text = (data_dir() / ZOO / "gait10dof18musc_v30000.osim").read_text()
+    assert text.count('<OpenSimDocument Version="30000">') == 1
+    return text.replace('<OpenSimDocument Version="30000">', '<OpenSimDocument Version="20302">')
+
+
 #: Models made here: ``{id: (file name, text maker)}``.
 MADE = {
     "made/tiny_biped_free_bodies": ("tiny_biped_free_bodies.osim", _free_bodies_osim),
+    "made/gait10dof18musc_v20302": ("gait10dof18musc_v20302.osim", _v2_osim),
 }
 
 

@@ -1,11 +1,11 @@
-"""Reading OpenSim model files (``.osim``, 4.x and 3.x) into plain dataclasses.
+"""Reading OpenSim model files (``.osim``, 4.x, 3.x and 2.x) into plain dataclasses.
 
 Only what the dynamics needs is read: bodies (mass, centre of mass, inertia),
 joints (parent/child offset frames and their spatial transform), coordinates,
 coordinate-coupler constraints and markers. Muscles, wrapping and geometry are
 ignored (they do not change the rigid-body dynamics that cfmest computes).
 
-OpenSim 3.x files (``Version`` < 40000: joints nested inside bodies) are first
+OpenSim 2.x and 3.x files (``Version`` < 40000: joints nested inside bodies) are first
 upgraded to the OpenSim 4 structure, as OpenSim 4 does on loading them
 (:mod:`cfmest.osim.upgrade`). Element names OpenSim writes for nested classes
 (``HuntCrossleyForce::ContactParametersSet``) are accepted.
@@ -392,7 +392,7 @@ def read_osim(path: str | Path) -> OsimModel:
     """Read an OpenSim 4 ``.osim`` model.
 
     Raises:
-        ModelError: For a malformed file, an OpenSim 3.x file or an unsupported component.
+        ModelError: For a malformed file, an OpenSim 1.x file (Version < 20000) or an unsupported component.
     """
     path = str(path)
     try:

@@ -1,10 +1,19 @@
-"""Upgrading OpenSim 3.x model documents (``Version`` < 40000) to the OpenSim 4 structure.
+"""Upgrading OpenSim 2.x and 3.x model documents (``Version`` < 40000) to the OpenSim 4 structure.
 
-:func:`upgrade_to_v4` takes the parsed ``<OpenSimDocument>`` of a 3.x model and
+:func:`upgrade_to_v4` takes the parsed ``<OpenSimDocument>`` of a 2.x or 3.x model and
 returns a new tree in the 4.x layout that :mod:`cfmest.osim.model_file` reads, doing what
 OpenSim 4 does when it opens such a file (its ``updateFromXMLNode`` methods in
 ``Model``, ``Body``, ``Joint``, ``Coordinate``, ``Constraint``, ``Marker``,
 opensim-core). The input tree is not modified.
+
+**OpenSim 2.x** (``20000 <= Version < 30000``). OpenSim 4.6 applies no update of its
+own to a model document between 20000 and 30000: the version checks in its
+``updateFromXMLNode`` methods are ``== 10600`` (``Model``: the 1.x ``DynamicsEngine``/
+``SimbodyEngine`` level removed, ``ActuatorSet`` renamed ``ForceSet``), ``< 10901``
+(``CustomJoint``: the 1.x ``TransformAxisSet``) and otherwise from 30500 up (the table
+below). A 2.x document (nested joints, ``inertia_xx`` ..., ``CoordinateSet``,
+``isDisabled``, ``motion_type``) therefore takes exactly the steps of a 3.0 one, and so it
+does here. Older documents (1.x, ``Version < 20000``) are refused.
 
 What changes, with the document version below which OpenSim applies it:
 
@@ -66,7 +75,7 @@ Other changes made for :mod:`cfmest.osim.model_file`'s reader:
   definition) is folded into the function as ``MultiplierFunction(f, s)``.
 
 Refused, with a :class:`~cfmest.errors.ModelError` naming the problem:
-documents older than 3.0 (Version < 30000) or from the 4.0 development
+documents older than 2.0 (Version < 20000) or from the 4.0 development
 series from 30505 on, a joint with ``reverse`` true, a
 body with more than one joint, a nested joint without ``<parent_body>``, a
 joint connecting a body to itself, a joint attached to a frame of the
@@ -90,7 +99,8 @@ V_OFFSET_FRAMES = 30505
 V_COORDINATES_LIST = 30507
 V_IS_ENFORCED = 30509
 V_REVERSE = 30514
-OLDEST_SUPPORTED = 30000
+#: OpenSim 2.0: older documents need steps cfmest does not take (module docstring).
+OLDEST_SUPPORTED = 20000
 
 _INERTIA_TAGS = ("inertia_xx", "inertia_yy", "inertia_zz", "inertia_xy", "inertia_xz", "inertia_yz")
 _INERTIA_DEFAULT = (1.0, 1.0, 1.0, 0.0, 0.0, 0.0)
@@ -102,7 +112,7 @@ _FUNCTION_TYPES = (
 
 
 def upgrade_to_v4(root: ET.Element, version: int, path, *, opensim_rounding: bool = True) -> ET.Element:
-    """The OpenSim 4 form of a 3.x ``OpenSimDocument`` tree.
+    """The OpenSim 4 form of a 2.x or 3.x ``OpenSimDocument`` tree.
 
     Args:
         root: The ``<OpenSimDocument>`` element (left unchanged).
@@ -123,7 +133,7 @@ def upgrade_to_v4(root: ET.Element, version: int, path, *, opensim_rounding: boo
         return root
     if version < OLDEST_SUPPORTED:
         raise ModelError(
-            f"OpenSim model format Version={version} (older than OpenSim 3.0) is not supported; "
+            f"OpenSim model format Version={version} (older than OpenSim 2.0) is not supported; "
             "open the model in OpenSim 4 and save it to upgrade it", path)
     if version >= V_OFFSET_FRAMES:
         raise ModelError(
