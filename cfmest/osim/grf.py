@@ -31,8 +31,8 @@ _FORCE = re.compile(r"^(.*)v([xyz])$")
 
 
 def is_grf_storage(path) -> bool:
-    """Whether ``path`` is a plain storage file (``.mot``/``.sto``) rather than an ExternalLoads XML."""
-    return Path(path).suffix.lower() in (".mot", ".sto")
+    """Whether ``path`` holds plates on no named body (``.mot``/``.sto``/``.c3d``), not an ExternalLoads XML."""
+    return Path(path).suffix.lower() in (".mot", ".sto", ".c3d")
 
 
 def read_grf_plates(path) -> dict[str, MeasuredWrench]:

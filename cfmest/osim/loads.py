@@ -386,6 +386,9 @@ def read_measured_loads(path) -> MeasuredLoads:
         return path
     from .grf import is_grf_storage, read_grf_plates
 
+    if Path(path).suffix.lower() == ".c3d":  # a C3D file's force plates (the ezc3d extra)
+        from .c3d import read_c3d_loads
+        return read_c3d_loads(path)
     if is_grf_storage(path):
         return MeasuredLoads(str(path), read_grf_plates(path), True)
     document = read_external_loads(path)
