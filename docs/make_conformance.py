@@ -88,8 +88,16 @@ def _findings(model_id: str, path: Path) -> list[str]:
     col, err = cmp.worst
     if err > Z.ID_RTOL:
         e_tool, e_cf = tool.errors.get(col, np.nan), cf.errors.get(col, np.nan)
-        cause = ("OpenSim's differentiation of the motion file: its tool is that far from its own solver at the exact "
-                 "kinematics, cfmest is not" if e_tool > Z.ID_RTOL >= e_cf else "not differentiation alone")
+        if Z.spherical_groups(path) and e_tool > Z.ID_RTOL >= e_cf:
+            k, e_read = Z.tool_reading_comparison(path, model_id).worst
+            cause = ("OpenSim's tool takes the file's derivatives as the FreeJoint/BallJoint speeds u, which are the "
+                     "angular velocity, not those derivatives (docs/method.md, C4); given that reading, cfmest "
+                     f"reproduces the tool to {100 * e_read:.2g} % (`{k}`)")
+        elif e_tool > Z.ID_RTOL >= e_cf:
+            cause = ("OpenSim's differentiation of the motion file: its tool is that far from its own solver at the "
+                     "exact kinematics, cfmest is not")
+        else:
+            cause = "not differentiation alone"
         out.append(f"* `{model_id}`: `{col}` differs by {100 * err:.3g} % of its range (OpenSim tool vs exact "
                    f"{100 * e_tool:.3g} %, cfmest vs exact {100 * e_cf:.3g} %): {cause}.")
     if power["opensim"] > 1e-8 and power["cfmest"] <= 1e-8:
@@ -125,7 +133,11 @@ def main() -> int:
         "# Conformance with OpenSim",
         "",
         f"cfmest against OpenSim {opensim.__version__} (the `opensim` Python package) on every OpenSim model in the",
-        "data folder: the 14 models of `opensim-models-zoo` and the models of the trials. Written by",
+        "data folder: the 14 models of `opensim-models-zoo`, the models of the trials, and two models made by",
+        "`tests/zoo_conformance.py` (`made/...`): `gait10dof18musc_v20302`, the zoo's OpenSim 3.0 file as an",
+        "OpenSim 2.x document (OpenSim 4.6 takes no update step between Version 20000 and 30000), and",
+        "`tiny_biped_free_bodies`, the corpus biped (a `FreeJoint` pelvis) with a free ball on a second",
+        "`FreeJoint` and a racket on a `BallJoint`. Written by",
         "`docs/make_conformance.py`; the same figures are asserted, one test per check and model, by",
         "`tests/test_zoo_conformance.py` (bounds: mass 1e-9 relative, poses 1e-9 m and 1e-9 rad, motion types",
         f"equal, inverse dynamics within {Z.ID_RTOL:.1%} of each column's range with OpenSim's columns all present).",
@@ -157,6 +169,14 @@ def main() -> int:
         "  magnitude). The worst column is shown; ✗ marks one beyond the bound; ‡ one beyond it where OpenSim's "
         "tool is itself that far from OpenSim's own solver at the motion's exact derivatives and cfmest is within "
         "1 % of the bound of that solver (the test then holds cfmest to the solver; see below).",
+        "* **FreeJoint and BallJoint rotations**: OpenSim's generalized speeds there are the child's angular",
+        "  velocity in the joint's parent frame (`u = N⁻¹ q̇`, Simbody's kinematic matrix), not the coordinates'",
+        "  derivatives, and its generalized forces are conjugate to them (docs/method.md, C4). OpenSim's",
+        "  `InverseDynamicsTool` takes the file's spline derivatives *as* `u`, which is not the motion's",
+        "  angular velocity: on such a model the tool is off its own `InverseDynamicsSolver` fed the motion's",
+        "  `u` (‡ below). The exact comparison and the power balance feed OpenSim's solver and energy that `u`.",
+        "  cfmest's `CoordinateMap.derivatives_from_speeds` given the tool's reading reproduces the tool",
+        "  (`test_free_bodies_both_readings_of_the_speeds`).",
         "* **`excluded_forces = All`**: OpenSim's tool takes `All` (any case) as every force of the ForceSet.",
         "  Checked on `WalkerModel` (contact and coordinate-limit forces): with `All` its result equals OpenSim's",
         "  `InverseDynamicsSolver` with every force's `appliesForce` off (to 2e-6 of each column's range, the",

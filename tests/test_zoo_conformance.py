@@ -159,10 +159,9 @@ def test_free_bodies_both_readings_of_the_speeds():
     while OpenSim's InverseDynamicsTool (which takes the file's derivatives as ``u``) is far from it;
     and cfmest given the tool's reading (``CoordinateMap.derivatives_from_speeds`` of the same
     derivatives) reproduces the tool within the conformance bound."""
-    from cfmest.app.inverse_dynamics import generalized_force_labels
-    from cfmest.method.dynamics import inverse_dynamics
-
     model_id = "made/tiny_biped_free_bodies"
+    if model_id not in _PATHS:
+        pytest.skip("no local data folder: no conformance models")
     p = _path(model_id)
     m = Z.cf_model(p)
     assert len(m.cmap.spherical) == 3  # pelvis, ball (FreeJoints), racket (BallJoint)
@@ -170,13 +169,6 @@ def test_free_bodies_both_readings_of_the_speeds():
     assert cf_vs_exact.worst[1] < 1e-5, cf_vs_exact.worst
     assert tool_vs_exact.worst[1] > 100 * Z.ID_RTOL, tool_vs_exact.worst  # the readings differ by far more
     # the tool's reading: its spline derivatives of the file, taken as u and u'
-    mo = Z.synthetic_motion(p, model_id)
-    c, cd, cdd = (np.column_stack([x[n] for n in m.coordinates]) for x in (mo.q, mo.qd, mo.qdd))
-    rates, accels = m.cmap.derivatives_from_speeds(c, cd, cdd)
-    q, v, a = m.state(c, rates, accels)
-    gen = m.cmap.mobility_forces(c, inverse_dynamics(m, q, v, a, {}))
-    t_os, labels, d_os = Z.os_inverse_dynamics(p, model_id)
-    cf_labels = generalized_force_labels(m)
-    cmp = Z.compare_columns((t_os, labels, d_os), (mo.time, tuple(cf_labels), gen))
+    cmp = Z.tool_reading_comparison(p, model_id)
     assert not cmp.missing
     assert cmp.worst[1] < Z.ID_RTOL, cmp.worst

@@ -633,6 +633,24 @@ def os_inverse_dynamics_exact(path: Path, model_id: str) -> tuple[np.ndarray, tu
     return t, labels, np.column_stack([exact[label.rsplit("_", 1)[0]][rows] for label in labels])
 
 
+@functools.cache
+def tool_reading_comparison(path: Path, model_id: str) -> IdComparison:
+    """cfmest given OpenSim's InverseDynamicsTool's reading of the motion (its derivatives taken as the
+    speeds u and their rates, ``CoordinateMap.derivatives_from_speeds``) against that tool; exact
+    derivatives on cfmest's side. Differs from :func:`id_comparison` only on models with FreeJoints
+    or BallJoints."""
+    from cfmest.app.inverse_dynamics import generalized_force_labels
+    from cfmest.method.dynamics import inverse_dynamics
+
+    m = cf_model(path)
+    mo = synthetic_motion(path, model_id)
+    c, cd, cdd = (np.column_stack([x[n] for n in m.coordinates]) for x in (mo.q, mo.qd, mo.qdd))
+    rates, accels = m.cmap.derivatives_from_speeds(c, cd, cdd)
+    q, v, a = m.state(c, rates, accels)
+    gen = m.cmap.mobility_forces(c, inverse_dynamics(m, q, v, a, {}))
+    return compare_columns(os_inverse_dynamics(path, model_id), (mo.time, tuple(generalized_force_labels(m)), gen))
+
+
 def exact_comparisons(path: Path, model_id: str) -> tuple[IdComparison, IdComparison]:
     """``(OpenSim tool vs exact, cfmest vs exact)``: how much of a difference is each side's differentiation."""
     exact = os_inverse_dynamics_exact(path, model_id)
