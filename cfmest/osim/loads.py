@@ -386,8 +386,8 @@ _FORCE = re.compile(r"^(.*)v([xyz])$")
 
 
 def is_grf_storage(path) -> bool:
-    """Whether ``path`` is a plain storage file (``.mot``/``.sto``) rather than an ExternalLoads XML."""
-    return Path(path).suffix.lower() in (".mot", ".sto")
+    """Whether ``path`` holds plates on no named body (``.mot``/``.sto``/``.c3d``), not an ExternalLoads XML."""
+    return Path(path).suffix.lower() in (".mot", ".sto", ".c3d")
 
 
 def read_grf_plates(path) -> dict[str, MeasuredWrench]:
@@ -436,6 +436,10 @@ def read_measured_loads(path) -> MeasuredLoads:
     """Read an ExternalLoads document and its data, or a plain GRF ``.mot``/``.sto``, once."""
     if isinstance(path, MeasuredLoads):
         return path
+    if Path(path).suffix.lower() == ".c3d":  # a C3D file's force plates (the ezc3d extra)
+        from .c3d import read_c3d_loads
+
+        return read_c3d_loads(path)
     if is_grf_storage(path):
         return MeasuredLoads(str(path), read_grf_plates(path), True)
     document = read_external_loads(path)
