@@ -70,7 +70,7 @@ def test_plates_read_as_the_file_gives_them():
 def test_plates_equal_what_our_mot_writer_makes_of_them(tmp_path):
     """read_c3d_plates -> write_plates_mot -> the plain GRF reader: the same plates within 1e-6 N
     (1e-9 m, 1e-6 N m)."""
-    from cfmest.osim.grf import read_grf_plates
+    from cfmest.osim.loads import read_grf_plates
 
     plates = _plates()
     out = tmp_path / "plates.mot"
