@@ -170,7 +170,7 @@ def resolve(argv: list[str], inputs: dict) -> list[str]:
     for w in argv:
         if w in FILES:
             rel = FILES[w]
-            out.append(str(ROOT / rel[5:]) if rel.startswith("ROOT/") else str(need(rel)))
+            out.append(str(ROOT / rel[5:]) if rel.startswith("ROOT/") else str(_mirrored(need(rel), inputs)))
         elif w in BUILT:
             out.append(str(inputs[BUILT[w]]))
         elif w in B3D:
@@ -181,6 +181,19 @@ def resolve(argv: list[str], inputs: dict) -> list[str]:
         else:
             out.append(w)
     return out
+
+
+def _mirrored(path: Path, inputs: dict) -> Path:
+    """``path`` as a link in a folder of links to every file of its own folder (so that an ExternalLoads
+    file finds its data file beside it): what a command writes beside its input (``cfmest convert``'s
+    default URDF) lands in the test's folder, never in the shared data."""
+    mirror = inputs["mirror"] / path.parent.name
+    if not mirror.is_dir():
+        mirror.mkdir(parents=True)
+        for f in path.parent.iterdir():
+            if f.is_file():
+                (mirror / f.name).symlink_to(f)
+    return mirror / path.name
 
 
 def _option(argv, *names, default=None):
@@ -281,7 +294,7 @@ def inputs(tmp_path_factory):
         return cluster.scheduler_address
 
     with stack:
-        yield {"session": session, "data": d / "DATA", "manifest": manifest, "scheduler": scheduler}
+        yield {"session": session, "data": d / "DATA", "manifest": manifest, "scheduler": scheduler, "mirror": d / "mirror"}
 
 
 def _run(argv, cwd: Path, monkeypatch) -> tuple[int, str]:

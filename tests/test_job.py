@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from conftest import GAIT, need
 
+from cfmest.osim.storage import LEDGER
 from cfmest.app.cli import build_parser, main
 from cfmest.app.job import DEFAULTS, EstimateOptions, TrialJob, compute_job
 from cfmest.app.pipeline import StageTimes
@@ -48,7 +49,7 @@ def _trial_files(folder: Path) -> dict[str, bytes]:
     time) and by input path (the model's and motion's file names)."""
     got = {}
     for p in sorted(folder.iterdir()):
-        if p.name == "batch_record.json":
+        if p.name in ("batch_record.json", LEDGER):  # the batch's record, and the folder's ledger of cfmest's files
             continue
         if p.name.endswith("_summary.json"):
             d = json.loads(p.read_text())
@@ -224,7 +225,7 @@ def test_b3d_trial_same_files_through_estimate_and_batch(tmp_path):
     trial = "walking1_segment_0"
     assert main(["-q", "estimate", str(path), "--trial", trial, "-o", str(tmp_path / "est"), "--no-plots"]) == 0
     folder = tmp_path / "est" / trial
-    files = {p.name for p in folder.iterdir()}
+    files = {p.name for p in folder.iterdir()} - {LEDGER}
     assert files == {f"{trial}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_summary.json",
                                              "_grf.csv", "_events.csv")}
     d = json.loads((folder / f"{trial}_summary.json").read_text())

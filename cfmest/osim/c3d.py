@@ -26,7 +26,7 @@ the file's units), and converts them:
 The plates become :class:`cfmest.osim.loads.MeasuredWrench` es named
 ``ground_force_<n>`` (n = 1, 2, ... in the file's order), on no body yet: they
 are assigned to the feet stance by stance exactly as a plain ground-reaction
-``.mot``'s plates are (:func:`cfmest.osim.grf.assign_plates`).
+``.mot``'s plates are (:func:`cfmest.app.plate_fit.assign_plates`).
 :func:`plates_table` / :func:`write_plates_mot` write them as such a ``.mot``
 (OpenSim's column names, ``ground_force_<n>_vx`` ... ``_px`` ...,
 ``ground_torque_<n>_x`` ...).
@@ -40,7 +40,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..extras import require
-from .loads import MeasuredLoads, MeasuredWrench
+from .measured import MeasuredLoads, MeasuredWrench
 from .storage import Table, write_storage
 
 #: metres per unit of length
