@@ -31,6 +31,8 @@ _EXPORTS = {
     "with_defaults": "cfmest.motion.motion",
     "read_storage": "cfmest.osim.storage",
     "Table": "cfmest.osim.storage",
+    "write_mot": "cfmest.osim.storage",
+    "write_sto": "cfmest.osim.storage",
     "data_path": "cfmest.data",
 }
 

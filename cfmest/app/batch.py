@@ -145,8 +145,11 @@ class BatchResult:
         return [r.get(name) for r in self.rows]
 
     def to_pandas(self):
-        import pandas as pd
+        """The rows as a pandas DataFrame (``pip install "cfmest[pandas]"``: a one-line
+        :class:`~cfmest.extras.MissingExtraError` without it)."""
+        from ..osim.frames import pandas
 
+        pd = pandas("BatchResult.to_pandas")
         return pd.DataFrame([{c: r.get(c) for c in self.columns} for r in self.rows], columns=list(self.columns))
 
 

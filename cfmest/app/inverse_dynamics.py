@@ -29,35 +29,13 @@ import numpy as np
 import pinocchio as pin
 
 from ..method.dynamics import inverse_dynamics
+from ..method.tables import generalized_force_labels, generalized_force_table  # noqa: F401 (the one builder)
 from ..errors import InputError
 from ..osim.loads import MeasuredWrench, read_external_loads, read_measured_loads
 from ..osim.storage import Table
 from ..motion.kinematics import FilterSpec
 from ..model.model import Model
 from ..motion.motion import MotionState, motion_kinematics
-
-
-def generalized_force_labels(model: Model) -> tuple[str, ...]:
-    """OpenSim's inverse-dynamics column names for :attr:`Model.output_coordinates`:
-    ``<coordinate>_moment`` for rotational coordinates, ``<coordinate>_force`` for
-    translational and coupled ones (as OpenSim's ``InverseDynamicsTool`` labels them)."""
-    if model.cmap is None:
-        return tuple(f"{n}_moment" for n in model.coordinates)
-    return tuple(f"{n}_moment" if mt == "rotational" else f"{n}_force"
-                 for n, mt in zip(model.cmap.all_coordinates, model.cmap.all_motion_types))
-
-
-def generalized_force_table(model: Model, time, forces, name: str = "Inverse Dynamics Generalized Forces") -> Table:
-    """A table of generalised forces on :attr:`Model.output_coordinates` (``forces``: (N, n)) with OpenSim's
-    column names, in OpenSim's column order (its multibody-tree order) when the model knows it."""
-    labels = generalized_force_labels(model)
-    forces = np.asarray(forces, float)
-    order = list(range(len(labels)))
-    if model.multibody_order and sorted(model.multibody_order) == sorted(model.output_coordinates):
-        index = {n: i for i, n in enumerate(model.output_coordinates)}
-        order = [index[n] for n in model.multibody_order]
-    return Table(time=time, columns=tuple(labels[i] for i in order), data=forces[:, order], name=name,
-                 in_degrees=False)
 
 
 def interpolate_wrench(w: MeasuredWrench, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

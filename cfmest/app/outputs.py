@@ -3,7 +3,8 @@ the summary, all formatted first and then written all or nothing.
 
 :func:`write_outputs` writes ``<stem>_cfm.mot`` (OpenSim GRF columns), ``<stem>_cfm.xml``
 (ExternalLoads that OpenSim's inverse dynamics reads), ``<stem>_id.sto`` (joint moments),
-``<stem>_states.csv``, ``<stem>_grf.csv`` (tidy, SI and body-weight units, :mod:`cfmest.app.grf_table`),
+``<stem>_id_per_kg.sto`` and ``<stem>_id_bwh.sto`` (the joint moments normalised,
+:func:`cfmest.method.tables.normalise_forces`), ``<stem>_states.csv``, ``<stem>_grf.csv`` (tidy, SI and body-weight units, :mod:`cfmest.app.grf_table`),
 ``<stem>_events.csv`` (foot strike / foot off, :mod:`cfmest.app.events`), ``<stem>_summary.json``
 and the figures (docs/outputs.md lists them all); :func:`write_all` is the
 all-or-nothing writer (a staging folder renamed into place).
@@ -30,41 +31,15 @@ from ..osim.storage import (
     record_outputs,
 )
 from .events import detect_events, events_csv, events_summary
-from .grf_table import Normalisation, flag_words, grf_csv, support_words
-from .inverse_dynamics import generalized_force_table
+from ..method.tables import Normalisation, generalized_force_table, grf_motion, normalise_forces
+from .grf_table import flag_words, grf_csv, support_words
 from .pipeline import SHORT, SIDES, EstimationRun, compare, measured_raw_and_matched
 
 
 def cfm_table(run: EstimationRun) -> Table:
-    """The estimate as an OpenSim motion of ground reaction forces (``ground_force_{r,l}_v*`` ...).
-
-    A foot in the air has zero force and torque and its CoP held at its last value
-    (before its first contact: its first value).
-    """
-    e = run.estimate
-    cols, data = [], []
-    for side in ("right", "left"):
-        s = SHORT[side]
-        f, p, t = e.foot(side)
-        p = _hold(p)
-        for name, arr in ((f"ground_force_{s}_v", f), (f"ground_force_{s}_p", p), (f"ground_torque_{s}_", t)):
-            for k, ax in enumerate("xyz"):
-                cols.append(f"{name}{ax}")
-                data.append(arr[:, k])
-    return Table(time=e.time, columns=tuple(cols), data=np.stack(data, 1), name=f"{run.stem}_cfm", in_degrees=False)
-
-
-def _hold(p: np.ndarray) -> np.ndarray:
-    """Fill NaN rows with the last finite row (leading NaNs with the first finite one, else 0)."""
-    p = p.copy()
-    ok = np.all(np.isfinite(p), axis=1)
-    if not ok.any():
-        return np.zeros_like(p)
-    idx = np.where(ok, np.arange(len(p)), 0)
-    np.maximum.accumulate(idx, out=idx)
-    first = int(np.argmax(ok))
-    idx[: first] = first
-    return p[idx]
+    """The estimate as an OpenSim motion of ground reaction forces (``ground_force_{r,l}_v*`` ...;
+    :func:`cfmest.method.tables.grf_motion`)."""
+    return grf_motion(run.estimate, f"{run.stem}_cfm")
 
 
 def external_loads(run: EstimationRun, datafile: str) -> ExternalLoads:
@@ -252,7 +227,11 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True,
              f"{stem}_grf.csv": grf_csv(run, norm),
              f"{stem}_events.csv": events_csv(ev_est + (ev_meas or []))}
     if run.estimate.joint_moments is not None:
-        texts[f"{stem}_id.sto"] = _storage_text(id_table(run), stem + "_id.sto")
+        moments = id_table(run)
+        texts[f"{stem}_id.sto"] = _storage_text(moments, stem + "_id.sto")
+        # the same normalised (N m/kg; % body weight x height, when the model's height is known)
+        for how in ("per_kg", "bwh") if np.isfinite(norm.height_m) else ("per_kg",):
+            texts[f"{stem}_id_{how}.sto"] = _storage_text(normalise_forces(moments, norm, how), f"{stem}_id_{how}.sto")
     timings = dataclasses.replace(run.timings, writing_s=_time.perf_counter() - t0)  # formatting; the files follow
     texts[f"{stem}_summary.json"] = summary_json(summary(dataclasses.replace(run, timings=timings), report,
                                                          report_m, events_summary(ev_est, ev_meas, threshold),

@@ -60,7 +60,8 @@ from ..errors import InputError, ModelError
 from ..model.model import Model, check_model_mass
 from ..model.units import PlausibleBounds, check_sampling
 from ..osim.functions import Linear
-from . import solve
+from ..osim.storage import Table
+from . import solve, tables
 from .contact import ContactConfig, flat_stance, foot_placements, foot_points, point_heights, rest_heights
 from .flags import FrameFlags, frame_flags
 from .solve import FrameInputs, Outputs, Settings
@@ -182,6 +183,28 @@ class FrameEstimate:
         controller's tick unless wanted)."""
         return _labels(Estimate.stack([self]).flags.labels()[0])
 
+    def __repr__(self) -> str:
+        """One line: time, support state, each foot's vertical force (along the model's up axis when
+        known, else the force's magnitude), ``a`` and ``k`` in double support, the flags."""
+        up = None if self.context is None else np.asarray(self.context[0].up, float)
+        f = np.asarray(self.force, float)
+        what, values = ("vertical force", f @ up) if up is not None else ("force", np.linalg.norm(f, axis=1))
+        parts = [f"t={self.time:.4g} s", Support(int(self.state)).label if int(self.state) in _SUPPORT
+                 else str(self.state), f"{what} left {values[0]:.0f} N, right {values[1]:.0f} N"]
+        if np.isfinite(self.a):
+            parts.append(f"a={self.a:.4g} m, k={self.k:.3g}")
+        if self.context is not None:
+            try:
+                parts.append("flags " + ("|".join(self.flags) if self.flags else "none"))
+            except InputError:
+                pass
+        return f"FrameEstimate({'; '.join(parts)})"
+
+    def _repr_html_(self) -> str:
+        import html
+
+        return f"<code>{html.escape(repr(self))}</code>"
+
     @classmethod
     def _of(cls, *values) -> "FrameEstimate":
         """A FrameEstimate of all its fields in order, without the frozen ``__init__``'s one
@@ -257,6 +280,130 @@ class Estimate:
             raise InputError(f"Estimate.foot: side must be 'left' or 'right', got {side!r}")
         i = FOOT_INDEX[side]
         return self.force[:, i], self.cop[:, i], self.free_moment[:, i]
+
+    # ------------------------------------------------------------------ tables, DataFrames, repr (cfmest.method.tables)
+    def _model(self, what: str):
+        if self.context is None:
+            raise InputError(f"this Estimate was not made by an Estimator, so it has no model for {what}")
+        return self.context[0]
+
+    def _tidy(self, height_m):
+        model = self._model("its body-weight table")
+        norm = tables.Normalisation.of(model, height_m)
+        return tables.tidy_columns(self, model, self.flags, norm), norm
+
+    def to_pandas(self, height_m: float | None = None):
+        """The tidy ground-reaction table as a pandas DataFrame: the rows and columns of ``_grf.csv``
+        (docs/outputs.md; :func:`cfmest.method.tables.tidy_columns`), one row per frame and foot (each
+        frame's left foot, then its right), forces in N and body weights, CoP in m (NaN while a foot
+        carries no load), the free moment in N m and body weight × height, support state and flags.
+        ``attrs["normalisation"]`` holds the scales (mass, gravity, height).
+
+        Args:
+            height_m: the height used for ``free_moment_BWh`` (default: measured on the model,
+                :func:`cfmest.model.height.model_height`; NaN columns when it cannot be).
+
+        Raises:
+            MissingExtraError: pandas is not installed (``pip install "cfmest[pandas]"``).
+        """
+        from ..osim.frames import columns_to_pandas
+
+        columns, norm = self._tidy(height_m)
+        return columns_to_pandas(columns, "Estimate.to_pandas", {"normalisation": norm.to_dict()})
+
+    def to_polars(self, height_m: float | None = None):
+        """:meth:`to_pandas`'s table as a polars DataFrame (``pip install "cfmest[polars]"``)."""
+        from ..osim.frames import columns_to_polars
+
+        return columns_to_polars(self._tidy(height_m)[0], "Estimate.to_polars")
+
+    def grf_table(self, name: str = "") -> Table:
+        """The estimate as OpenSim ground reaction forces (the ``_cfm.mot`` columns,
+        :func:`cfmest.method.tables.grf_motion`): what :func:`cfmest.write_mot` writes of an Estimate."""
+        return tables.grf_motion(self, name)
+
+    def moments_table(self, normalise: str | None = None, height_m: float | None = None) -> Table:
+        """The joint moments with the estimated loads, with OpenSim's inverse-dynamics column names and
+        order (the ``_id.sto`` table; what :func:`cfmest.write_sto` writes of an Estimate).
+
+        Args:
+            normalise: None (N m; N for a translational coordinate), ``"per_kg"`` (N m/kg) or
+                ``"bwh"`` (% body weight × height: ``100 M / (m g h)``, OpenCap's ``BWht``; % BW for
+                a translational coordinate) (:func:`cfmest.method.tables.normalise_forces`).
+            height_m: the height for ``"bwh"`` (default: measured on the model).
+
+        Raises:
+            InputError: No joint moments (``EstimatorConfig(joint_moments=False)``), an unknown
+                ``normalise``, or ``"bwh"`` on a model whose height cannot be measured.
+        """
+        model = self._model("its joint-moment names")
+        if self.joint_moments is None:
+            raise InputError("this Estimate has no joint moments (EstimatorConfig(joint_moments=False))")
+        table = tables.generalized_force_table(model, self.time, self.joint_moments,
+                                               "Inverse Dynamics Generalized Forces (cfmest estimated loads)")
+        if normalise is None:
+            return table
+        return tables.normalise_forces(table, tables.Normalisation.of(model, height_m), normalise)
+
+    def moments_to_pandas(self, normalise: str | None = None, height_m: float | None = None):
+        """:meth:`moments_table` as a pandas DataFrame (``time`` then one column per coordinate)."""
+        from ..osim.frames import table_to_pandas
+
+        return table_to_pandas(self.moments_table(normalise, height_m))
+
+    def headline(self) -> dict:
+        """The headline figures of :meth:`__repr__` and the notebook view: ``frames``, ``time_s``
+        (first, last), ``support`` (frames per state), ``peak_vertical_N`` and ``peak_vertical_BW``
+        per foot (when the model is known), ``flagged_frames`` (None when it cannot be told)."""
+        n = len(self)
+        out: dict = {"frames": n, "time_s": (float(self.time[0]), float(self.time[-1])) if n else None}
+        state = np.asarray(self.state, np.int64)
+        counts = {s.label: int(np.count_nonzero(state == int(s))) for s in Support}
+        out["support"] = {k: v for k, v in counts.items() if v}
+        if self.context is not None and n:
+            model = self.context[0]
+            fz = self.force @ np.asarray(model.up, float)  # (N, 2)
+            peak = np.nanmax(np.where(np.isfinite(fz), fz, -np.inf), axis=0)
+            bw = tables.Normalisation.of(model, 1.0).body_weight_N
+            out["peak_vertical_N"] = {s: float(peak[i]) for s, i in FOOT_INDEX.items()}
+            out["peak_vertical_BW"] = {s: float(peak[i] / bw) for s, i in FOOT_INDEX.items()}
+        try:
+            out["flagged_frames"] = int(np.count_nonzero(self.flags.any())) if n else 0
+        except InputError:
+            out["flagged_frames"] = None
+        return out
+
+    def __repr__(self) -> str:
+        h = self.headline()
+        parts = [f"{h['frames']} frames"]
+        if h["time_s"] is not None:
+            parts.append(f"{h['time_s'][0]:.4g}-{h['time_s'][1]:.4g} s")
+        if h["support"]:
+            parts.append("support " + ", ".join(f"{k} {v}" for k, v in h["support"].items()))
+        if "peak_vertical_N" in h:
+            parts.append("peak vertical force " + ", ".join(
+                f"{s} {h['peak_vertical_N'][s]:.0f} N ({h['peak_vertical_BW'][s]:.2f} BW)" for s in FOOT_INDEX))
+        if h["flagged_frames"] is not None:
+            parts.append(f"{h['flagged_frames']} flagged frames")
+        return f"Estimate({'; '.join(parts)})"
+
+    def _repr_html_(self) -> str:
+        import html
+
+        h = self.headline()
+        rows = [("frames", str(h["frames"]))]
+        if h["time_s"] is not None:
+            rows.append(("time", f"{h['time_s'][0]:.4g} – {h['time_s'][1]:.4g} s"))
+        rows += [(f"support: {k}", f"{v} frames") for k, v in h["support"].items()]
+        if "peak_vertical_N" in h:
+            rows += [(f"peak vertical force, {s}", f"{h['peak_vertical_N'][s]:.0f} N "
+                      f"({h['peak_vertical_BW'][s]:.2f} BW)") for s in FOOT_INDEX]
+        if h["flagged_frames"] is not None:
+            rows.append(("flagged frames", str(h["flagged_frames"])))
+        rows.append(("joint moments", "yes" if self.joint_moments is not None else "no"))
+        body = "".join(f"<tr><th style='text-align:left'>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
+                       for k, v in rows)
+        return f"<table><caption><b>cfmest Estimate</b></caption>{body}</table>"
 
 
 def _labels(word: str) -> tuple[str, ...]:

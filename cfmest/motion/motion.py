@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from ..osim.storage import Table, read_storage
+from ..osim.frames import as_table
+from ..osim.storage import Table
 from ..motion.kinematics import FilterSpec, differentiate
 from ..model.model import Model
 from ..model.units import (DEGREES_EVIDENCE_RAD, MAX_PLAUSIBLE_RADIANS, bounded_range, check_sampling,
@@ -258,17 +258,26 @@ def _merge_coincident(t: np.ndarray):
     return t[keep], keep
 
 
-def motion_kinematics(model: Model, motion: Table | str | Path, spec: FilterSpec = FilterSpec(),
-                      times=None) -> MotionState:
+def motion_kinematics(model: Model, motion, spec: FilterSpec = FilterSpec(),
+                      times=None, in_degrees: bool | None = None) -> MotionState:
     """Filtered, differentiated model state over a motion (method.md §K).
 
     Args:
         model: A converted OpenSim model.
-        motion: Table or path of a ``.mot``/``.sto`` of coordinates.
+        motion: The coordinates over time: a :class:`~cfmest.osim.storage.Table`, the path of a
+            ``.mot``/``.sto`` file, a pandas DataFrame (a ``time`` column or an index named ``time``,
+            one column per coordinate) or an ``opensim.TimeSeriesTable``
+            (:func:`cfmest.osim.frames.as_table`); the same numbers give the same state, bit for bit.
         spec: Low-pass filter applied to the coordinates before differentiation.
         times: Output times (default: the file's frames), inside the data's range.
+        in_degrees: Whether the angles are in degrees: required for a DataFrame (unless its
+            ``attrs["inDegrees"]`` says), otherwise checked against what the file or table says.
+
+    Raises:
+        InputError: A motion of another type (naming it), a DataFrame without time or unit, and
+            every problem of the coordinates (:func:`coordinates_from_table`).
     """
-    table = motion if isinstance(motion, Table) else read_storage(motion)
+    table = as_table(motion, in_degrees)
     check_sampling(table.time, table.path or None)
     c_raw = coordinates_from_table(model, table)
     t, keep = _merge_coincident(table.time)
