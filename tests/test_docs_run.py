@@ -193,7 +193,8 @@ def _option(argv, *names, default=None):
     return default
 
 
-ESTIMATE_FILES = ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_summary.json", "_grf.csv", "_events.csv")
+ESTIMATE_FILES = ("_cfm.mot", "_cfm.xml", "_id.sto", "_id_per_kg.sto", "_id_bwh.sto", "_states.csv", "_summary.json",
+                  "_grf.csv", "_events.csv")
 ESTIMATE_FIGURES = ("_cfm.png", "_energy.png", "_stance.png", "_cop.png")
 
 

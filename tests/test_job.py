@@ -30,7 +30,8 @@ MODEL, MOTION, LOADS = (f"{GAIT}/subject01_simbody.osim", f"{GAIT}/subject01_wal
                         f"{GAIT}/subject01_walk1_grf.xml")
 STEM = "subject01_walk1_ik"
 #: the files of one trial, --no-plots (docs/outputs.md)
-FILES = {f"{STEM}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_summary.json", "_grf.csv",
+FILES = {f"{STEM}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_id_per_kg.sto", "_id_bwh.sto", "_states.csv",
+                                "_summary.json", "_grf.csv",
                                 "_events.csv")}
 
 
@@ -225,7 +226,8 @@ def test_b3d_trial_same_files_through_estimate_and_batch(tmp_path):
     assert main(["-q", "estimate", str(path), "--trial", trial, "-o", str(tmp_path / "est"), "--no-plots"]) == 0
     folder = tmp_path / "est" / trial
     files = {p.name for p in folder.iterdir()}
-    assert files == {f"{trial}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_summary.json",
+    assert files == {f"{trial}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_id_per_kg.sto", "_id_bwh.sto",
+                                             "_states.csv", "_summary.json",
                                              "_grf.csv", "_events.csv")}
     d = json.loads((folder / f"{trial}_summary.json").read_text())
     assert d["filter"]["cutoff_hz"] == 6.0  # filtered like any motion

@@ -37,7 +37,8 @@ def estimated(tmp_path_factory):
 
 def test_outputs_written(estimated):
     names = sorted(p.name for p in estimated.iterdir() if p.name != ".cfmest-files.json")  # the ledger: outputs.md
-    assert names == sorted(f"{STEM}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_grf.csv",
+    assert names == sorted(f"{STEM}{s}" for s in ("_cfm.mot", "_cfm.xml", "_id.sto", "_id_per_kg.sto", "_id_bwh.sto",
+                                                  "_states.csv", "_grf.csv",
                                                   "_events.csv", "_summary.json", "_cfm.png", "_energy.png",
                                                   "_stance.png", "_cop.png", "_moments.png"))
     mot = (estimated / f"{STEM}_cfm.mot").read_text().splitlines()

@@ -624,7 +624,7 @@ def add_split_parser(subparsers):
         description="Split mode: the combined ground wrench of a loads file (the sum of all its forces; one force for "
                     "a single plate under both feet) is distributed to the two feet with one method, using the "
                     "kinematics for everything else. Writes the files of cfmest estimate under the stem <stem>_split "
-                    "(<stem>_split_cfm.mot, _cfm.xml, _id.sto, _states.csv, _summary.json, _grf.csv, _events.csv, _cfm.png) and "
+                    "(<stem>_split_cfm.mot, _cfm.xml, _id.sto, _id_per_kg.sto, _id_bwh.sto, _states.csv, _summary.json, _grf.csv, _events.csv, _cfm.png) and "
                     "<stem>_split.json, so that they never overwrite cfmest estimate's.")
     p.add_argument("model", help=".osim (converted on the fly) or a URDF made by cfmest convert")
     p.add_argument("motion", help="coordinates .mot/.sto")
@@ -678,7 +678,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Estimate each foot's ground reaction force, centre of pressure and free moment, "
                                    "and the joint moments, from a motion alone. Writes to OUTDIR: <stem>_cfm.mot "
                                    "(OpenSim GRF columns), <stem>_cfm.xml (ExternalLoads for OpenSim's inverse dynamics), "
-                                   "<stem>_id.sto (joint moments), <stem>_states.csv (support state, a, k, E, residual "
+                                   "<stem>_id.sto (joint moments; _id_per_kg.sto and _id_bwh.sto: per kg and in per cent of body weight x "
+                                   "height), <stem>_states.csv (support state, a, k, E, residual "
                                    "per frame), <stem>_summary.json, <stem>_grf.csv (tidy: per frame and foot, N and body "
                                    "weights), <stem>_events.csv (foot strike / off), and the figures <stem>_cfm.png, "
                                    "<stem>_energy.png, <stem>_stance.png, <stem>_cop.png and, with --measured, <stem>_moments.png "
