@@ -31,8 +31,8 @@ _EXPORTS = {
     "with_defaults": "cfmest.motion.motion",
     "read_storage": "cfmest.osim.storage",
     "Table": "cfmest.osim.storage",
-    "write_mot": "cfmest.osim.storage",
-    "write_sto": "cfmest.osim.storage",
+    "write_mot": "cfmest.osim.frames",
+    "write_sto": "cfmest.osim.frames",
     "data_path": "cfmest.data",
 }
 

@@ -96,7 +96,7 @@ def test_batch_trial_equals_cfmest_estimate(serial, tmp_path):
     theirs = _files(tmp_path)
     assert mine == theirs
     assert sorted(k.rsplit("_", 1)[-1] for k in theirs) == sorted(
-        ["cfm.mot", "cfm.xml", "id.sto", "states.csv", "summary.json", "grf.csv", "events.csv"])
+        ["cfm.mot", "cfm.xml", "id.sto", "kg.sto", "bwh.sto", "states.csv", "summary.json", "grf.csv", "events.csv"])
 
 
 def test_two_processes_and_dask_give_the_same_tables_and_files(serial, manifest, tmp_path):

@@ -49,7 +49,7 @@ def _trial_files(folder: Path) -> dict[str, bytes]:
     time) and by input path (the model's and motion's file names)."""
     got = {}
     for p in sorted(folder.iterdir()):
-        if p.name == "batch_record.json":
+        if p.name in ("batch_record.json", ".cfmest-files.json"):  # the ledger holds the summaries' hashes
             continue
         if p.name.endswith("_summary.json"):
             d = json.loads(p.read_text())

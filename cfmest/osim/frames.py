@@ -13,7 +13,9 @@ as the same numbers in a file are:
   the unit (the ``in_degrees`` argument, if given, must agree with it);
 * a Table: itself (its ``in_degrees`` must agree with an ``in_degrees`` given).
 
-:func:`table_to_pandas` and :func:`table_to_polars` go the other way (``time`` the first column).
+:func:`table_to_pandas` and :func:`table_to_polars` go the other way (``time`` the first column), and
+:func:`write_mot` / :func:`write_sto` write any of them, or an Estimate's tables, as OpenSim files
+under cfmest's output rule.
 pandas and polars are optional (the ``pandas`` and ``polars`` extras): without them these functions
 raise a one-line :class:`~cfmest.extras.MissingExtraError` naming the extra.
 """
@@ -21,12 +23,13 @@ from __future__ import annotations
 
 import os
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
 from ..extras import require
-from .storage import Table
+from .storage import PathLike, Table, claim_outputs, prepare_output_folder, read_storage, record_outputs, write_storage
 
 #: the ``path`` of a table made from a DataFrame or a TimeSeriesTable (its messages name it so)
 FRAME_PATH = "<DataFrame>"
@@ -133,8 +136,6 @@ def as_table(obj, in_degrees: bool | None = None) -> Table:
         InputError: Anything else (naming its type), or a unit that is missing or disagrees.
     """
     if isinstance(obj, (str, os.PathLike)):
-        from .storage import read_storage
-
         obj = read_storage(obj)
     if isinstance(obj, Table):
         in_deg = _check_agrees(in_degrees, obj.in_degrees, obj.path or "the table")
@@ -174,3 +175,62 @@ def columns_to_polars(columns: dict, feature: str):
     """``{name: array}`` as a polars DataFrame (object arrays as strings)."""
     pl = polars(feature)
     return pl.DataFrame({k: (v.astype(str) if v.dtype == object else v) for k, v in columns.items()})
+
+
+# ---------------------------------------------------------------------------
+# Public writers: a Table, a DataFrame, an OpenSim TimeSeriesTable or an Estimate as .mot / .sto
+# ---------------------------------------------------------------------------
+
+
+def _public_write(path: PathLike, table: Table, overwrite: bool, version: int) -> Path:
+    """Write ``table`` to ``path`` under the output rule (:func:`claim_outputs`: nowhere but a free
+    path or a file cfmest wrote there, unless ``overwrite``), atomically, and record it in the
+    folder's ledger."""
+    target = Path(path)
+    if target.is_dir():
+        raise InputError("this output path is a folder: nothing written", path=target)
+    if not overwrite:
+        claim_outputs(target.parent, [target.name])
+    folder, _ = prepare_output_folder(target.parent)
+    write_storage(target, table, version=version)  # checked (finite, time increasing), then atomic
+    record_outputs(folder, [target.name])
+    return target
+
+
+def _table_of(data, estimate_table, in_degrees: bool | None) -> Table:
+    if callable(getattr(type(data), estimate_table, None)):  # an Estimate (cfmest.method.estimator)
+        return getattr(data, estimate_table)()
+    if isinstance(data, (str, os.PathLike)):
+        raise InputError("write_mot/write_sto write a table (a Table, a DataFrame, an opensim.TimeSeriesTable or "
+                         f"an Estimate), not a path: got {os.fspath(data)!r}")
+    return as_table(data, in_degrees)
+
+
+def write_mot(path: PathLike, data, *, in_degrees: bool | None = None, overwrite: bool = False,
+              version: int = 1) -> Path:
+    """Write a motion file (``.mot``) that OpenSim reads: a :class:`Table`, a pandas DataFrame (a
+    ``time`` column or index; ``in_degrees`` as :func:`cfmest.osim.frames.table_from_pandas` says),
+    an ``opensim.TimeSeriesTable``, or an :class:`~cfmest.method.estimator.Estimate`, whose ground
+    reaction forces are written (``Estimate.grf_table()``: the ``_cfm.mot`` columns).
+
+    The file is written as ``cfmest estimate`` writes its outputs: only where no file is, or over a
+    file cfmest wrote there and nobody changed since (the folder's ledger; docs/outputs.md, "What
+    cfmest writes over"), unless ``overwrite=True``; atomically; values that read back bit for bit.
+
+    Returns:
+        The path written.
+
+    Raises:
+        InputError: A file that may not be replaced, a table with non-finite values or time not
+            increasing, data of another type, or a DataFrame without time or unit.
+    """
+    return _public_write(path, _table_of(data, "grf_table", in_degrees), overwrite, version)
+
+
+def write_sto(path: PathLike, data, *, in_degrees: bool | None = None, overwrite: bool = False,
+              version: int = 1) -> Path:
+    """Write a storage file (``.sto``): as :func:`write_mot`, except that of an
+    :class:`~cfmest.method.estimator.Estimate` the joint moments are written
+    (``Estimate.moments_table()``: the ``_id.sto`` columns; ``write_sto(path, estimate.moments_table("bwh"))``
+    for the normalised ones)."""
+    return _public_write(path, _table_of(data, "moments_table", in_degrees), overwrite, version)

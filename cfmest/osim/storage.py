@@ -45,9 +45,7 @@ __all__ = [
     "prepare_output_folder",
     "read_storage",
     "record_outputs",
-    "write_mot",
     "write_storage",
-    "write_sto",
 ]
 
 PathLike = str | os.PathLike
@@ -916,64 +914,3 @@ def write_storage(path: PathLike, table: Table, *, version: int = 1) -> None:
     _check_writable(table, spath)
     _atomic_write_bytes(spath, format_storage(table, version=version).encode("utf-8"))
 
-
-# ---------------------------------------------------------------------------
-# Public writers: a Table, a DataFrame, an OpenSim TimeSeriesTable or an Estimate as .mot / .sto
-# ---------------------------------------------------------------------------
-
-
-def _public_write(path: PathLike, table: Table, overwrite: bool, version: int) -> Path:
-    """Write ``table`` to ``path`` under the output rule (:func:`claim_outputs`: nowhere but a free
-    path or a file cfmest wrote there, unless ``overwrite``), atomically, and record it in the
-    folder's ledger."""
-    target = Path(path)
-    if target.is_dir():
-        raise InputError("this output path is a folder: nothing written", path=target)
-    if not overwrite:
-        claim_outputs(target.parent, [target.name])
-    _check_writable(table, os.fspath(target))
-    folder, _ = prepare_output_folder(target.parent)
-    _atomic_write_bytes(target, format_storage(table, version=version).encode("utf-8"))
-    record_outputs(folder, [target.name])
-    return target
-
-
-def _table_of(data, estimate_table, in_degrees: bool | None) -> Table:
-    if callable(getattr(type(data), estimate_table, None)):  # an Estimate (cfmest.method.estimator)
-        return getattr(data, estimate_table)()
-    from .frames import as_table
-
-    if isinstance(data, (str, os.PathLike)):
-        raise InputError("write_mot/write_sto write a table (a Table, a DataFrame, an opensim.TimeSeriesTable or "
-                         f"an Estimate), not a path: got {os.fspath(data)!r}")
-    return as_table(data, in_degrees)
-
-
-def write_mot(path: PathLike, data, *, in_degrees: bool | None = None, overwrite: bool = False,
-              version: int = 1) -> Path:
-    """Write a motion file (``.mot``) that OpenSim reads: a :class:`Table`, a pandas DataFrame (a
-    ``time`` column or index; ``in_degrees`` as :func:`cfmest.osim.frames.table_from_pandas` says),
-    an ``opensim.TimeSeriesTable``, or an :class:`~cfmest.method.estimator.Estimate`, whose ground
-    reaction forces are written (``Estimate.grf_table()``: the ``_cfm.mot`` columns).
-
-    The file is written as ``cfmest estimate`` writes its outputs: only where no file is, or over a
-    file cfmest wrote there and nobody changed since (the folder's ledger; docs/outputs.md, "What
-    cfmest writes over"), unless ``overwrite=True``; atomically; values that read back bit for bit.
-
-    Returns:
-        The path written.
-
-    Raises:
-        InputError: A file that may not be replaced, a table with non-finite values or time not
-            increasing, data of another type, or a DataFrame without time or unit.
-    """
-    return _public_write(path, _table_of(data, "grf_table", in_degrees), overwrite, version)
-
-
-def write_sto(path: PathLike, data, *, in_degrees: bool | None = None, overwrite: bool = False,
-              version: int = 1) -> Path:
-    """Write a storage file (``.sto``): as :func:`write_mot`, except that of an
-    :class:`~cfmest.method.estimator.Estimate` the joint moments are written
-    (``Estimate.moments_table()``: the ``_id.sto`` columns; ``write_sto(path, estimate.moments_table("bwh"))``
-    for the normalised ones)."""
-    return _public_write(path, _table_of(data, "moments_table", in_degrees), overwrite, version)
