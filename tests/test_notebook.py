@@ -136,6 +136,9 @@ def test_motion_inputs_refused_in_one_line(gait_scaled):
         ("says inDegrees=yes but in_degrees=False", frame, False),
         ("not numbers", bare.assign(pelvis_tilt="x"), True),
         ("look like degrees", bare, False),  # the unit checks of a file apply to a DataFrame too
+        ("non-finite value nan in column 'knee_angle_r' at row 3", bare.assign(
+            knee_angle_r=np.where(np.arange(len(bare)) == 3, np.nan, bare["knee_angle_r"])), True),
+        ("decreasing time", bare.iloc[::-1], True),
     ]
     for message, motion, in_degrees in cases:
         with pytest.raises(InputError, match=message) as info:

@@ -76,11 +76,31 @@ def _check_agrees(given: bool | None, found: bool | None, where: str) -> bool | 
     return found if found is not None else (None if given is None else bool(given))
 
 
+def _checked(table: Table, where: str) -> Table:
+    """``table``, after the checks the file reader makes of its data: every value finite, the time
+    strictly increasing (rows counted from 0)."""
+    values = np.column_stack([table.time, table.data])
+    bad = np.argwhere(~np.isfinite(values))
+    if bad.size:
+        r, c = (int(x) for x in bad[0])
+        name = "time" if c == 0 else table.columns[c - 1]
+        raise InputError(f"{where}: non-finite value {float(values[r, c])!r} in column {name!r} at row {r} "
+                         "(NaN and infinity are not allowed)")
+    steps = np.flatnonzero(~(np.diff(table.time) > 0))
+    if steps.size:
+        k = int(steps[0]) + 1
+        kind = "duplicated" if table.time[k] == table.time[k - 1] else "decreasing"
+        raise InputError(f"{where}: {kind} time {float(table.time[k])!r} at row {k} after "
+                         f"{float(table.time[k - 1])!r} (time must be strictly increasing)")
+    return table
+
+
 def table_from_pandas(frame, in_degrees: bool | None = None, name: str = "") -> Table:
     """A pandas DataFrame as a :class:`Table` (see the module docstring for the time and the unit).
 
     Raises:
-        InputError: No ``time`` column or index, a column that is not numbers, or the unit not given.
+        InputError: No ``time`` column or index, a column that is not numbers, the unit not given,
+            a non-finite value or time not strictly increasing (as the file reader refuses them).
     """
     where = "the DataFrame"
     attrs = dict(getattr(frame, "attrs", {}) or {})
@@ -108,9 +128,9 @@ def table_from_pandas(frame, in_degrees: bool | None = None, name: str = "") -> 
         what = ", ".join(bad[:4]) if bad else "time"
         raise InputError(f"{where}: column(s) {what} are not numbers")
     name = name or str(attrs.get("name", ""))
-    return Table(time=np.asarray(time, float), columns=tuple(data_cols),
-                 data=values.to_numpy(dtype=float, na_value=np.nan).reshape(len(time), len(data_cols)),
-                 name=name, in_degrees=in_deg, path=FRAME_PATH)
+    return _checked(Table(time=np.asarray(time, float), columns=tuple(data_cols),
+                          data=values.to_numpy(dtype=float, na_value=np.nan).reshape(len(time), len(data_cols)),
+                          name=name, in_degrees=in_deg, path=FRAME_PATH), where)
 
 
 def table_from_opensim(table, in_degrees: bool | None = None) -> Table:
@@ -125,8 +145,8 @@ def table_from_opensim(table, in_degrees: bool | None = None) -> Table:
     time = np.asarray(table.getIndependentColumn(), float)
     data = table.getMatrix().to_numpy() if len(time) and labels else np.zeros((len(time), len(labels)))
     name = table.getTableMetaDataAsString("header").strip() if table.hasTableMetaDataKey("header") else ""
-    return Table(time=time, columns=labels, data=np.asarray(data, float), name=name.splitlines()[0] if name else "",
-                 in_degrees=in_deg, path=OPENSIM_PATH)
+    return _checked(Table(time=time, columns=labels, data=np.asarray(data, float),
+                          name=name.splitlines()[0] if name else "", in_degrees=in_deg, path=OPENSIM_PATH), where)
 
 
 def as_table(obj, in_degrees: bool | None = None) -> Table:
