@@ -45,7 +45,8 @@ class Case:
         return not self.culprit
 
 
-EST_OUT = ("_cfm.mot", "_cfm.xml", "_id.sto", "_states.csv", "_grf.csv", "_events.csv", "_summary.json")
+EST_OUT = ("_cfm.mot", "_cfm.xml", "_id.sto", "_id_per_kg.sto", "_id_bwh.sto", "_states.csv", "_grf.csv", "_events.csv",
+           "_summary.json")
 
 
 def estimate_error(motion, *says, extra=(), model=MODEL, culprit=None, name=None):
