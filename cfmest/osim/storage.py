@@ -913,3 +913,4 @@ def write_storage(path: PathLike, table: Table, *, version: int = 1) -> None:
     spath = os.fspath(path)
     _check_writable(table, spath)
     _atomic_write_bytes(spath, format_storage(table, version=version).encode("utf-8"))
+
