@@ -351,6 +351,31 @@ def cmd_demo(args) -> int:
     return run_demo(args)
 
 
+def cmd_warmup(args) -> int:
+    """``cfmest warmup``: compile, or load from the disk cache, every compiled step a run may need
+    (for containers and cluster workers: the first trial then compiles nothing), and say how long."""
+    from ..app.job import load_model
+    from ..app.warmup import warm_up
+    from ..data import data_path
+    from ..errors import DataNotFoundError
+    t0 = time.perf_counter()
+    if args.model is None:
+        try:
+            args.model = data_path("opensim-gait2354-subject01/subject01_simbody_adjusted.osim")
+        except DataNotFoundError as exc:
+            raise DataNotFoundError(f"cfmest warmup without --model needs OpenSim's gait2354 example ({exc}); "
+                                    "give any model with --model") from None
+    model = load_model(args.model, args.feet)
+    t_model = time.perf_counter() - t0
+    seconds = warm_up(model)
+    if not getattr(args, "quiet", False):
+        from numba.core.config import CACHE_DIR
+
+        where = CACHE_DIR or "beside cfmest's modules (__pycache__)"
+        print(f"cfmest warmup: compiled steps ready in {seconds:.1f} s (model {t_model:.1f} s); cached in {where}")
+    return 0
+
+
 def _grid(text: str, name: str):
     import numpy as np
 
@@ -712,6 +737,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_batch_parser(sub)
 
+    w = sub.add_parser("warmup", allow_abbrev=False, help="compile (or load) every compiled step now, once per install",
+                       description="Compile, or load from Numba's disk cache, every compiled step a run may need and "
+                       "print how long it took: for containers and cluster workers (the first trial then compiles "
+                       "nothing). The compiled code is the same for every model.")
+    w.add_argument("--model", default=None, help="a model (.osim or .urdf) to run on (default: gait2354 of cfmest demo)")
+    w.add_argument("--feet", default=None, metavar="LEFT,RIGHT", help="foot bodies of an .osim model (as cfmest estimate's)")
+    w.set_defaults(func=cmd_warmup)
+
     d = sub.add_parser("demo", allow_abbrev=False, help="run the whole pipeline on subject01 walk1 and print the validation table")
     d.add_argument("-o", "--output", default=None, help="output folder (default: a temporary folder)")
     d.set_defaults(func=cmd_demo)
@@ -736,6 +769,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _one_line_warnings()
+    if getattr(args, "quiet", False):  # errors only: no "compiling ..." line (cfmest.method.vec3), here and in workers
+        os.environ["CFMEST_COMPILE_NOTICE"] = "0"
     try:
         return args.func(args)
     except CfmestError as exc:

@@ -161,7 +161,7 @@ def ddcs_table(f, axis, feet, rows, grids, ground, tab):
     qx, qy = np.empty(4), np.empty(4)
     for c, P in enumerate((A, B, C, D)):
         qx[c], qy[c] = dot(P, e1), dot(P, e2)
-    nx, ny = nearest_inside(polygon(qx, qy, 4), axis.sx, axis.sy, grids.shrink)
+    nx, ny = nearest_inside(polygon(qx, qy, np.int64(4)), axis.sx, axis.sy, grids.shrink)  # int64: polygon's one signature
     moved = add(scale(nx - axis.sx, e1), scale(ny - axis.sy, e2))
     dd = ddcs_frame(f, add(axis.p, moved), axis.T, A, B, C, D)
     n_ok = grid_table(dd, feet, rows, grids.unit_grid, tab)

@@ -17,10 +17,10 @@ import math
 import numpy as np
 
 from .support import INVALID
-from .vec3 import add, cross, inline, sub
+from .vec3 import add, cross, jit, sub
 
 
-@inline
+@jit
 def frame_moments(x, i, cfg, out, st, tau):
     """§6 of frame ``i`` of the inputs ``x`` (:data:`cfmest.method.solve.FrameInputs`) whose loads
     are in ``out`` (:data:`cfmest.method.solve.Outputs`: ``force``, ``cop``, ``free_moment``,

@@ -65,7 +65,7 @@ from .support import (
     nearer_foot,
     support_state,
 )
-from .vec3 import add, cross, dot, inline, jit, norm, scale, sub
+from .vec3 import add, cross, dot, jit, norm, scale, sub
 
 #: per-frame inputs (leading axis: frames), from the Pinocchio calls of
 #: :meth:`cfmest.method.estimator.Estimator.frame_inputs`
@@ -170,19 +170,19 @@ def pinocchio_inputs(root_force, root_placement, joint_jacobians, placement, col
 
 # ---------------------------------------------------------------------------- the records of the steps
 
-@inline
+@jit
 def ground_of(cfg):
     """The ground plane of the settings, a :data:`cfmest.method.support.Ground`."""
     return Ground(cfg.up, cfg.h, cfg.e1, cfg.e2)
 
 
-@inline
+@jit
 def search_of(cfg):
     """How the settings search, a :data:`cfmest.method.energy.Search`."""
     return Search(cfg.unit_grid, cfg.unit_refine, cfg.rounds, cfg.project, cfg.shrink)
 
 
-@inline
+@jit
 def selection_of(cfg):
     """The energy's selection of the settings, a :data:`cfmest.method.energy.Selection`."""
     return Selection(cfg.G_rows, cfg.G_cols, cfg.G_joints)
@@ -217,7 +217,7 @@ def frame_geometry(x, i, cfg, ground, px, py):
     return Geometry(f, tau_O, left, right, (low0, low1), planted, axis)
 
 
-@inline
+@jit
 def _feet_record(g):
     """The :data:`cfmest.method.energy.Feet` of a :data:`Geometry`."""
     return Feet(g.left.heel, g.left.toe, g.right.heel, g.right.toe, g.left.origin, g.right.origin)
@@ -321,7 +321,7 @@ def phase_continuity(x, cfg, out):
         fL, fR, moved = continuous_share(fL, f, M, N, moved, up, x.continuity[i], 2.0, cfg.contact_state)
         for c in range(3):
             out.force[i, 0, c], out.force[i, 1, c], out.shift[i, c] = fL[c], fR[c], moved[c]
-        frame_moments(x, i, cfg, out, DOUBLE, tau)
+        frame_moments(x, i, cfg, out, np.int64(DOUBLE), tau)  # int64, not the literal: one signature
 
 
 @jit
@@ -332,7 +332,7 @@ def energy_profile(x, cfg, a_out, E_out):
     (G + 2,); returns whether some candidate is feasible."""
     ground = ground_of(cfg)
     sc = scratch(cfg)
-    g = frame_geometry(x, 0, cfg, ground, sc.px, sc.py)
+    g = frame_geometry(x, np.int64(0), cfg, ground, sc.px, sc.py)  # int64, not the literal: one signature
     energy_rows(x.slopes[0], x.tau0[0], x.jacobian[0], selection_of(cfg), sc.rows)
     table = ddcs_table(g.f, g.axis, _feet_record(g), sc.rows, search_of(cfg), ground, sc.table)
     tab = sc.table

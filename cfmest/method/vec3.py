@@ -7,19 +7,61 @@ registers). Each helper is one expression, in the order written here, so that a 
 them gives the same bits wherever it is compiled.
 
 Arithmetic is IEEE double (``error_model="numpy"``: division by zero gives ±inf/NaN as in NumPy,
-no ``fastmath``); compiled code is cached on disk (``cache=True``) and releases the GIL.
+no ``fastmath``); compiled code is cached on disk (``cache=True``) and releases the GIL. A function
+is compiled on its first call (never at import), for the one signature the method calls it with,
+and only when that call is run: a first run after installing compiles what it uses (~10 s), later
+runs load it from the cache. While compiling, one line on stderr says so (:func:`compile_notice`).
 """
 from __future__ import annotations
 
 import math
+import os
+import sys
+import threading
 
 from numba import njit
+from numba.core import event as _event
 
 #: the compile options of the method's compiled functions
 jit = njit(cache=True, error_model="numpy", nogil=True)
 #: the same, inlined where called (in Numba's IR): for functions that take the frame's records, whose
 #: call would cost ~1 µs a frame in argument passing
 inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
+
+
+class _Notice(_event.Listener):
+    """Prints one line on stderr when Numba starts compiling one of cfmest's functions (a cache
+    miss: Numba's ``numba:compile`` event fires only then), once per process; not when
+    :func:`compile_notice` turned it off or the environment has ``CFMEST_COMPILE_NOTICE=0``
+    (``cfmest -q`` sets it, for itself and its worker processes)."""
+
+    def __init__(self):
+        self.enabled, self.shown, self._lock = None, False, threading.Lock()
+
+    def on_start(self, event):
+        dispatcher = event.data.get("dispatcher") if isinstance(event.data, dict) else None
+        module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+        enabled = self.enabled if self.enabled is not None else os.environ.get("CFMEST_COMPILE_NOTICE", "1") != "0"
+        if not enabled or self.shown or not module.startswith("cfmest."):
+            return
+        with self._lock:
+            if self.shown:
+                return
+            self.shown = True
+        where = getattr(getattr(dispatcher, "_cache", None), "cache_path", None) or "Numba's cache"
+        print(f"cfmest: compiling cfmest's compiled steps (once, cached in {where}) ...", file=sys.stderr, flush=True)
+
+    def on_end(self, event):
+        pass
+
+
+_NOTICE = _Notice()
+_event.register("numba:compile", _NOTICE)
+
+
+def compile_notice(enabled: bool) -> None:
+    """Show (the default) or not the one-line notice on stderr while cfmest's code compiles."""
+    _NOTICE.enabled = bool(enabled)
 
 
 @jit
