@@ -587,6 +587,22 @@ def _load_model(ref: ModelRef, feet: str | None):
     return model
 
 
+def _warm_before_workers(models: list) -> None:
+    """Compile (or load) the compiled steps once in this process before the workers start their
+    trials (:func:`cfmest.app.warmup.warm_up`, on the first model that loads): on a cold cache the
+    workers then load the disk cache instead of each compiling the same code at once. A model that
+    does not load is left to its trials, which report it."""
+    from .warmup import warm_up
+
+    for ref, feet in models:  # (ModelRef, --feet)
+        try:
+            model = _load_model(ref, feet)
+        except Exception:  # noqa: BLE001 - the trial reports it
+            continue
+        warm_up(model)
+        return
+
+
 def _rss_mb() -> float:
     """This process's resident memory now (MB; Linux /proc, else the peak from getrusage)."""
     try:
@@ -1080,6 +1096,8 @@ def run_batch(trials, out, *, jobs: int = 1, scheduler: str | None = None, local
             refs = _models(engine, todo, out, digests)
             order = sorted(range(len(todo)), key=lambda i: (refs[todo[i].name].key, i))  # a worker's model stays warm
             calls = [(todo[i], keys[todo[i].name], str(out), refs[todo[i].name]) for i in order]
+            if engine.mode == "pool" or local_cluster:  # workers on this machine: they load what the parent compiles
+                _warm_before_workers([(refs[t.name], t.option("feet")) for t in todo])
 
             def record(j, value, exc):
                 t = calls[j][0]
