@@ -1,5 +1,5 @@
 """3-vectors as tuples in compiled code (Numba), and the compile options every compiled module of
-the method shares.
+the method shares (no Numba-IR inlining: it compiles a callee again in every caller).
 
 The method's per-frame quantities are points, forces and moments in the world: 3-tuples of floats
 inside one compiled loop, never small arrays (an array costs an allocation; a tuple lives in
@@ -9,8 +9,9 @@ them gives the same bits wherever it is compiled.
 Arithmetic is IEEE double (``error_model="numpy"``: division by zero gives ±inf/NaN as in NumPy,
 no ``fastmath``); compiled code is cached on disk (``cache=True``) and releases the GIL. A function
 is compiled on its first call (never at import), for the one signature the method calls it with,
-and only when that call is run: a first run after installing compiles what it uses (~10 s), later
-runs load it from the cache. While compiling, one line on stderr says so (:func:`compile_notice`).
+and only when that call is run: a first run after installing compiles what it uses (~30 s of CPU),
+later runs load it from the cache (docs/performance.md, "Cold start"). While compiling, one line on
+stderr says so (:func:`compile_notice`).
 """
 from __future__ import annotations
 
@@ -24,9 +25,6 @@ from numba.core import event as _event
 
 #: the compile options of the method's compiled functions
 jit = njit(cache=True, error_model="numpy", nogil=True)
-#: the same, inlined where called (in Numba's IR): for functions that take the frame's records, whose
-#: call would cost ~1 µs a frame in argument passing
-inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
 
 
 class _Notice(_event.Listener):
