@@ -190,8 +190,8 @@ def _mirrored(path: Path, inputs: dict) -> Path:
     mirror = inputs["mirror"] / path.parent.name
     if not mirror.is_dir():
         mirror.mkdir(parents=True)
-        for f in path.parent.iterdir():
-            if f.is_file():
+        for f in path.parent.iterdir():  # the inputs a command reads: models, motions, loads and their data
+            if f.is_file() and f.suffix.lower() in (".osim", ".mot", ".sto", ".xml", ".trc"):
                 (mirror / f.name).symlink_to(f)
     return mirror / path.name
 
