@@ -73,15 +73,26 @@ class ContactConfig:
         rest: "motion" (rest heights from the whole motion, :func:`rest_heights`; offline) or
             "running" (the lowest height seen so far, updated by every frame; causal, for a
             controller: until a foot has been flat once, its whole sole counts as on the ground).
+        height_tolerance: m; two feet on one ground have their lowest sole points at one height:
+            a foot whose lowest sole point is more than this above the other's is off the ground
+            (the soft tissue under a loaded sole compresses ~1 cm; markers sit a few mm
+            asymmetrically), whatever the motion's own minimum heights.
+        cop_margin: m; a foot held above the other is still on the ground when the subpoint lies more
+            than this outside the lower foot's sole polygon (one sole cannot carry that wrench; the
+            kinematic centre of pressure is known to 1–2 cm in quasi-static stance).
     """
 
     clearance: float = 0.010
     min_length: float = 0.02
     rest: str = "motion"
+    height_tolerance: float = 0.015
+    cop_margin: float = 0.02
 
     def __post_init__(self):
-        if not (self.clearance > 0 and self.min_length > 0):
-            raise ValueError(f"clearance and min_length must be > 0, got {self.clearance}, {self.min_length}")
+        if not (self.clearance > 0 and self.min_length > 0 and self.height_tolerance > 0
+                and self.cop_margin >= 0):
+            raise ValueError(f"clearance, min_length and height_tolerance must be > 0, got {self.clearance}, "
+                             f"{self.min_length}, {self.height_tolerance}")
         if self.rest not in ("motion", "running"):
             raise ValueError(f"rest must be 'motion' or 'running', got {self.rest!r}")
 
@@ -130,14 +141,28 @@ def foot_placements(model, q: np.ndarray) -> np.ndarray:
     return out
 
 
-def rest_heights(model, q: np.ndarray | None = None, heights: np.ndarray | None = None) -> np.ndarray:
+def rest_heights(model, q: np.ndarray | None = None, heights: np.ndarray | None = None,
+                 tolerance: float | None = None) -> np.ndarray:
     """Rest height of every point of both feet: its lowest height above the ground plane over the
     frames ``q`` (N, nq) (non-finite frames skipped), or over given :func:`point_heights`. Returns
-    (2, 2 + K) in the kernel's row order, unequal soles padded with their last point."""
+    (2, 2 + K) in the kernel's row order, unequal soles padded with their last point.
+
+    **One ground for both feet** (``tolerance``, m; :attr:`ContactConfig.height_tolerance`): a foot
+    whose lowest sole point never comes within ``tolerance`` of the other foot's lowest (its lowest
+    rest height, sole rows) never reached the ground in the motion (a foot held up through a
+    one-leg stance); its rest heights are lowered by that excess, so that its lowest sole point
+    rests where the other's does and its clearance is its true height above the ground."""
     z = point_heights(model, foot_placements(model, q)) if heights is None else heights  # type: ignore[arg-type]
     with np.errstate(invalid="ignore"):
         rest = np.nanmin(np.where(np.isfinite(z), z, np.inf), axis=0) if len(z) else None
-    return np.full(z.shape[1:], np.inf) if rest is None else rest
+    if rest is None:
+        return np.full(z.shape[1:], np.inf)
+    if tolerance is not None and np.isfinite(rest).all():
+        sole = rest[:, 2:] if rest.shape[1] > 2 else rest
+        low = sole.min(axis=1)
+        excess = low - low.min()
+        rest = rest - np.where(excess > tolerance, excess, 0.0)[:, None]
+    return rest
 
 
 def flat_stance(model, q: np.ndarray | None, rest: np.ndarray, clearance: float,
@@ -215,8 +240,18 @@ def _foot_region(H, J, v, local, n_local, rest, update, up, h, threshold, min_le
         clear[r] = z[r] - rest[r]
         if clear[r] < cmin:
             best, cmin = r, clear[r]
+    zlow = math.inf  # the lowest sole point's height (the rows after heel and toe)
+    for r in range(2, n):
+        zlow = min(zlow, z[r])
+    if n <= 2:
+        zlow = min(z[0], z[1])
+    # the region relative to the least-clearance point: a foot whose kinematics float or sink as a
+    # whole (video IK, rest heights taken in another posture) keeps the part of its sole that is lowest
+    rel = np.empty(n)
+    for r in range(n):
+        rel[r] = clear[r] - cmin
     order = np.argsort(alpha, kind="mergesort")  # stable
-    lo, hi = _region(alpha[order], clear[order], n, threshold)
+    lo, hi = _region(alpha[order], rel[order], n, threshold)
     half = 0.5 * min_length / L
     if hi - lo < 2.0 * half:
         mid = 0.5 * (lo + hi)
@@ -229,29 +264,33 @@ def _foot_region(H, J, v, local, n_local, rest, update, up, h, threshold, min_le
             t[x] += J[x, col] * v[col]
     rx, ry, rz = P[best, 0] - o0, P[best, 1] - o1, P[best, 2] - o2
     vel = (t[0] + t[4] * rz - t[5] * ry, t[1] + t[5] * rx - t[3] * rz, t[2] + t[3] * ry - t[4] * rx)
-    return Ap, Bp, cmin <= threshold, vel, lo * L
+    return Ap, Bp, cmin, vel, lo * L, zlow
 
 
 @_jit
-def contact_feet(placement, jacobian, velocity, local, n_local, rest, options, up, h, max_speed):
+def contact_feet(placement, jacobian, velocity, local, n_local, rest, options, up, h, max_speed, max_height):
     """Both feet of one frame (module docstring), for :func:`cfmest.method.solve.solve_frames`.
 
     Args:
         placement: (2, 4, 4), jacobian: (2, 6, nv), velocity: (nv,) — the frame's rows.
         rest: (2, 2 + K) rest heights (lowered in place when ``options[0]`` is ``"running"``).
-        options: ``(update rest, clearance, min_length)``.
+        options: ``(update rest, clearance, min_length, continuity kind, height tolerance)``.
+        max_height: the contact height (m; :class:`cfmest.method.support.SupportConfig`).
 
     Returns:
-        ``(A, B, C, D, planted, in contact left, in contact right, offset left)``: the shortened
-        sole segments, both feet in contact and slow relative to each other, and how far ``A'``
-        is from the heel along the left segment (m).
+        ``(A, B, C, D, slow, low, level, offset left)``: the shortened sole segments; the feet's
+        least-clearance points moving horizontally relative to each other slower than ``max_speed``;
+        each foot ``low`` (its lowest sole point within ``max_height`` of the ground) and ``level``
+        (its least clearance within the height tolerance of the other foot's: not held above it),
+        2-tuples of bools; and how far ``A'`` is from the heel along the left segment (m).
     """
-    update, threshold, min_length = options[0] != 0.0, options[1], options[2]
-    A, B, c0, v0, off0 = _foot_region(placement[0], jacobian[0], velocity, local[0], n_local[0], rest[0],
-                                      update, up, h, threshold, min_length)
-    C, D, c1, v1, _ = _foot_region(placement[1], jacobian[1], velocity, local[1], n_local[1], rest[1],
-                                   update, up, h, threshold, min_length)
+    update, threshold, min_length, tol = options[0] != 0.0, options[1], options[2], options[4]
+    A, B, c0, v0, off0, z0 = _foot_region(placement[0], jacobian[0], velocity, local[0], n_local[0], rest[0],
+                                          update, up, h, threshold, min_length)
+    C, D, c1, v1, _, z1 = _foot_region(placement[1], jacobian[1], velocity, local[1], n_local[1], rest[1],
+                                       update, up, h, threshold, min_length)
+    cm = min(c0, c1)
     rel = sub(v0, v1)
     rel = sub(rel, scale(dot(rel, up), up))  # horizontal
-    planted = c0 and c1 and norm(rel) < max_speed
-    return A, B, C, D, planted, c0, c1, off0
+    return (A, B, C, D, norm(rel) < max_speed, (z0 <= max_height, z1 <= max_height),
+            (c0 - cm <= tol, c1 - cm <= tol), off0)

@@ -502,7 +502,7 @@ class Estimator:
         b = _Buffers(self, 1)
         x = FrameInputs(*(np.zeros_like(arr) for arr in b.inputs))
         # the same compiled signature without mode "contact" (its rest heights and shares are not touched)
-        solve.solve_frames(x, Stream(self).settings._replace(contact_options=np.zeros(5)), b.out)
+        solve.solve_frames(x, Stream(self).settings._replace(contact_options=np.zeros(7)), b.out)
         Estimator._compile_seconds = _time.perf_counter() - t0
         return Estimator._compile_seconds
 
@@ -729,7 +729,8 @@ class Estimator:
         cc, kind = self.config.contact, self.config.continuity.kind
         on = self.config.mode == "contact"
         options = np.array([on, 1.0, cc.clearance, cc.min_length,
-                            {"none": 0.0, "causal": 1.0, "phase": 1.0}[kind] if on else 0.0], float)
+                            {"none": 0.0, "causal": 1.0, "phase": 1.0}[kind] if on else 0.0, cc.height_tolerance,
+                            cc.cop_margin], float)
         return {"contact_rest": np.full((2, K), np.inf), "contact_options": options,
                 "contact_state": np.full(2, np.nan)}
 
@@ -751,7 +752,7 @@ class Estimator:
         elif self.config.contact.rest == "motion":
             placement = foot_placements(self.model, Q)
             heights = point_heights(self.model, placement[valid])
-            run.rest[:] = rest_heights(self.model, heights=heights)
+            run.rest[:] = rest_heights(self.model, heights=heights, tolerance=self.config.contact.height_tolerance)
             run.options[1] = 0.0
             flat = flat_stance(self.model, None, run.rest, self.config.contact.clearance, heights=heights)
             if not flat.all():
@@ -916,7 +917,8 @@ class Stream:
         (:func:`cfmest.method.contact.rest_heights`; offline). Until then :meth:`step` uses the lowest
         height seen so far (causal)."""
         with self.estimator._lock:
-            self.rest[:] = rest_heights(self.estimator.model, np.atleast_2d(np.asarray(q, float)))
+            self.rest[:] = rest_heights(self.estimator.model, np.atleast_2d(np.asarray(q, float)),
+                                         tolerance=self.estimator.config.contact.height_tolerance)
             self.options[1] = 0.0
             self.primed = True
 

@@ -251,6 +251,42 @@ def support_state(fz, flight, planted, low, soles, sx, sy):
 
 
 @jit
+def contact_support(fz, flight, slow, low, level, soles, sx, sy, margin):
+    """Mode "contact"'s support rule of one frame (docs/method.md §8), from each foot's own kinematics:
+    ``low`` (lowest sole point within the contact height), ``level`` (least clearance within the height
+    tolerance of the other foot's: :func:`cfmest.method.contact.contact_feet`), ``slow`` (the feet's
+    lowest points slow relative to each other), the subpoint ``(sx, sy)`` and the sole points.
+
+    1. flight below ``flight`` (as :func:`support_state`);
+    2. both feet low and slow relative to each other: **double support** when both are level (two
+       soles on one ground, still relative to each other: standing, squatting, rising from a chair,
+       landing on both feet, walking's double support); when one is held above the other, single
+       support on the lower one, unless the subpoint lies more than ``margin`` outside that foot's
+       sole polygon: one sole cannot carry a wrench whose centre of pressure is off it, so the
+       higher foot bears on the ground too (double support);
+    3. otherwise a foot that is not low, or not level while the other is, is off the ground and the
+       other carries the load; both low and level but moving relative to each other (a swing foot
+       passing the stance foot): :func:`support_state`'s subpoint rule.
+    """
+    if not math.isfinite(fz):
+        return INVALID
+    if fz < flight:
+        return FLIGHT
+    on0, on1 = low[0] and level[0], low[1] and level[1]
+    if low[0] and low[1] and slow:
+        if on0 and on1:
+            return DOUBLE
+        k = 0 if on0 else 1
+        d = hull_distance(polygon(soles.x[k], soles.y[k], soles.n[k]), sx, sy)
+        if d > margin:
+            return DOUBLE
+        return SINGLE_LEFT if k == 0 else SINGLE_RIGHT
+    if on0 != on1:
+        return SINGLE_LEFT if on0 else SINGLE_RIGHT
+    return support_state(fz, flight, False, low, soles, sx, sy)
+
+
+@jit
 def nearer_foot(soles, sx, sy):
     """The foot whose sole polygon's vertex mean is nearer the subpoint (a tie or NaN: the left, as
     ``np.argmin``)."""
