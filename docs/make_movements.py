@@ -84,7 +84,7 @@ def trial_rows(label, folder, model_name, motion, loads):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             e = Estimator(model, EstimatorConfig(mode=mode, joint_moments=False)).estimate(st)
-        notes = sorted({str(w.message)[:140] for w in caught if "mode 'contact'" in str(w.message)})
+        notes = sorted({str(w.message)[:160] for w in caught if "mode 'contact'" in str(w.message)})
         tot_m = mf["left"] + mf["right"]
         tot_e = e.force[:, 0] + e.force[:, 1]
         scored = np.isfinite(tot_m[:, 1]) & (np.abs(tot_m[:, 1] - e.total_force[:, 1]) <= 0.2 * bw)

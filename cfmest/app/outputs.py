@@ -122,6 +122,8 @@ def summary(run: EstimationRun, report=None, report_matched=None, events: dict |
         "support_frames": counts,
         "projected_frames": int(e.projected.sum()),
         "flags": run.flags.counts() if run.flags is not None else {},
+        # the parts of the method that could not apply and their frames (never a silent change of method)
+        "method_fallbacks": [note.to_dict() for note in getattr(e, "method_notes", ())],
         "ground": run.ground,
         "timings": run.timings.to_dict(),
     }

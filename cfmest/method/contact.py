@@ -80,6 +80,12 @@ class ContactConfig:
         cop_margin: m; a foot held above the other is still on the ground when the subpoint lies more
             than this outside the lower foot's sole polygon (one sole cannot carry that wrench; the
             kinematic centre of pressure is known to 1–2 cm in quasi-static stance).
+        touch_speed: m/s; two feet both touching the ground (a sole point of each within
+            ``clearance`` of its rest height) are in double support when they move relative to each
+            other slower than this: soles on the ground do not move, so what they show is the
+            kinematics' skating (markerless IK: up to 1.5 m/s on the OpenCap drop jump DJ2, the trial
+            this bound was set on), while a swing foot passing within 1 cm of its rest height moves at
+            3–5 m/s relative to the stance foot.
     """
 
     clearance: float = 0.010
@@ -87,10 +93,11 @@ class ContactConfig:
     rest: str = "motion"
     height_tolerance: float = 0.015
     cop_margin: float = 0.02
+    touch_speed: float = 2.0
 
     def __post_init__(self):
         if not (self.clearance > 0 and self.min_length > 0 and self.height_tolerance > 0
-                and self.cop_margin >= 0):
+                and self.cop_margin >= 0 and self.touch_speed >= 0):
             raise ValueError(f"clearance, min_length and height_tolerance must be > 0, got {self.clearance}, "
                              f"{self.min_length}, {self.height_tolerance}")
         if self.rest not in ("motion", "running"):
@@ -274,23 +281,28 @@ def contact_feet(placement, jacobian, velocity, local, n_local, rest, options, u
     Args:
         placement: (2, 4, 4), jacobian: (2, 6, nv), velocity: (nv,) — the frame's rows.
         rest: (2, 2 + K) rest heights (lowered in place when ``options[0]`` is ``"running"``).
-        options: ``(update rest, clearance, min_length, continuity kind, height tolerance)``.
+        options: ``(update rest, clearance, min_length, continuity kind, height tolerance, CoP margin,
+            whole sole left, whole sole right)`` (the last two: a foot never flat, its region the whole sole).
         max_height: the contact height (m; :class:`cfmest.method.support.SupportConfig`).
 
     Returns:
-        ``(A, B, C, D, slow, low, level, offset left)``: the shortened sole segments; the feet's
-        least-clearance points moving horizontally relative to each other slower than ``max_speed``;
-        each foot ``low`` (its lowest sole point within ``max_height`` of the ground) and ``level``
-        (its least clearance within the height tolerance of the other foot's: not held above it),
-        2-tuples of bools; and how far ``A'`` is from the heel along the left segment (m).
+        ``(A, B, C, D, speed, low, level, touch, offset left)``: the shortened sole segments; the
+        horizontal speed of the feet's least-clearance points relative to each other (m/s); each foot
+        ``low`` (its lowest sole point within ``max_height`` of the ground), ``level`` (its least
+        clearance within the height tolerance of the other foot's: not held above it) and ``touch``
+        (a sole point within the clearance of its rest height), 2-tuples of bools; and how far ``A'``
+        is from the heel along the left segment (m).
     """
     update, threshold, min_length, tol = options[0] != 0.0, options[1], options[2], options[4]
+    # a foot never flat in the motion (options[6], options[7]): its whole sole, the paper's segment
+    t0 = math.inf if options[6] != 0.0 else threshold
+    t1 = math.inf if options[7] != 0.0 else threshold
     A, B, c0, v0, off0, z0 = _foot_region(placement[0], jacobian[0], velocity, local[0], n_local[0], rest[0],
-                                          update, up, h, threshold, min_length)
+                                          update, up, h, t0, min_length)
     C, D, c1, v1, _, z1 = _foot_region(placement[1], jacobian[1], velocity, local[1], n_local[1], rest[1],
-                                       update, up, h, threshold, min_length)
+                                       update, up, h, t1, min_length)
     cm = min(c0, c1)
     rel = sub(v0, v1)
     rel = sub(rel, scale(dot(rel, up), up))  # horizontal
-    return (A, B, C, D, norm(rel) < max_speed, (z0 <= max_height, z1 <= max_height),
-            (c0 - cm <= tol, c1 - cm <= tol), off0)
+    return (A, B, C, D, norm(rel), (z0 <= max_height, z1 <= max_height),
+            (c0 - cm <= tol, c1 - cm <= tol), (c0 <= threshold, c1 <= threshold), off0)

@@ -198,6 +198,31 @@ _SUPPORT = {int(s): s for s in Support}
 
 
 @dataclass(frozen=True)
+class MethodNote:
+    """A part of the method that could not apply to some frames, and what was done instead (named in
+    ``_summary.json``'s ``method_fallbacks`` and in one warning: never a silent change of method).
+
+    Attributes:
+        part: which step, e.g. ``"contact_region"`` (docs/method.md §8).
+        foot: ``"left"``, ``"right"`` or ``""`` (both, or none in particular).
+        reason: why, and what was used instead.
+        frames: the frame indices it concerns.
+    """
+
+    part: str
+    foot: str
+    reason: str
+    frames: tuple[int, ...] = ()
+
+    def to_dict(self) -> dict:
+        """For the summary: the frames as ``[first, last]`` runs of consecutive indices."""
+        f = np.asarray(self.frames, int)
+        runs = np.split(f, np.flatnonzero(np.diff(f) > 1) + 1) if len(f) else []
+        return {"part": self.part, "foot": self.foot, "reason": self.reason, "frames": len(f),
+                "frame_ranges": [[int(r[0]), int(r[-1])] for r in runs]}
+
+
+@dataclass(frozen=True)
 class Estimate:
     """Estimates over frames (arrays with a leading frame axis; see :class:`FrameEstimate`)."""
 
@@ -219,6 +244,8 @@ class Estimate:
     placement: np.ndarray | None = None  #: (N, 2, 4, 4) foot joint placements (None if not kept)
     #: ``(model, support config)`` of the estimator that made it (for :attr:`flags`)
     context: tuple | None = field(default=None, repr=False, compare=False)
+    #: the parts of the method that could not apply, and the frames they concern (:class:`MethodNote`)
+    method_notes: tuple = ()
 
     @classmethod
     def stack(cls, frames: list[FrameEstimate], coordinates=()) -> "Estimate":
@@ -502,7 +529,7 @@ class Estimator:
         b = _Buffers(self, 1)
         x = FrameInputs(*(np.zeros_like(arr) for arr in b.inputs))
         # the same compiled signature without mode "contact" (its rest heights and shares are not touched)
-        solve.solve_frames(x, Stream(self).settings._replace(contact_options=np.zeros(7)), b.out)
+        solve.solve_frames(x, Stream(self).settings._replace(contact_options=np.zeros(10)), b.out)
         Estimator._compile_seconds = _time.perf_counter() - t0
         return Estimator._compile_seconds
 
@@ -730,7 +757,7 @@ class Estimator:
         on = self.config.mode == "contact"
         options = np.array([on, 1.0, cc.clearance, cc.min_length,
                             {"none": 0.0, "causal": 1.0, "phase": 1.0}[kind] if on else 0.0, cc.height_tolerance,
-                            cc.cop_margin], float)
+                            cc.cop_margin, 0.0, 0.0, cc.touch_speed], float)
         return {"contact_rest": np.full((2, K), np.inf), "contact_options": options,
                 "contact_state": np.full(2, np.nan)}
 
@@ -742,8 +769,6 @@ class Estimator:
         returns on a stream primed alike; "phase": the per-frame shares, then the double-support frames'
         shares moved to their whole-phase targets (:func:`cfmest.method.phases.phase_targets`,
         :func:`cfmest.method.solve.phase_continuity`)."""
-        cont = self.config.continuity
-        n = len(time)
         run = Stream(self)
         valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
         placement = None
@@ -755,8 +780,14 @@ class Estimator:
             run.rest[:] = rest_heights(self.model, heights=heights, tolerance=self.config.contact.height_tolerance)
             run.options[1] = 0.0
             flat = flat_stance(self.model, None, run.rest, self.config.contact.clearance, heights=heights)
-            if not flat.all():
-                return self._estimate_without_flat_stance(state, flat, progress)
+            run.options[7:9] = ~flat  # a foot never flat: its contact region is its whole sole
+        est = self._estimate_contact_pass(run, time, Q, V, A, c_all, progress, placement, valid)
+        return self._with_fallback_notes(est, run)
+
+    def _estimate_contact_pass(self, run, time, Q, V, A, c_all, progress, placement, valid) -> Estimate:
+        """:meth:`_estimate_contact` after the rest heights: the kernel's passes of the continuity kind."""
+        cont = self.config.continuity
+        n = len(time)
         if cont.kind == "none":
             return self._estimate(time, Q, V, A, c_all, None, progress, placement, settings=run.settings)
         if cont.kind == "causal":
@@ -788,18 +819,25 @@ class Estimator:
                 dst[rows] = getattr(o, name)
         return first
 
-    def _estimate_without_flat_stance(self, state, flat, progress) -> Estimate:
-        """Mode "contact" on a motion where a foot is never flat (:func:`cfmest.method.contact.flat_stance`):
-        its rest heights are not the ground's, so where the modes differ (double support) the paper's
-        method is used, with a warning; without double support the two modes are the same."""
-        paper = Estimator(self.model, replace(self.config, mode="paper")).estimate(state, progress)
-        if (paper.state == int(Support.DOUBLE)).any():
-            feet = " and ".join(s for s, ok in zip(("left", "right"), flat) if not ok)
-            warnings.warn(f"mode 'contact': the {feet} foot is never flat on the ground in this motion (heel and toe "
-                          f"within {1000 * self.config.contact.clearance:g} mm of their lowest together), so its "
-                          "contact region cannot be told; the paper's method is used (the motion needs one flat "
-                          "stance of each foot)", stacklevel=3)
-        return paper
+    def _with_fallback_notes(self, est: Estimate, run: "Stream") -> Estimate:
+        """The estimate with the parts of mode "contact" that could not apply named (:class:`MethodNote`), and
+        one warning: a foot never flat on the ground in the motion (:func:`cfmest.method.contact.flat_stance`)
+        has no rest heights of its sole on the ground, so its contact region is its whole sole (the paper's
+        segment) on the double-support frames, the only frames where the region is used."""
+        whole = [side for side, k in (("left", 7), ("right", 8)) if run.options[k] != 0.0]
+        if not whole:
+            return est
+        frames = np.flatnonzero(est.state == int(Support.DOUBLE))
+        notes = tuple(MethodNote("contact_region", side, "never flat on the ground in the motion (heel and toe within "
+                                 f"{1000 * self.config.contact.clearance:g} mm of their lowest together): its contact "
+                                 "region is its whole sole, the paper's segment", tuple(frames.tolist()))
+                      for side in whole)
+        if len(frames):
+            warnings.warn(f"mode 'contact': the {' and '.join(whole)} foot is never flat on the ground in this motion, "
+                          f"so its contact region is its whole sole (the paper's segment) on the {len(frames)} "
+                          "double-support frames (the summary's method_fallbacks names them; the motion needs one flat "
+                          "stance of each foot for its contact regions)", stacklevel=4)
+        return replace(est, method_notes=est.method_notes + notes)
 
     # ------------------------------------------------------------------ streams
     def stream(self) -> "Stream":

@@ -102,7 +102,7 @@ Settings = namedtuple("Settings", (
     # mode "contact" (cfmest.method.contact; with contact_options[0] = 0, mode "paper", none is read):
     "contact_rest",     # (2, 2 + K) rest heights of the foot points (lowered in place while streaming)
     "contact_options",  # (on, update rest, clearance, min_length, continuity kind, height tolerance,
-                        #  CoP margin)
+                        #  CoP margin, whole sole left, whole sole right, touch speed)
     "contact_state",    # (2,) the previous frame's left share and DDCS share (updated in place)
 ))
 
@@ -254,12 +254,12 @@ def solve_frames(x, cfg, out):
         f, axis, o0 = g.f, g.axis, g.left.origin
         feet, planted, offset0 = _feet_record(g), g.planted, 0.0
         if contact:  # ---- mode "contact" (§8): soles shortened to their part on the ground
-            A, B, C, D, slow, low, level, offset0 = contact_feet(
+            A, B, C, D, speed, low, level, touch, offset0 = contact_feet(
                 x.placement[i], x.jacobian[i], x.velocity[i], cfg.local, cfg.n_local, cfg.contact_rest,
                 cfg.contact_options[1:], up, h, cfg.max_speed, cfg.max_height)
             feet = Feet(A, B, C, D, feet.oL, feet.oR)
-            st = contact_support(dot(f, up), cfg.flight, slow, low, level, soles, axis.sx, axis.sy,
-                                 cfg.contact_options[6])
+            st = contact_support(dot(f, up), cfg.flight, speed, (cfg.max_speed, cfg.contact_options[9]), low, level,
+                                 touch, soles, axis.sx, axis.sy, cfg.contact_options[6])
         else:
             st = support_state(dot(f, up), cfg.flight, planted, g.low, soles, axis.sx, axis.sy)
         # ---- §4–5: the loads

@@ -251,11 +251,19 @@ def support_state(fz, flight, planted, low, soles, sx, sy):
 
 
 @jit
-def contact_support(fz, flight, slow, low, level, soles, sx, sy, margin):
+def contact_support(fz, flight, speed, speeds, low, level, touch, soles, sx, sy, margin):
     """Mode "contact"'s support rule of one frame (docs/method.md §8), from each foot's own kinematics:
     ``low`` (lowest sole point within the contact height), ``level`` (least clearance within the height
-    tolerance of the other foot's: :func:`cfmest.method.contact.contact_feet`), ``slow`` (the feet's
-    lowest points slow relative to each other), the subpoint ``(sx, sy)`` and the sole points.
+    tolerance of the other foot's), ``touch`` (a sole point within the clearance of its rest height;
+    all three from :func:`cfmest.method.contact.contact_feet`), the subpoint ``(sx, sy)`` and the sole
+    points; ``speed`` is the feet's relative horizontal speed and ``speeds`` its bounds ``(max_speed,
+    touch_speed)``.
+
+    0. both feet touching the ground and level, moving relative to each other faster than
+       ``max_speed`` but slower than ``touch_speed`` (soles on the ground do not slide: this is the
+       kinematics' skating, or a foot lifting or landing): double support when the subpoint lies more
+       than ``margin`` outside both soles (neither foot alone can carry the wrench), else single
+       support on the foot nearer to it;
 
     1. flight below ``flight`` (as :func:`support_state`);
     2. both feet low and slow relative to each other: **double support** when both are level (two
@@ -273,6 +281,15 @@ def contact_support(fz, flight, slow, low, level, soles, sx, sy, margin):
     if fz < flight:
         return FLIGHT
     on0, on1 = low[0] and level[0], low[1] and level[1]
+    if on0 and on1 and touch[0] and touch[1] and speeds[0] <= speed < speeds[1]:
+        # both soles touch the ground, skating relative to each other: double support where neither
+        # foot alone could carry the wrench, else the foot whose sole holds the subpoint
+        dl = hull_distance(polygon(soles.x[0], soles.y[0], soles.n[0]), sx, sy)
+        dr = hull_distance(polygon(soles.x[1], soles.y[1], soles.n[1]), sx, sy)
+        if dl > margin and dr > margin:
+            return DOUBLE
+        return SINGLE_RIGHT if dr < dl else SINGLE_LEFT
+    slow = speed < speeds[0]
     if low[0] and low[1] and slow:
         if on0 and on1:
             return DOUBLE
