@@ -125,7 +125,7 @@ def table(results):
         for mode in MODES:
             r = res[mode]
 
-            def pair(comp):
+            def pair(comp, r=r):
                 return " / ".join(f"{fmt(r[f'{s} {comp}'][0])} ({fmt(r[f'{s} {comp}'][1], 2)})" for s in SIDES)
 
             floor = " / ".join(f"{fmt(r[f'floor {c}'][0])} ({fmt(r[f'floor {c}'][1], 2)})" for c, _ in COMPONENTS)

@@ -275,10 +275,12 @@ def test_cli_does_not_filter_rra_twice(tmp_path):
     assert summary["filter"]["cutoff_hz"] is None and summary["estimator"]["mode"] == "contact"
 
 
-def test_a_foot_never_flat_falls_back_to_the_paper_with_a_warning(gait_adjusted, walk):
+def test_a_foot_never_flat_keeps_its_whole_sole_and_says_so(gait_adjusted, walk):
     """walk1 RRA 0.75-1.25 s cuts the left foot's stance off (toe-off at the start, heel strike at the end): its heel
-    and toe are never on the ground together, so contact mode cannot tell its contact region and gives the paper's
-    method, saying so; on the full cycle both feet are flat at mid-stance and nothing is said."""
+    and toe are never on the ground together, so contact mode cannot tell its contact region: the left sole keeps its
+    whole segment (the paper's), the estimate names it with its frames and one warning says so; the right foot keeps
+    its contact regions (the estimate differs from the paper's method). On the full cycle both feet are flat at
+    mid-stance and nothing is said."""
     import warnings
 
     from cfmest.method.contact import flat_stance, rest_heights
@@ -287,10 +289,10 @@ def test_a_foot_never_flat_falls_back_to_the_paper_with_a_warning(gait_adjusted,
     assert flat_stance(gait_adjusted, short.q, rest_heights(gait_adjusted, short.q), 0.010).tolist() == [False, True]
     with pytest.warns(UserWarning, match="the left foot is never flat on the ground"):
         got = Estimator(gait_adjusted, contact()).estimate(short)
-    paper = Estimator(gait_adjusted).estimate(short)
-    assert (paper.state == int(Support.DOUBLE)).any()
-    np.testing.assert_array_equal(got.force, paper.force)
+    assert [(n.part, n.foot) for n in got.method_notes] == [("contact_region", "left")]
+    paper = Estimator(gait_adjusted, EstimatorConfig(mode="paper")).estimate(short)
+    assert (paper.state == int(Support.DOUBLE)).any() and not np.array_equal(got.force, paper.force)
     assert flat_stance(gait_adjusted, walk.q, rest_heights(gait_adjusted, walk.q), 0.010).all()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        Estimator(gait_adjusted, contact()).estimate(walk)
+        assert Estimator(gait_adjusted, contact()).estimate(walk).method_notes == ()

@@ -154,21 +154,26 @@ def rest_heights(model, q: np.ndarray | None = None, heights: np.ndarray | None 
     frames ``q`` (N, nq) (non-finite frames skipped), or over given :func:`point_heights`. Returns
     (2, 2 + K) in the kernel's row order, unequal soles padded with their last point.
 
-    **One ground for both feet** (``tolerance``, m; :attr:`ContactConfig.height_tolerance`): a foot
-    whose lowest sole point never comes within ``tolerance`` of the other foot's lowest (its lowest
-    rest height, sole rows) never reached the ground in the motion (a foot held up through a
-    one-leg stance); its rest heights are lowered by that excess, so that its lowest sole point
-    rests where the other's does and its clearance is its true height above the ground."""
+    **One ground for both feet** (``tolerance``, m; :attr:`ContactConfig.height_tolerance`). In the
+    model's reference pose (:attr:`cfmest.model.model.Model.reference_pose`: upright, both feet flat on
+    one level) each point's height above the lowest point of both feet, ``o_r``, is where it sits above
+    the sole (markers differ between the feet by up to ~2 cm in a scaled model). Each foot then tells
+    where the ground is, ``g_k = min_r (z⁰_r − o_r)`` over its heel and toe points (the bearing points of
+    a flat foot; a toe tip fixed on the foot body dips below its flat height at toe-off). A foot whose ``g_k`` lies more than
+    ``tolerance`` above the other's never reached the ground in the motion (a foot held up through a
+    one-leg stance): its rest heights are lowered by that excess, so that its clearance is its height
+    above the ground the other foot stood on."""
     z = point_heights(model, foot_placements(model, q)) if heights is None else heights  # type: ignore[arg-type]
     with np.errstate(invalid="ignore"):
         rest = np.nanmin(np.where(np.isfinite(z), z, np.inf), axis=0) if len(z) else None
     if rest is None:
         return np.full(z.shape[1:], np.inf)
     if tolerance is not None and np.isfinite(rest).all():
-        sole = rest[:, 2:] if rest.shape[1] > 2 else rest
-        low = sole.min(axis=1)
-        excess = low - low.min()
-        rest = rest - np.where(excess > tolerance, excess, 0.0)[:, None]
+        ref = point_heights(model, foot_placements(model, model.reference_pose()[None]))[0]
+        if np.isfinite(ref).all():
+            g = (rest - (ref - ref.min()))[:, :2].min(axis=1)  # heel and toe point: a flat foot's bearing points
+            excess = g - g.min()
+            rest = rest - np.where(excess > tolerance, excess, 0.0)[:, None]
     return rest
 
 
