@@ -105,7 +105,9 @@ def trial_rows(label, folder, model_name, motion, loads):
                 cop.append(1000 * np.linalg.norm((e.cop[ok, i] - mc[side][ok])[:, [0, 2]], axis=1))
         row["DS CoP"] = float(np.concatenate(cop).mean()) if cop else np.nan
         fl = e.flags
-        row["air"] = float(100 * fl.masks["load_on_foot_in_air"].mean())
+        air = fl.masks["load_on_foot_in_air"]
+        row["air"] = float(100 * air[scored].mean()) if scored.any() else np.nan
+        row["air frames"] = [float(x) for x in e.time[scored & air]]
         other = np.isfinite(tot_m[:, 1]) & (tot_m[:, 1] < e.total_force[:, 1] - 0.2 * bw)
         row["box/chair"] = (int(other.sum()), float(100 * fl.any()[other].mean()) if other.any() else np.nan)
         row["notes"] = notes

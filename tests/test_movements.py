@@ -259,3 +259,23 @@ def test_heights_premise_of_the_held_foot(model):
     stand = on_ground(model, coords(model))
     z = point_heights(model, foot_placements(model, model.state(stand[None])))[0]
     assert z[:, 2:].min() == pytest.approx(0.02)
+
+
+def test_summary_names_the_fallback(gait_adjusted):
+    """_summary.json's ``method_fallbacks``: the part, the foot, why, and the frames (as runs of indices)."""
+    from conftest import GAIT, need
+
+    from cfmest.app.outputs import summary
+    from cfmest.app.pipeline import run_estimation
+    from cfmest.motion.kinematics import FilterSpec
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run = run_estimation(gait_adjusted, str(need(f"{GAIT}/subject01_walk1_RRA_Kinematics_q.sto")),
+                             EstimatorConfig(joint_moments=False), FilterSpec(None))
+        full = run_estimation(gait_adjusted, str(need(f"{GAIT}/subject01_walk1_RRA_full_Kinematics_q.sto")),
+                              EstimatorConfig(joint_moments=False), FilterSpec(None))
+    (fb,) = summary(run)["method_fallbacks"]
+    assert fb["part"] == "contact_region" and fb["foot"] == "left" and "never flat" in fb["reason"]
+    assert fb["frames"] == int((run.estimate.state == int(Support.DOUBLE)).sum()) > 0
+    assert summary(full)["method_fallbacks"] == []
