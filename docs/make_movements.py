@@ -159,6 +159,25 @@ def targets(results):
     return "\n".join(lines)
 
 
+def before_after(before, results):
+    """Mode "contact" (the default) before issue 21's changes (``docs/figures/movements_before.json``, made by this
+    script on the code before them) and now; the paper's mode beside it (unchanged)."""
+    lines = ["| trial | vertical L / R | AP L / R | ML L / R | DS CoP (mm) | support agree (%) | paper's mode: vertical L / R |",
+             "|---|---|---|---|---|---|---|"]
+
+    def lr(r, comp):
+        return " / ".join(fmt(r[f"{s} {comp}"][0]) for s in SIDES)
+
+    for label, res in results.items():
+        if label not in before:
+            continue
+        b, a, p = before[label]["contact"], res["contact"], res["paper"]
+        cells = [f"{lr(b, c)} → **{lr(a, c)}**" for c in ("vertical", "AP", "ML")]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {fmt(b['DS CoP'], 0)} → **{fmt(a['DS CoP'], 0)}** | "
+                     f"{fmt(b['support agreement'])} → **{fmt(a['support agreement'])}** | {lr(p, 'vertical')} |")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=str(HERE / "movements.md"))
@@ -177,6 +196,13 @@ def main(argv=None):
             "continuity \"phase\" in mode \"contact\"). Scored frames: the plates' total vertical force within 20 % of "
             "body weight of the kinematics' total.", "", table(results), "",
             "## Targets (mode \"contact\")", "", targets(results), ""]
+    before_file = HERE / "figures" / "movements_before.json"
+    if before_file.exists():
+        text += ["## Before and after issue 21 (mode \"contact\", rRMSE %)", "",
+                 "Before: the same script on the code before issue 21's changes (its figures kept in "
+                 "docs/figures/movements_before.json); then before → **now**. The paper's mode is unchanged (its "
+                 "figures in the first table are the same before and after).", "",
+                 before_after(json.loads(before_file.read_text()), results), ""]
     notes = [(label, res["contact"]["notes"]) for label, res in results.items() if res["contact"]["notes"]]
     if notes:
         text += ["## Warnings of mode \"contact\"", ""]
