@@ -250,6 +250,12 @@ def support_state(fz, flight, planted, low, soles, sx, sy):
     return SINGLE_RIGHT if dr < dl else SINGLE_LEFT  # a tie goes to the left
 
 
+#: m; how far outside both soles the subpoint must lie for two skating feet to be in double support
+#: (rule 0 of :func:`contact_support`): at a foot's lift-off or landing the kinematic centre of pressure
+#: is off by several centimetres (as :data:`cfmest.method.flags.SUPPORT_TOLERANCE`)
+SKATING_MARGIN = 0.05
+
+
 @jit
 def contact_support(fz, flight, speed, speeds, low, level, touch, soles, sx, sy, margin):
     """Mode "contact"'s support rule of one frame (docs/method.md §8), from each foot's own kinematics:
@@ -262,8 +268,8 @@ def contact_support(fz, flight, speed, speeds, low, level, touch, soles, sx, sy,
     0. both feet touching the ground and level, moving relative to each other faster than
        ``max_speed`` but slower than ``touch_speed`` (soles on the ground do not slide: this is the
        kinematics' skating, or a foot lifting or landing): double support when the subpoint lies more
-       than ``margin`` outside both soles (neither foot alone can carry the wrench), else single
-       support on the foot nearer to it;
+       than :data:`SKATING_MARGIN` outside both soles (neither foot alone can carry the wrench), else
+       single support on the foot nearer to it;
 
     1. flight below ``flight`` (as :func:`support_state`);
     2. both feet low and slow relative to each other: **double support** when both are level (two
@@ -286,7 +292,7 @@ def contact_support(fz, flight, speed, speeds, low, level, touch, soles, sx, sy,
         # foot alone could carry the wrench, else the foot whose sole holds the subpoint
         dl = hull_distance(polygon(soles.x[0], soles.y[0], soles.n[0]), sx, sy)
         dr = hull_distance(polygon(soles.x[1], soles.y[1], soles.n[1]), sx, sy)
-        if dl > margin and dr > margin:
+        if dl > SKATING_MARGIN and dr > SKATING_MARGIN:
             return DOUBLE
         return SINGLE_RIGHT if dr < dl else SINGLE_LEFT
     slow = speed < speeds[0]
