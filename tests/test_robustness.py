@@ -111,7 +111,8 @@ CASES = [
     # frames' CoP 6-10 cm ahead of the toes, and they are flagged
     estimate_ok("radians_says_degrees.mot", ("radians_says_degrees.mot", "indegrees=no"),
                 ("radians_says_degrees.mot", "3 of 40 frames flagged", "other_contact")),
-    estimate_ok("outside_ranges.mot", ("outside_ranges.mot", "coordinate ranges", "knee_angle_r")),
+    estimate_ok("outside_ranges.mot", ("outside_ranges.mot", "coordinate ranges", "knee_angle_r"),
+                ("never flat", "whole sole")),  # its ramped knee keeps a foot off flat: said, not silent (issue 21)
     Case("id-valid.mot", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads.xml"), outputs=("valid_inverse_dynamics.sto", "valid_inverse_dynamics.json")),
     Case("id-loads_short.xml", ("id", MODEL, "{C}/valid.mot", "-o", "{OUT}", "--loads", "{C}/loads_short.xml"),
          warns=(("loads_short.xml", "no load is applied outside"),), outputs=("valid_inverse_dynamics.sto", "valid_inverse_dynamics.json")),

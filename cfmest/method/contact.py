@@ -35,17 +35,15 @@ metatarsal heads and toe off under the toes (the segment extends past the toe
 point to the toe tip, where the trailing foot's load ends). Flat foot leaves
 the whole segment, heel to toe tip.
 
-**Support.** A foot is *in contact* when its least clearance is at most
-``clearance``. Double support: both in contact and their least-clearance
-points moving horizontally relative to each other at less than the support
-threshold (:class:`cfmest.method.support.SupportConfig`, as the paper mode's planted
-test); otherwise the paper mode's rule (the foot within the contact height, or
-whose sole polygon holds the subpoint). So double support starts when the
-landing foot's sole reaches the ground and ends when the lifting foot's last
-sole point leaves it, not when the central axis crosses a polygon edge. (Using
-"one foot in contact" for single support as well moved the load to a landing
-foot 10–20 ms early on the Hamner run, IK kinematics: a foot within 10 mm of
-the ground is not yet loaded at touchdown speeds of ~1 m/s.)
+**Support.** From each foot's own clearances (:func:`contact_feet`; the rule is
+:func:`cfmest.method.support.contact_support`, docs/method.md §8): a foot is *low* (lowest sole point
+within the contact height), *level* (least clearance within ``height_tolerance`` of the other foot's:
+not held above it) and *touching* (least clearance within ``clearance``). Both low, level and slow
+relative to each other is double support whatever the subpoint — standing, squatting, sitting down,
+landing on both feet; a foot held above the other is off the ground unless the lower sole cannot carry
+the wrench. The rest heights of both feet refer to one ground (:func:`rest_heights` with a tolerance:
+a foot that never reached the ground has its rest heights lowered to it). (Using "one foot in contact"
+for single support moved the load to a landing foot 10–20 ms early on the Hamner run, IK kinematics.)
 
 Everything here is compiled (Numba) and runs inside the estimator's kernel
 (:func:`cfmest.method.solve.solve_frames`); :func:`contact_region` is the same rule
