@@ -35,17 +35,15 @@ metatarsal heads and toe off under the toes (the segment extends past the toe
 point to the toe tip, where the trailing foot's load ends). Flat foot leaves
 the whole segment, heel to toe tip.
 
-**Support.** A foot is *in contact* when its least clearance is at most
-``clearance``. Double support: both in contact and their least-clearance
-points moving horizontally relative to each other at less than the support
-threshold (:class:`cfmest.method.support.SupportConfig`, as the paper mode's planted
-test); otherwise the paper mode's rule (the foot within the contact height, or
-whose sole polygon holds the subpoint). So double support starts when the
-landing foot's sole reaches the ground and ends when the lifting foot's last
-sole point leaves it, not when the central axis crosses a polygon edge. (Using
-"one foot in contact" for single support as well moved the load to a landing
-foot 10–20 ms early on the Hamner run, IK kinematics: a foot within 10 mm of
-the ground is not yet loaded at touchdown speeds of ~1 m/s.)
+**Support.** From each foot's own clearances (:func:`contact_feet`; the rule is
+:func:`cfmest.method.support.contact_support`, docs/method.md §8): a foot is *low* (lowest sole point
+within the contact height), *level* (least clearance within ``height_tolerance`` of the other foot's:
+not held above it) and *touching* (least clearance within ``clearance``). Both low, level and slow
+relative to each other is double support whatever the subpoint — standing, squatting, sitting down,
+landing on both feet; a foot held above the other is off the ground unless the lower sole cannot carry
+the wrench. The rest heights of both feet refer to one ground (:func:`rest_heights` with a tolerance:
+a foot that never reached the ground has its rest heights lowered to it). (Using "one foot in contact"
+for single support moved the load to a landing foot 10–20 ms early on the Hamner run, IK kinematics.)
 
 Everything here is compiled (Numba) and runs inside the estimator's kernel
 (:func:`cfmest.method.solve.solve_frames`); :func:`contact_region` is the same rule
@@ -73,15 +71,33 @@ class ContactConfig:
         rest: "motion" (rest heights from the whole motion, :func:`rest_heights`; offline) or
             "running" (the lowest height seen so far, updated by every frame; causal, for a
             controller: until a foot has been flat once, its whole sole counts as on the ground).
+        height_tolerance: m; two feet on one ground have their lowest sole points at one height:
+            a foot whose lowest sole point is more than this above the other's is off the ground
+            (the soft tissue under a loaded sole compresses ~1 cm; markers sit a few mm
+            asymmetrically), whatever the motion's own minimum heights.
+        cop_margin: m; a foot held above the other is still on the ground when the subpoint lies more
+            than this outside the lower foot's sole polygon (one sole cannot carry that wrench; the
+            kinematic centre of pressure is known to 1–2 cm in quasi-static stance).
+        touch_speed: m/s; two feet both touching the ground (a sole point of each within
+            ``clearance`` of its rest height) are in double support when they move relative to each
+            other slower than this: soles on the ground do not move, so what they show is the
+            kinematics' skating (markerless IK: up to 1.5 m/s on the OpenCap drop jump DJ2, the trial
+            this bound was set on), while a swing foot passing within 1 cm of its rest height moves at
+            3–5 m/s relative to the stance foot.
     """
 
     clearance: float = 0.010
     min_length: float = 0.02
     rest: str = "motion"
+    height_tolerance: float = 0.015
+    cop_margin: float = 0.02
+    touch_speed: float = 2.0
 
     def __post_init__(self):
-        if not (self.clearance > 0 and self.min_length > 0):
-            raise ValueError(f"clearance and min_length must be > 0, got {self.clearance}, {self.min_length}")
+        if not (self.clearance > 0 and self.min_length > 0 and self.height_tolerance > 0
+                and self.cop_margin >= 0 and self.touch_speed >= 0):
+            raise ValueError(f"clearance, min_length and height_tolerance must be > 0, got {self.clearance}, "
+                             f"{self.min_length}, {self.height_tolerance}")
         if self.rest not in ("motion", "running"):
             raise ValueError(f"rest must be 'motion' or 'running', got {self.rest!r}")
 
@@ -130,14 +146,33 @@ def foot_placements(model, q: np.ndarray) -> np.ndarray:
     return out
 
 
-def rest_heights(model, q: np.ndarray | None = None, heights: np.ndarray | None = None) -> np.ndarray:
+def rest_heights(model, q: np.ndarray | None = None, heights: np.ndarray | None = None,
+                 tolerance: float | None = None) -> np.ndarray:
     """Rest height of every point of both feet: its lowest height above the ground plane over the
     frames ``q`` (N, nq) (non-finite frames skipped), or over given :func:`point_heights`. Returns
-    (2, 2 + K) in the kernel's row order, unequal soles padded with their last point."""
+    (2, 2 + K) in the kernel's row order, unequal soles padded with their last point.
+
+    **One ground for both feet** (``tolerance``, m; :attr:`ContactConfig.height_tolerance`). In the
+    model's reference pose (:attr:`cfmest.model.model.Model.reference_pose`: upright, both feet flat on
+    one level) each point's height above the lowest point of both feet, ``o_r``, is where it sits above
+    the sole (markers differ between the feet by up to ~2 cm in a scaled model). Each foot then tells
+    where the ground is, ``g_k = min_r (z⁰_r − o_r)`` over its heel and toe points (the bearing points of
+    a flat foot; a toe tip fixed on the foot body dips below its flat height at toe-off). A foot whose ``g_k`` lies more than
+    ``tolerance`` above the other's never reached the ground in the motion (a foot held up through a
+    one-leg stance): its rest heights are lowered by that excess, so that its clearance is its height
+    above the ground the other foot stood on."""
     z = point_heights(model, foot_placements(model, q)) if heights is None else heights  # type: ignore[arg-type]
     with np.errstate(invalid="ignore"):
         rest = np.nanmin(np.where(np.isfinite(z), z, np.inf), axis=0) if len(z) else None
-    return np.full(z.shape[1:], np.inf) if rest is None else rest
+    if rest is None:
+        return np.full(z.shape[1:], np.inf)
+    if tolerance is not None and np.isfinite(rest).all():
+        ref = point_heights(model, foot_placements(model, model.reference_pose()[None]))[0]
+        if np.isfinite(ref).all():
+            g = (rest - (ref - ref.min()))[:, :2].min(axis=1)  # heel and toe point: a flat foot's bearing points
+            excess = g - g.min()
+            rest = rest - np.where(excess > tolerance, excess, 0.0)[:, None]
+    return rest
 
 
 def flat_stance(model, q: np.ndarray | None, rest: np.ndarray, clearance: float,
@@ -215,8 +250,18 @@ def _foot_region(H, J, v, local, n_local, rest, update, up, h, threshold, min_le
         clear[r] = z[r] - rest[r]
         if clear[r] < cmin:
             best, cmin = r, clear[r]
+    zlow = math.inf  # the lowest sole point's height (the rows after heel and toe)
+    for r in range(2, n):
+        zlow = min(zlow, z[r])
+    if n <= 2:
+        zlow = min(z[0], z[1])
+    # the region relative to the least-clearance point: a foot whose kinematics float or sink as a
+    # whole (video IK, rest heights taken in another posture) keeps the part of its sole that is lowest
+    rel = np.empty(n)
+    for r in range(n):
+        rel[r] = clear[r] - cmin
     order = np.argsort(alpha, kind="mergesort")  # stable
-    lo, hi = _region(alpha[order], clear[order], n, threshold)
+    lo, hi = _region(alpha[order], rel[order], n, threshold)
     half = 0.5 * min_length / L
     if hi - lo < 2.0 * half:
         mid = 0.5 * (lo + hi)
@@ -229,29 +274,38 @@ def _foot_region(H, J, v, local, n_local, rest, update, up, h, threshold, min_le
             t[x] += J[x, col] * v[col]
     rx, ry, rz = P[best, 0] - o0, P[best, 1] - o1, P[best, 2] - o2
     vel = (t[0] + t[4] * rz - t[5] * ry, t[1] + t[5] * rx - t[3] * rz, t[2] + t[3] * ry - t[4] * rx)
-    return Ap, Bp, cmin <= threshold, vel, lo * L
+    return Ap, Bp, cmin, vel, lo * L, zlow
 
 
 @_jit
-def contact_feet(placement, jacobian, velocity, local, n_local, rest, options, up, h, max_speed):
+def contact_feet(placement, jacobian, velocity, local, n_local, rest, options, up, h, max_speed, max_height):
     """Both feet of one frame (module docstring), for :func:`cfmest.method.solve.solve_frames`.
 
     Args:
         placement: (2, 4, 4), jacobian: (2, 6, nv), velocity: (nv,) — the frame's rows.
         rest: (2, 2 + K) rest heights (lowered in place when ``options[0]`` is ``"running"``).
-        options: ``(update rest, clearance, min_length)``.
+        options: ``(update rest, clearance, min_length, continuity kind, height tolerance, CoP margin,
+            whole sole left, whole sole right)`` (the last two: a foot never flat, its region the whole sole).
+        max_height: the contact height (m; :class:`cfmest.method.support.SupportConfig`).
 
     Returns:
-        ``(A, B, C, D, planted, in contact left, in contact right, offset left)``: the shortened
-        sole segments, both feet in contact and slow relative to each other, and how far ``A'``
+        ``(A, B, C, D, speed, low, level, touch, offset left)``: the shortened sole segments; the
+        horizontal speed of the feet's least-clearance points relative to each other (m/s); each foot
+        ``low`` (its lowest sole point within ``max_height`` of the ground), ``level`` (its least
+        clearance within the height tolerance of the other foot's: not held above it) and ``touch``
+        (a sole point within the clearance of its rest height), 2-tuples of bools; and how far ``A'``
         is from the heel along the left segment (m).
     """
-    update, threshold, min_length = options[0] != 0.0, options[1], options[2]
-    A, B, c0, v0, off0 = _foot_region(placement[0], jacobian[0], velocity, local[0], n_local[0], rest[0],
-                                      update, up, h, threshold, min_length)
-    C, D, c1, v1, _ = _foot_region(placement[1], jacobian[1], velocity, local[1], n_local[1], rest[1],
-                                   update, up, h, threshold, min_length)
+    update, threshold, min_length, tol = options[0] != 0.0, options[1], options[2], options[4]
+    # a foot never flat in the motion (options[6], options[7]): its whole sole, the paper's segment
+    t0 = math.inf if options[6] != 0.0 else threshold
+    t1 = math.inf if options[7] != 0.0 else threshold
+    A, B, c0, v0, off0, z0 = _foot_region(placement[0], jacobian[0], velocity, local[0], n_local[0], rest[0],
+                                          update, up, h, t0, min_length)
+    C, D, c1, v1, _, z1 = _foot_region(placement[1], jacobian[1], velocity, local[1], n_local[1], rest[1],
+                                       update, up, h, t1, min_length)
+    cm = min(c0, c1)
     rel = sub(v0, v1)
     rel = sub(rel, scale(dot(rel, up), up))  # horizontal
-    planted = c0 and c1 and norm(rel) < max_speed
-    return A, B, C, D, planted, c0, c1, off0
+    return (A, B, C, D, norm(rel), (z0 <= max_height, z1 <= max_height),
+            (c0 - cm <= tol, c1 - cm <= tol), (c0 <= threshold, c1 <= threshold), off0)

@@ -250,6 +250,65 @@ def support_state(fz, flight, planted, low, soles, sx, sy):
     return SINGLE_RIGHT if dr < dl else SINGLE_LEFT  # a tie goes to the left
 
 
+#: m; how far outside both soles the subpoint must lie for two skating feet to be in double support
+#: (rule 0 of :func:`contact_support`): at a foot's lift-off or landing the kinematic centre of pressure
+#: is off by several centimetres (as :data:`cfmest.method.flags.SUPPORT_TOLERANCE`)
+SKATING_MARGIN = 0.05
+
+
+@jit
+def contact_support(fz, flight, speed, speeds, low, level, touch, soles, sx, sy, margin):
+    """Mode "contact"'s support rule of one frame (docs/method.md §8), from each foot's own kinematics:
+    ``low`` (lowest sole point within the contact height), ``level`` (least clearance within the height
+    tolerance of the other foot's), ``touch`` (a sole point within the clearance of its rest height;
+    all three from :func:`cfmest.method.contact.contact_feet`), the subpoint ``(sx, sy)`` and the sole
+    points; ``speed`` is the feet's relative horizontal speed and ``speeds`` its bounds ``(max_speed,
+    touch_speed)``.
+
+    0. both feet touching the ground and level, moving relative to each other faster than
+       ``max_speed`` but slower than ``touch_speed`` (soles on the ground do not slide: this is the
+       kinematics' skating, or a foot lifting or landing): double support when the subpoint lies more
+       than :data:`SKATING_MARGIN` outside both soles (neither foot alone can carry the wrench), else
+       single support on the foot nearer to it;
+
+    1. flight below ``flight`` (as :func:`support_state`);
+    2. both feet low and slow relative to each other: **double support** when both are level (two
+       soles on one ground, still relative to each other: standing, squatting, rising from a chair,
+       landing on both feet, walking's double support); when one is held above the other, single
+       support on the lower one, unless the subpoint lies more than ``margin`` outside that foot's
+       sole polygon: one sole cannot carry a wrench whose centre of pressure is off it, so the
+       higher foot bears on the ground too (double support);
+    3. otherwise a foot that is not low, or not level while the other is, is off the ground and the
+       other carries the load; both low and level but moving relative to each other (a swing foot
+       passing the stance foot): :func:`support_state`'s subpoint rule.
+    """
+    if not math.isfinite(fz):
+        return INVALID
+    if fz < flight:
+        return FLIGHT
+    on0, on1 = low[0] and level[0], low[1] and level[1]
+    if on0 and on1 and touch[0] and touch[1] and speeds[0] <= speed < speeds[1]:
+        # both soles touch the ground, skating relative to each other: double support where neither
+        # foot alone could carry the wrench, else the foot whose sole holds the subpoint
+        dl = hull_distance(polygon(soles.x[0], soles.y[0], soles.n[0]), sx, sy)
+        dr = hull_distance(polygon(soles.x[1], soles.y[1], soles.n[1]), sx, sy)
+        if dl > SKATING_MARGIN and dr > SKATING_MARGIN:
+            return DOUBLE
+        return SINGLE_RIGHT if dr < dl else SINGLE_LEFT
+    slow = speed < speeds[0]
+    if low[0] and low[1] and slow:
+        if on0 and on1:
+            return DOUBLE
+        k = 0 if on0 else 1
+        d = hull_distance(polygon(soles.x[k], soles.y[k], soles.n[k]), sx, sy)
+        if d > margin:
+            return DOUBLE
+        return SINGLE_LEFT if k == 0 else SINGLE_RIGHT
+    if on0 != on1:
+        return SINGLE_LEFT if on0 else SINGLE_RIGHT
+    return support_state(fz, flight, False, low, soles, sx, sy)
+
+
 @jit
 def nearer_foot(soles, sx, sy):
     """The foot whose sole polygon's vertex mean is nearer the subpoint (a tie or NaN: the left, as
