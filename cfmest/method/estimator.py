@@ -846,16 +846,58 @@ class Estimator:
     # ------------------------------------------------------------------ analysis
     def energy_profile(self, q, v, a, c=None):
         """``E*(a)`` for one frame treated as double support (Figure 7c), on the candidates the
-        kernel's search starts from (:func:`cfmest.method.solve.energy_profile`).
+        kernel's search starts from (:func:`cfmest.method.solve.energy_profile`), on the whole soles (the
+        paper's); :meth:`energy_profiles` gives a motion's frames as :meth:`estimate` searched them.
 
         Returns:
             ``(a, E)`` sorted by ``a``, ``E = inf`` where infeasible; ``(None, None)`` if no candidate is feasible.
         """
+        return self._energy_profile(q, v, a, c, self.settings._replace(contact_options=self._paper_options()))
+
+    def _paper_options(self) -> np.ndarray:
+        o = self.settings.contact_options.copy()
+        o[0] = 0.0
+        return o
+
+    def energy_profiles(self, state, frames) -> list:
+        """``E*(a)`` of frames of a motion as :meth:`estimate` searched them: ``[(a, E)]`` per frame of
+        ``frames`` (indices into ``state``), ``a`` from the left heel (``Estimate.a``), sorted, ``E = inf``
+        where infeasible, ``(None, None)`` where no candidate is. Mode "contact": on each foot's sole part in
+        contact with the rest heights :meth:`estimate` takes (``contact.rest``: "motion", the whole motion's
+        lowest; "running", the lowest up to the frame); the paper's whole soles where it falls back to them (a
+        foot never flat). So each frame's ``(Estimate.a, Estimate.energy)`` lies on its curve (up to the
+        refinement between grid points)."""
+        Q = np.asarray(state.q, float)
+        V, A = np.asarray(state.v, float), np.asarray(state.a, float)
+        C = getattr(state, "c", None)
+        valid = np.flatnonzero(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(A).all(axis=1))
+        paper = self.settings._replace(contact_options=self._paper_options())
+        contact = self.config.mode == "contact"
+        running = self.config.contact.rest == "running"
+        if contact:
+            heights = point_heights(self.model, foot_placements(self.model, Q)[valid])
+            rest = rest_heights(self.model, heights=heights)
+            if not running and not flat_stance(self.model, None, rest, self.config.contact.clearance,
+                                               heights=heights).all():
+                contact = False  # estimate() falls back to the paper's method
+        out = []
+        for i in np.asarray(frames, int).tolist():
+            cfg = paper
+            if contact:
+                if running:
+                    rest = rest_heights(self.model, heights=heights[: int(np.searchsorted(valid, i, "right"))])
+                options = self.settings.contact_options.copy()
+                options[1] = 0.0  # the rest heights as given
+                cfg = self.settings._replace(contact_rest=np.array(rest, float), contact_options=options)
+            out.append(self._energy_profile(Q[i], V[i], A[i], None if C is None else C[i], cfg))
+        return out
+
+    def _energy_profile(self, q, v, a, c, settings):
         q, v, a = (np.asarray(x, float) for x in (q, v, a))
         x = self.frame_inputs(q[None], v[None], a[None], None if c is None else np.asarray(c, float)[None])
         n = len(self.settings.unit_grid) + 2
         grid, E = np.empty(n), np.empty(n)
-        if not solve.energy_profile(x, self.settings, grid, E):
+        if not solve.energy_profile(x, settings, grid, E):
             return None, None
         keep = np.isfinite(grid)
         grid, E = grid[keep], E[keep]

@@ -328,16 +328,25 @@ def phase_continuity(x, cfg, out):
 def energy_profile(x, cfg, a_out, E_out):
     """``E*(a)`` of frame 0 of ``x`` treated as double support (Figure 7c), on the candidates the
     estimate searches first (the grid and the two boundary ones, after the move of the central axis
-    when none is feasible): writes ``a`` and ``E`` (``inf`` where infeasible) into ``a_out``, ``E_out``
-    (G + 2,); returns whether some candidate is feasible."""
+    when none is feasible), with the feet :func:`solve_frames` uses (mode "contact": the sole parts in
+    contact, from ``cfg``'s rest heights, which are not changed): writes ``a`` (from the left heel, as
+    ``Outputs.a``) and ``E`` (``inf`` where infeasible) into ``a_out``, ``E_out`` (G + 2,); returns
+    whether some candidate is feasible."""
     ground = ground_of(cfg)
     sc = scratch(cfg)
     g = frame_geometry(x, 0, cfg, ground, sc.px, sc.py)
+    feet, offset0 = _feet_record(g), 0.0
+    if cfg.contact_options[0] != 0.0:
+        rest = cfg.contact_rest.copy()
+        A, B, C, D, _, _, _, offset0 = contact_feet(
+            x.placement[0], x.jacobian[0], x.velocity[0], cfg.local, cfg.n_local, rest,
+            cfg.contact_options[1:], cfg.up, cfg.h, cfg.max_speed)
+        feet = Feet(A, B, C, D, feet.oL, feet.oR)
     energy_rows(x.slopes[0], x.tau0[0], x.jacobian[0], selection_of(cfg), sc.rows)
-    table = ddcs_table(g.f, g.axis, _feet_record(g), sc.rows, search_of(cfg), ground, sc.table)
+    table = ddcs_table(g.f, g.axis, feet, sc.rows, search_of(cfg), ground, sc.table)
     tab = sc.table
     for i in range(tab.a.shape[0]):
-        a_out[i] = tab.a[i]
+        a_out[i] = tab.a[i] + offset0
         E_out[i] = energy_minimum(tab.c[i], tab.delta[i], cfg.weights)[1] if tab.ok[i] else math.inf
     return table.feasible
 

@@ -232,6 +232,9 @@ class Model:
     def from_osim(cls, osim_path: str | Path, feet=None, ground_height: float = 0.0) -> "Model":
         """Convert an OpenSim model in memory and load it.
 
+        The conversion is cached by content (:mod:`cfmest.model.cache`): a second load of the same
+        bytes with the same feet skips it.
+
         Args:
             osim_path: The ``.osim`` file (OpenSim 4, or 3.x upgraded on reading).
             feet: ``None`` (found by name), ``("calcn_l", "calcn_r")`` / ``"calcn_l,calcn_r"``
@@ -240,11 +243,17 @@ class Model:
                 without feet: inverse dynamics works, estimation refuses it.
             ground_height: Height of the ground plane along the up axis (m).
         """
-        with _errors_name(osim_path):
+        from .cache import cached_conversion
+
+        def build():
             conv = convert(osim_path, feet)
             _check_finite(conv, osim_path)
-            pm = _build_pinocchio_model(to_urdf_string(conv), osim_path, False)
-            return cls._assemble(pm, conv.sidecar(), False, None, None, str(osim_path), ground_height,
+            return to_urdf_string(conv), conv.sidecar()
+
+        with _errors_name(osim_path):
+            urdf, side, _ = cached_conversion(osim_path, _feet_key(feet), build)
+            pm = _build_pinocchio_model(urdf, osim_path, False)
+            return cls._assemble(pm, side, False, None, None, str(osim_path), ground_height,
                                  "drop" if feet is None else "refuse")
 
     @classmethod
@@ -343,6 +352,18 @@ class Model:
     def __repr__(self):
         return (f"Model({self.name!r}, nq={self.nq}, coordinates={len(self.coordinates)}, "
                 f"mass={self.total_mass:.3f} kg, feet={[f.geometry.body for f in self.feet.values()] or None})")
+
+
+def _feet_key(feet):
+    """The feet of :meth:`Model.from_osim` as a cache key's option (:mod:`cfmest.model.cache`): ``None``,
+    or the two body names; for geometry given per side, a value that cannot be keyed (not cached)."""
+    if feet is None:
+        return {"feet": None}
+    if isinstance(feet, str):
+        return {"feet": [b.strip() for b in feet.split(",")]}
+    if isinstance(feet, (tuple, list)) and all(isinstance(b, str) for b in feet):
+        return {"feet": [b.strip() for b in feet]}
+    return object()  # not JSON: the cache is skipped
 
 
 @contextmanager
