@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
+# the model cache (cfmest.model.cache) of this test session in a folder of its own, never the user's
+os.environ.setdefault("CFMEST_CACHE_DIR", __import__("tempfile").mkdtemp(prefix="cfmest-test-cache-"))
 
 from cfmest.data import data_path  # noqa: E402
 from cfmest.errors import DataNotFoundError  # noqa: E402

@@ -206,7 +206,9 @@ def results(tmp_path_factory):
 
 
 def error_lines(stderr: str) -> list[str]:
-    return [line for line in stderr.splitlines() if line.strip() and not line.startswith(WARNING)]
+    """The lines of stderr that are neither warnings nor progress (a slow stage's plain lines off a terminal)."""
+    return [line for line in stderr.splitlines()
+            if line.strip() and not line.startswith(WARNING) and not line.startswith("cfmest: progress: ")]
 
 
 def warning_lines(stderr: str) -> list[str]:
@@ -394,14 +396,13 @@ def test_failure_while_writing_leaves_nothing(tmp_path, monkeypatch, capsys, fai
 
 
 def test_failure_saving_a_figure_leaves_nothing(tmp_path, monkeypatch, capsys):
-    from cfmest.app import plots
+    from cfmest.app import outputs
     from cfmest.app.cli import main
 
-    def broken(fig, path):
-        plots.pyplot().close(fig)
+    def broken(path, png):
         raise OSError(28, "No space left on device", str(path))
 
-    monkeypatch.setattr(plots, "save_figure", broken)
+    monkeypatch.setattr(outputs, "_write_png", broken)
     out = tmp_path / "out"
     rc = main(["estimate", str(CORPUS / "tiny_biped.osim"), str(CORPUS / "valid.mot"), "-o", str(out)])
     err = capsys.readouterr().err

@@ -14,6 +14,7 @@ before or after the command.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 import warnings
@@ -24,9 +25,11 @@ from ..errors import CfmestError
 from .options import add_estimate_arguments, add_estimator_args, add_filter_args, add_model_args, finite, number, whole
 
 
-def _one_line_warnings():
+def _one_line_warnings(shown: bool = True):
+    """Warnings as one line each on stderr (``shown``), or none at all (``-q``: errors only)."""
     def show(message, category, filename, lineno, file=None, line=None):
-        print(f"cfmest: warning: {_one_line(message)}", file=sys.stderr)
+        if shown:
+            print(f"cfmest: warning: {_one_line(message)}", file=sys.stderr)
 
     warnings.showwarning = show
 
@@ -266,15 +269,21 @@ def cmd_estimate(args) -> int:
     if getattr(args, "trial", None):
         raise InputError("--trial applies to .b3d files and OpenCap session folders", args.model)
     _check_output(args.output)
+    if options.plots and os.environ.get("CFMEST_PRELOAD", "1") != "0":
+        from .plots import preload
+
+        preload()  # matplotlib imported beside the model and the kernel (cfmest.app.plots.preload)
     job = TrialJob(args.model, args.motion, args.output, args.measured, options=options)
     result = compute_job(job, progress=not args.quiet)
     t0 = time.perf_counter()
     paths = write_job(result)
     if not args.quiet:
         tm = result.run.timings
+        written = time.perf_counter() - t0
         print(f"{len(result.run.estimate)} frames: estimation {tm.estimation_s:.2f} s ({tm.frames_per_s:.0f} frames/s); "
               f"reading {tm.reading_s:.2f} s, filtering {tm.filtering_s:.2f} s, flags {tm.flags_s:.2f} s, "
-              f"writing {time.perf_counter() - t0:.2f} s; once per run: model {tm.setup_s:.2f} s, start-up "
+              f"figures {tm.figures_s:.2f} s, writing {max(written - tm.figures_s, 0.0):.2f} s; once per run: model "
+              f"{tm.setup_s:.2f} s{' (cached conversion)' if tm.model_cached else ''}, start-up "
               f"{tm.startup_s:.2f} s (of which the kernel's {'compile' if tm.compile_s > 5 else 'load'} "
               f"{tm.compile_s:.2f} s). Wrote:")
         _print_written(paths, result)
@@ -641,7 +650,8 @@ def add_split_parser(subparsers):
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cfmest", allow_abbrev=False, description="Ground contact forces and moments from kinematics "
                                 "(DDCS + minimum energy, Li et al. 2023).")
-    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors (no warnings, no progress)")
+    p.add_argument("--verbose", "-v", action="store_true", help="also print each long stage and its time")
     p.add_argument("--version", action="version", version=f"cfmest {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -714,9 +724,11 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", allow_abbrev=False, help="run the whole pipeline on subject01 walk1 and print the validation table")
     d.add_argument("-o", "--output", default=None, help="output folder (default: a temporary folder)")
     d.set_defaults(func=cmd_demo)
-    for command in sub.choices.values():  # -q after the command too (SUPPRESS keeps one given before it)
+    for command in sub.choices.values():  # -q, -v after the command too (SUPPRESS keeps one given before it)
         command.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
-                             help="print nothing but errors")
+                             help="print nothing but errors (no warnings, no progress)")
+        command.add_argument("--verbose", "-v", action="store_true", default=argparse.SUPPRESS,
+                             help="also print each long stage and its time")
     return p
 
 
@@ -730,11 +742,23 @@ def main(argv=None) -> int:
     Set the environment variable ``CFMEST_DEBUG=1`` to get the traceback of an
     internal error instead of its one-line report.
     """
-    import os
-
     parser = build_parser()
     args = parser.parse_args(argv)
-    _one_line_warnings()
+    from .progress import set_verbosity
+
+    if args.quiet and getattr(args, "verbose", False):
+        parser.error("-q and -v are exclusive")
+    level = 0 if args.quiet else 2 if getattr(args, "verbose", False) else 1
+    set_verbosity(level)
+    _one_line_warnings(level > 0)
+    try:
+        return _run(args)
+    finally:
+        set_verbosity(1, stages=False)  # the library's default again (main may be called in-process)
+
+
+def _run(args) -> int:
+    """``args.func(args)`` with every failure turned into its one-line report and exit status (:func:`main`)."""
     try:
         return args.func(args)
     except CfmestError as exc:

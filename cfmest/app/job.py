@@ -368,7 +368,11 @@ def compute_job(job: TrialJob, model=None, progress: bool = False) -> JobResult:
             loads = read_measured_loads(job.measured)
         t1 = clock()
         if model is None:
-            model = load_model(job.model, opts.feet)
+            from .pipeline import stage
+
+            with stage("loading the model") as st:
+                model = load_model(job.model, opts.feet)
+                st.note = "conversion from the model cache" if getattr(model, "from_cache", False) else ""
         else:
             model = model() if callable(model) else model
             model.require_feet()
@@ -393,7 +397,8 @@ def compute_job(job: TrialJob, model=None, progress: bool = False) -> JobResult:
                          motion_path=label)
     tm = run.timings
     run = replace(run, timings=replace(tm, reading_s=tm.reading_s + t_read, setup_s=t_setup,
-                                       startup_s=tm.startup_s + t_load))
+                                       startup_s=tm.startup_s + t_load,
+                                       model_cached=bool(getattr(model, "from_cache", False))))
     if exo is not None:  # the device joints' torques with the estimated loads, exo_<joint>_moment in _id.sto
         run = replace(run, device_moments=exo.device_moments(run.state, run.estimate))
     stem = job.stem()

@@ -32,7 +32,7 @@ from ..osim.storage import (
 from .events import detect_events, events_csv, events_summary
 from .grf_table import Normalisation, flag_words, grf_csv, support_words
 from .inverse_dynamics import generalized_force_table
-from .pipeline import SHORT, SIDES, EstimationRun, compare, measured_raw_and_matched
+from .pipeline import SHORT, SIDES, EstimationRun, compare, measured_raw_and_matched, stage
 
 
 def cfm_table(run: EstimationRun) -> Table:
@@ -230,20 +230,12 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True,
                            threshold, "estimate")
     ev_meas = None if meas is None else detect_events(run.estimate.time, meas, run.model.up, threshold, "measured")
     norm = Normalisation.of(run.model)
+    t_figures = _time.perf_counter()
     figs = {}
     if plots:
-        from .plots import cfm_figure, cop_figure, energy_figure, stance_figure
-
-        figs[f"{stem}_cfm.png"] = cfm_figure(run, meas)
-        figs[f"{stem}_energy.png"] = energy_figure(run)
-        figs[f"{stem}_stance.png"] = stance_figure(run, ev_est, meas, ev_meas)
-        figs[f"{stem}_cop.png"] = cop_figure(run, meas_cop)
-        if measured is not None and not measured.grf and run.estimate.joint_moments is not None:
-            from .inverse_dynamics import coordinate_forces_with_loads, measured_body_loads
-            from .plots import moments_figure
-
-            loads = measured_body_loads(run.model, measured, run.state.time)
-            figs[f"{stem}_moments.png"] = moments_figure(run, coordinate_forces_with_loads(run.model, run.state, loads))
+        with stage("drawing the figures"):
+            figs = _figure_pngs(run, measured, meas, meas_cop, ev_est, ev_meas)
+    figures_s = _time.perf_counter() - t_figures
     # each table is formatted in one compiled call on both cores (cfmest.osim.floats): one after
     # the other, as running them side by side would only put four threads on two cores
     texts = {f"{stem}_cfm.mot": _storage_text(cfm_table(run), stem + "_cfm.mot"),
@@ -253,12 +245,47 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True,
              f"{stem}_events.csv": events_csv(ev_est + (ev_meas or []))}
     if run.estimate.joint_moments is not None:
         texts[f"{stem}_id.sto"] = _storage_text(id_table(run), stem + "_id.sto")
-    timings = dataclasses.replace(run.timings, writing_s=_time.perf_counter() - t0)  # formatting; the files follow
+    timings = dataclasses.replace(run.timings, writing_s=_time.perf_counter() - t0 - figures_s,  # the files follow
+                                  figures_s=figures_s)
     texts[f"{stem}_summary.json"] = summary_json(summary(dataclasses.replace(run, timings=timings), report,
                                                          report_m, events_summary(ev_est, ev_meas, threshold),
                                                          norm.to_dict()))
     writers = {name: (lambda p, text=text: atomic_write_text(p, text)) for name, text in texts.items()}
-    return write_all(outdir, writers, figs, inputs=run_inputs(run, measured))
+    writers.update({name: (lambda p, png=png: _write_png(p, png)) for name, png in figs.items()})
+    return write_all(outdir, writers, inputs=run_inputs(run, measured))
+
+
+def _figure_pngs(run: EstimationRun, measured, meas, meas_cop, ev_est, ev_meas) -> dict[str, bytes]:
+    """The figures of ``cfmest estimate`` (:mod:`cfmest.app.plots`), drawn and encoded: ``{name: PNG}``."""
+    from .plots import cfm_figure, close_figure, cop_figure, energy_figure, figure_png, stance_figure
+
+    stem = run.stem
+    makers = {f"{stem}_cfm.png": lambda: cfm_figure(run, meas),
+              f"{stem}_energy.png": lambda: energy_figure(run),
+              f"{stem}_stance.png": lambda: stance_figure(run, ev_est, meas, ev_meas),
+              f"{stem}_cop.png": lambda: cop_figure(run, meas_cop)}
+    if measured is not None and not measured.grf and run.estimate.joint_moments is not None:
+        from .inverse_dynamics import coordinate_forces_with_loads, measured_body_loads
+        from .plots import moments_figure
+
+        def moments():
+            loads = measured_body_loads(run.model, measured, run.state.time)
+            return moments_figure(run, coordinate_forces_with_loads(run.model, run.state, loads))
+
+        makers[f"{stem}_moments.png"] = moments
+    out = {}
+    for name, make in makers.items():
+        fig = make()
+        try:
+            out[name] = figure_png(fig)
+        finally:
+            close_figure(fig)
+    return out
+
+
+def _write_png(path, png: bytes) -> None:
+    """One figure's PNG (:func:`cfmest.app.plots.figure_png`) into the staging folder of :func:`write_all`."""
+    Path(path).write_bytes(png)
 
 
 def run_inputs(run: EstimationRun, measured=None) -> list[str]:

@@ -8,7 +8,6 @@ progress, timed stage by stage in :class:`StageTimes`), :func:`measured_at_frame
 """
 from __future__ import annotations
 
-import sys
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ from ..osim.loads import read_measured_loads
 from ..osim.storage import Table
 from .flags import FrameFlags
 from .inverse_dynamics import check_load_bodies
+from .progress import Progress, stage  # noqa: F401  (Progress: the counted stages' bar, used by the commands)
 
 SIDES = ("left", "right")
 #: m; the automatic ground is refused beyond this offset from the model's (a unit or axis error)
@@ -40,9 +40,11 @@ class StageTimes:
     Per run: ``reading_s`` (reading and checking the motion), ``setup_s`` (the model loaded or
     converted, the exoskeleton merged, the measured loads read and checked), ``filtering_s``
     (kinematics and their checks), ``estimation_s``, ``flags_s``, ``writing_s`` (formatting the
-    outputs; the files follow at once). Once per process: ``startup_s`` (the estimator built,
-    compiled code loaded and imports done), of which ``compile_s`` the kernel compiled or loaded
-    from its disk cache. ``frames_per_s`` is frames / ``estimation_s``.
+    outputs; the files follow at once), ``figures_s`` (the figures drawn and encoded as PNG, imports
+    included). Once per process: ``startup_s`` (the estimator built, compiled code loaded and imports
+    done), of which ``compile_s`` the kernel compiled or loaded from its disk cache; ``model_cached``:
+    the ``.osim``'s conversion came from the model cache (:mod:`cfmest.model.cache`; part of
+    ``setup_s``). ``frames_per_s`` is frames / ``estimation_s``.
     """
 
     reading_s: float = 0.0
@@ -53,7 +55,9 @@ class StageTimes:
     estimation_s: float = 0.0
     flags_s: float = 0.0
     writing_s: float = 0.0
+    figures_s: float = 0.0
     frames_per_s: float = 0.0
+    model_cached: bool = False
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -84,37 +88,6 @@ class EstimationRun:
     @property
     def stem(self) -> str:
         return self.name or Path(self.motion_path).stem
-
-
-class Progress:
-    """A one-line progress bar on stderr, shown only for runs longer than a second and only on a
-    terminal (so that logs and pipes see nothing but warnings and errors). Call it as
-    ``progress(done, total)``, as :meth:`~cfmest.method.estimator.Estimator.estimate` does."""
-
-    def __init__(self, enabled: bool, what: str = "frames"):
-        try:
-            tty = sys.stderr.isatty()
-        except (AttributeError, ValueError):
-            tty = False
-        self.enabled, self.what = enabled and tty, what
-        self.t0 = _time.perf_counter()
-        self.last = 0.0
-        self.shown = False
-        self.total = 0
-
-    def __call__(self, done: int, total: int):
-        self.total = total
-        if not self.enabled:
-            return
-        now = _time.perf_counter() - self.t0
-        if now > 1.0 and now - self.last > 0.2:
-            self.last, self.shown = now, True
-            n = int(30 * done / max(total, 1))
-            print(f"\r[{'#' * n}{'.' * (30 - n)}] {done}/{total} {self.what}", end="", file=sys.stderr, flush=True)
-
-    def close(self):
-        if self.shown:
-            print(f"\r[{'#' * 30}] {self.total}/{self.total} {self.what}", file=sys.stderr)
 
 
 def _estimate(est: Estimator, state, bar, motion_path: str) -> Estimate:
@@ -179,8 +152,9 @@ def run_estimation(model: Model, motion, config: EstimatorConfig | None = None,
         if exc.path is not None:
             raise
         raise type(exc)(exc.message, model.source or None, exc.line) from None
-    compile_s = est.warm_up()  # compiled code and imports: once per process, not per frame
-    kinematics_warm_up()
+    with stage("loading the compiled kernel"):  # compiled code and imports: once per process, not per frame
+        compile_s = est.warm_up()
+        kinematics_warm_up()
     t_start = clock()
     if given is not None:
         state = given

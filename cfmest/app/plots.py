@@ -34,6 +34,21 @@ def pyplot():
     return plt
 
 
+def preload():
+    """Import matplotlib's figure and Agg canvas in a daemon thread, started by a command that will draw
+    figures before it computes them: much of the import overlaps the loading of the compiled kernel
+    (which releases the GIL). Returns the thread; :func:`new_figure` then finds the modules loaded."""
+    import threading
+
+    def load():
+        from matplotlib.backends import backend_agg  # noqa: F401
+        from matplotlib import figure  # noqa: F401
+
+    t = threading.Thread(target=load, daemon=True, name="cfmest-matplotlib")
+    t.start()
+    return t
+
+
 def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = None, **kw):
     """``(figure, axes (nrows, ncols))``: a :class:`~matplotlib.figure.Figure` on an Agg canvas, with
     fixed ``margins`` (``subplots_adjust`` arguments) and at most five ticks an axis."""
@@ -136,6 +151,18 @@ def save_figure(fig, path: Path) -> None:
         if tmp.exists():
             tmp.unlink()
         close_figure(fig)
+
+
+def figure_png(fig) -> bytes:
+    """The PNG of a figure (as :func:`save_figure` writes it), then the figure closed."""
+    import io
+
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, dpi=DPI, format="png", pil_kwargs={"compress_level": 1})
+    finally:
+        close_figure(fig)
+    return buf.getvalue()
 
 
 def close_figure(fig) -> None:

@@ -100,6 +100,8 @@ class Model:
         self.multibody_order: tuple[str, ...] = ()
         #: foot bodies without foot markers, whose geometry came from the body (cfmest.model.convert)
         self.feet_from_bodies: tuple[str, ...] = ()
+        #: an ``.osim`` whose conversion came from the model cache (cfmest.model.cache)
+        self.from_cache = False
         if cmap is not None:
             if any(j.nq != 1 or j.nv != 1 for j in self.model.joints[1:]):
                 raise ModelError("a model with a coordinate map must have only 1-DoF joints", source)
@@ -251,10 +253,12 @@ class Model:
             return to_urdf_string(conv), conv.sidecar()
 
         with _errors_name(osim_path):
-            urdf, side, _ = cached_conversion(osim_path, _feet_key(feet), build)
+            urdf, side, hit = cached_conversion(osim_path, _feet_key(feet), build)
             pm = _build_pinocchio_model(urdf, osim_path, False)
-            return cls._assemble(pm, side, False, None, None, str(osim_path), ground_height,
-                                 "drop" if feet is None else "refuse")
+            model = cls._assemble(pm, side, False, None, None, str(osim_path), ground_height,
+                                  "drop" if feet is None else "refuse")
+        model.from_cache = hit
+        return model
 
     @classmethod
     def load(cls, path: str | Path, **kw) -> "Model":
