@@ -66,14 +66,24 @@ def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = N
 
 
 def shade_support(ax, t, state):
-    """Shade double support (grey) and flight (blue) behind a time plot."""
+    """Shade double support (grey) and flight (blue) behind a time plot: each run of frames from its
+    first frame's time to the next frame's, full height, one collection per state."""
+    from matplotlib.collections import PolyCollection
+
     for value, color in ((Support.DOUBLE, "0.85"), (Support.FLIGHT, "#dbe9f6")):
         on = state == value
         if not on.any():
             continue
         edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
-        for a, b in zip(edges[::2], edges[1::2]):
-            ax.axvspan(t[a], t[min(b, len(t) - 1)], color=color, lw=0, zorder=0)
+        x0, x1 = t[edges[::2]], t[np.minimum(edges[1::2], len(t) - 1)]
+        boxes = [((a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)) for a, b in zip(x0.tolist(), x1.tolist())]
+        ax.add_collection(PolyCollection(boxes, facecolors=color, edgecolors="none", linewidths=0, zorder=0,
+                                         transform=ax.get_xaxis_transform()), autolim=False)
+
+
+def title(ax, text: str, **kw) -> None:
+    """``ax.set_title`` at a fixed height (matplotlib otherwise places every title by the tick labels' boxes)."""
+    ax.set_title(text, y=1.0, **kw)
 
 
 def cfm_figure(run, measured: dict | None = None):
@@ -88,7 +98,7 @@ def cfm_figure(run, measured: dict | None = None):
             if measured is not None:
                 ax.plot(e.time, measured[side][:, k], color="k", lw=1.2, label="measured")
             ax.plot(e.time, f[:, k], color="tab:red", lw=1.2, label="cfmest")
-            ax.set_title(f"{side} {name}")
+            title(ax, f"{side} {name}")
             if c == 0:
                 ax.set_ylabel("force (N)")
             if r == 1:
@@ -133,7 +143,7 @@ def energy_figure(run, n_frames: int = 4):
         ax.plot([e.a[i] * 100], [e.energy[i]], "o", color=line.get_color())
     ax.set_xlabel("a: centre of pressure from the left heel (cm)")
     ax.set_ylabel("E*(a)  (weighted N²m²)")
-    ax.set_title("minimum-energy choice of a (dots: chosen)")
+    title(ax, "minimum-energy choice of a (dots: chosen)")
     if profiles:
         ax.legend(fontsize=8)
     return fig
@@ -242,7 +252,7 @@ def stance_figure(run, events, measured: dict | None = None, measured_events=Non
                 ax.fill_between(pct, m - s, m + s, color=color, alpha=0.18, lw=0)
                 ax.plot(pct, m, color=color, lw=1.5, label=f"{label} (n = {len(Y)})")
             ax.axhline(0, color="0.6", lw=0.6)
-            ax.set_title(f"{side} foot, {comp} force" if side in sources else f"{comp} force")
+            title(ax, f"{side} foot, {comp} force" if side in sources else f"{comp} force")
             if c == 0:
                 ax.set_ylabel("force (body weights)")
             if r == 1:
@@ -292,7 +302,7 @@ def cop_figure(run, measured_cop: dict | None = None):
             meas = cop_in_foot(run, np.where(loaded[:, None], measured_cop[side], np.nan), side)
             ax.plot(meas[:, 0] * 100, meas[:, 2] * 100, color="k", lw=1.2, label="measured")
         ax.plot(est[:, 0] * 100, est[:, 2] * 100, color="tab:red", lw=1.2, label="cfmest")
-        ax.set_title(f"{side} foot ({g.body})")
+        title(ax, f"{side} foot ({g.body})")
         ax.set_xlabel("foot x, forward (cm)")
         ax.set_ylabel("foot z, lateral for the right foot (cm)")
         ax.set_aspect("equal", adjustable="datalim")
@@ -319,7 +329,7 @@ def moments_figure(run, measured_moments: np.ndarray):
             shade_support(ax, e.time, e.state)
             ax.plot(e.time, measured_moments[:, k], color="k", lw=1.2, label="measured loads (inverse dynamics)")
             ax.plot(e.time, e.joint_moments[:, k], color="tab:red", lw=1.2, label="estimated loads (cfmest)")
-            ax.set_title(found[side])
+            title(ax, found[side])
             if c == 0:
                 ax.set_ylabel("moment (N m)")
             if r == 1:
