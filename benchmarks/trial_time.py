@@ -19,6 +19,7 @@ Usage::
 
     python benchmarks/trial_time.py            # median of 3 runs each, with --no-plots runs of walk1 too
     python benchmarks/trial_time.py --runs 5 --json out.json
+    git archive COMMIT cfmest | tar -x -C /tmp/before && python benchmarks/trial_time.py --cfmest-src /tmp/before
 """
 from __future__ import annotations
 
@@ -98,12 +99,16 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=3, help="timed runs per case (default 3)")
     ap.add_argument("--frames", type=int, default=1000, help="frames of the long trial (default 1000)")
     ap.add_argument("--json", help="also write the results to this file")
+    ap.add_argument("--cfmest-src", metavar="DIR", help="run the cfmest package found in DIR (e.g. an exported "
+                                                         "older commit, for a before/after) instead of the installed one")
     args = ap.parse_args(argv)
     model = data_path(f"{GAIT}/subject01_simbody.osim")
     walk1 = data_path(f"{GAIT}/subject01_walk1_ik.mot")
     work = Path(tempfile.mkdtemp(prefix="cfmest-trial-time-"))
     try:
         env = {**os.environ, "CFMEST_CACHE_DIR": str(work / "cache")}
+        if args.cfmest_src:
+            env["PYTHONPATH"] = os.pathsep.join([str(Path(args.cfmest_src).resolve()), env.get("PYTHONPATH", "")])
         long = work / f"walk1_x{args.frames}.mot"
         write_storage(long, long_walk(args.frames))
         load0 = os.getloadavg()

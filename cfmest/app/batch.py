@@ -1267,24 +1267,35 @@ def dataset_figure(columns, rows):
 
 
 class _Bar:
-    """A one-line progress bar over trials on stderr (only on a terminal)."""
+    """Progress over trials on stderr: a one-line bar on a terminal, else a plain line every
+    :data:`cfmest.app.progress.PLAIN_EVERY` seconds (and a last one)."""
 
     def __init__(self, total: int, enabled: bool):
+        from .progress import verbosity
+
         try:
             tty = sys.stderr.isatty()
         except (AttributeError, ValueError):
             tty = False
-        self.total, self.enabled = total, enabled and tty
+        self.total, self.enabled, self.tty = total, enabled and verbosity() > 0, tty
         self.n = self.failed = self.skipped = 0
-        self.t0 = _time.perf_counter()
+        self.t0 = self.last = _time.perf_counter()
         self.shown = False
 
     def count(self, rows):
+        from .progress import PLAIN_EVERY, PREFIX
+
         for r in rows:
             self.n += 1
             self.failed += r.get("result") == "failed"
             self.skipped += r.get("status") == "skipped"
-        if self.enabled:
+        if self.enabled and not self.tty:
+            now = _time.perf_counter()
+            if now - self.last >= PLAIN_EVERY or (self.n == self.total and self.shown):
+                self.last, self.shown = now, True
+                print(f"{PREFIX}{self.n}/{self.total} trials, {self.failed} failed, {self.skipped} skipped, "
+                      f"{now - self.t0:.0f} s", file=sys.stderr, flush=True)
+        elif self.enabled:
             k = int(30 * self.n / max(self.total, 1))
             el = _time.perf_counter() - self.t0
             print(f"\r[{'#' * k}{'.' * (30 - k)}] {self.n}/{self.total} trials, {self.failed} failed, "
@@ -1292,9 +1303,9 @@ class _Bar:
             self.shown = True
 
     def close(self):
-        if self.shown:
+        if self.shown and self.tty:
             print(file=sys.stderr)
-            self.shown = False
+        self.shown = False
 
 
 # ---------------------------------------------------------------------- command line
