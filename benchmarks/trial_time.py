@@ -66,7 +66,7 @@ def one_run(model: Path, motion: Path, out: Path, env: dict, plots: bool) -> dic
         cmd.append("--no-plots")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=out.parent)  # not a checkout's cfmest/
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if p.returncode != 0:
