@@ -155,7 +155,7 @@ def test_short_misfitting_stance_flagged_not_refused(tmp_path, capsys):
     xml = folder / "walk1_grf.xml"
     xml.write_text(need(XML).read_text().replace("subject01_walk1_grf.mot", "walk1_grf.mot"))
     out = tmp_path / "out"
-    rc, _, err = _cli(["-q", "estimate", need(MODEL), need(IK), "--measured", xml, "-o", out, "--no-plots"], capsys)
+    rc, _, err = _cli(["estimate", need(MODEL), need(IK), "--measured", xml, "-o", out, "--no-plots"], capsys)
     assert rc == 0, err
     warns = [line for line in err.splitlines() if "not under its foot" in line]
     assert len(warns) == 1 and str(xml) in warns[0] and "'right' 0.9" in warns[0] and "left out" in warns[0], err
@@ -167,7 +167,7 @@ def test_short_misfitting_stance_flagged_not_refused(tmp_path, capsys):
     assert residual["body"] == "pelvis" and 0 < residual["force_mean_bw"] < 0.2
     # the same stretch in the plain GRF file: the stance is assigned, the stretch flagged (was: nothing written)
     write_storage(folder / "walk1_shifted.mot", _shift_cop(table, "ground_force_", 0.90, 1.00, 0.3))
-    rc, _, err = _cli(["-q", "estimate", need(MODEL), need(IK), "--measured", folder / "walk1_shifted.mot",
+    rc, _, err = _cli(["estimate", need(MODEL), need(IK), "--measured", folder / "walk1_shifted.mot",
                        "-o", tmp_path / "out_grf", "--no-plots"], capsys)
     assert rc == 0 and "not under its foot" in err, err
 
@@ -185,7 +185,7 @@ def test_two_low_frames_of_a_third_plate_flagged(tmp_path, capsys):
     path = tmp_path / "three_plates.mot"
     write_storage(path, t3)
     out = tmp_path / "out"
-    rc, _, err = _cli(["-q", "estimate", need(MODEL), need(IK), "--measured", path, "-o", out, "--no-plots"], capsys)
+    rc, _, err = _cli(["estimate", need(MODEL), need(IK), "--measured", path, "-o", out, "--no-plots"], capsys)
     assert rc == 0, err
     assert any("'2_ground_force' 0.4" in line and "not under its foot" in line for line in err.splitlines()), err
     assert (out / "subject01_walk1_ik_summary.json").is_file()

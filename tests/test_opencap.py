@@ -118,7 +118,7 @@ def test_a_folder_that_is_not_a_session_and_a_bad_trial_leave_no_output(tmp_path
 def test_a_model_without_foot_markers_warns_where_the_feet_came_from(tmp_path, capsys):
     s = _session(tmp_path / "sess", strip_markers=True)
     out = tmp_path / "out"
-    assert main(["estimate", str(s), "-o", str(out), "-q", "--no-plots"]) == 0
+    assert main(["estimate", str(s), "-o", str(out), "--no-plots"]) == 0  # not -q: it prints no warning
     warn = [ln for ln in capsys.readouterr().err.splitlines() if "feet from the body geometry" in ln]
     assert len(warn) == 1 and "calcn_l, calcn_r" in warn[0] and "subject_scaled.osim" in warn[0], warn
     assert warn[0].startswith("cfmest: warning: ")

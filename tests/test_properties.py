@@ -566,7 +566,7 @@ def test_batch_equals_step_on_corpus_motions(biped, motion):
 def test_range_warning_once_per_file_through_the_cli(tmp_path, capsys):
     from cfmest.app.cli import main
 
-    rc = main(["--quiet", "estimate", str(CORPUS / "tiny_biped.osim"), str(CORPUS / "outside_ranges.mot"), "-o",
+    rc = main(["estimate", str(CORPUS / "tiny_biped.osim"), str(CORPUS / "outside_ranges.mot"), "-o",
                str(tmp_path), "--no-plots"])
     err = capsys.readouterr().err.splitlines()
     assert rc == 0

@@ -753,8 +753,9 @@ def main(argv=None) -> int:
     _one_line_warnings(level > 0)
     try:
         return _run(args)
-    finally:
-        set_verbosity(1, stages=False)  # the library's default again (main may be called in-process)
+    finally:  # the library's defaults again (main may be called in-process): no stages, warnings shown
+        set_verbosity(1, stages=False)
+        _one_line_warnings(True)
 
 
 def _run(args) -> int:
