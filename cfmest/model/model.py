@@ -100,6 +100,8 @@ class Model:
         self.multibody_order: tuple[str, ...] = ()
         #: foot bodies without foot markers, whose geometry came from the body (cfmest.model.convert)
         self.feet_from_bodies: tuple[str, ...] = ()
+        #: an ``.osim`` whose conversion came from the model cache (cfmest.model.cache)
+        self.from_cache = False
         if cmap is not None:
             if any(j.nq != 1 or j.nv != 1 for j in self.model.joints[1:]):
                 raise ModelError("a model with a coordinate map must have only 1-DoF joints", source)
@@ -232,6 +234,9 @@ class Model:
     def from_osim(cls, osim_path: str | Path, feet=None, ground_height: float = 0.0) -> "Model":
         """Convert an OpenSim model in memory and load it.
 
+        The conversion is cached by content (:mod:`cfmest.model.cache`): a second load of the same
+        bytes with the same feet skips it.
+
         Args:
             osim_path: The ``.osim`` file (OpenSim 4, or 3.x upgraded on reading).
             feet: ``None`` (found by name), ``("calcn_l", "calcn_r")`` / ``"calcn_l,calcn_r"``
@@ -240,12 +245,20 @@ class Model:
                 without feet: inverse dynamics works, estimation refuses it.
             ground_height: Height of the ground plane along the up axis (m).
         """
-        with _errors_name(osim_path):
+        from .cache import cached_conversion
+
+        def build():
             conv = convert(osim_path, feet)
             _check_finite(conv, osim_path)
-            pm = _build_pinocchio_model(to_urdf_string(conv), osim_path, False)
-            return cls._assemble(pm, conv.sidecar(), False, None, None, str(osim_path), ground_height,
-                                 "drop" if feet is None else "refuse")
+            return to_urdf_string(conv), conv.sidecar()
+
+        with _errors_name(osim_path):
+            urdf, side, hit = cached_conversion(osim_path, _feet_key(feet), build)
+            pm = _build_pinocchio_model(urdf, osim_path, False)
+            model = cls._assemble(pm, side, False, None, None, str(osim_path), ground_height,
+                                  "drop" if feet is None else "refuse")
+        model.from_cache = hit
+        return model
 
     @classmethod
     def load(cls, path: str | Path, **kw) -> "Model":
@@ -343,6 +356,18 @@ class Model:
     def __repr__(self):
         return (f"Model({self.name!r}, nq={self.nq}, coordinates={len(self.coordinates)}, "
                 f"mass={self.total_mass:.3f} kg, feet={[f.geometry.body for f in self.feet.values()] or None})")
+
+
+def _feet_key(feet):
+    """The feet of :meth:`Model.from_osim` as a cache key's option (:mod:`cfmest.model.cache`): ``None``,
+    or the two body names; for geometry given per side, a value that cannot be keyed (not cached)."""
+    if feet is None:
+        return {"feet": None}
+    if isinstance(feet, str):
+        return {"feet": [b.strip() for b in feet.split(",")]}
+    if isinstance(feet, (tuple, list)) and all(isinstance(b, str) for b in feet):
+        return {"feet": [b.strip() for b in feet]}
+    return object()  # not JSON: the cache is skipped
 
 
 @contextmanager
