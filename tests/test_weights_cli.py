@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from cfmest.app.cli import _parse_weights, main
+from cfmest.app.cli import main
 from cfmest.app.job import RoleFactors
+from cfmest.app.job import parse_weights as _parse_weights
 from cfmest.errors import InputError
 
 CORPUS = Path(__file__).parent / "corpus"

@@ -232,19 +232,6 @@ def estimator_config(args):
     return job_config(options)
 
 
-def _parse_weights(text: str) -> dict:
-    """``--weights`` (:func:`cfmest.app.job.parse_weights`)."""
-    from .job import parse_weights
-
-    return parse_weights(text)
-
-
-def resolve_weights(model, config):
-    from .job import resolve_weights as job_resolve
-
-    return job_resolve(model, config)
-
-
 def _options(args):
     """The :class:`~cfmest.app.job.EstimateOptions` of ``cfmest estimate``'s arguments (an option that does not
     apply to the input is refused by the job, :func:`cfmest.app.job.compute_job`)."""

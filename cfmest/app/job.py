@@ -1,8 +1,7 @@
 """One trial job: the inputs and options of estimating one trial, and the one function that runs it.
 
-Every way of estimating a trial builds a :class:`TrialJob` and calls :func:`run_job` (or
-:func:`compute_job` then :func:`write_job`, when several trials are computed before any is
-written): ``cfmest estimate MODEL MOTION`` (:func:`cfmest.app.cli.cmd_estimate`), an OpenCap
+Every way of estimating a trial builds a :class:`TrialJob` and calls :func:`compute_job` then
+:func:`write_job` (several trials are all computed before any is written): ``cfmest estimate MODEL MOTION`` (:func:`cfmest.app.cli.cmd_estimate`), an OpenCap
 session folder (:func:`session_jobs`), an AddBiomechanics ``.b3d`` file (:func:`b3d_jobs`) and
 each trial of ``cfmest batch`` (:mod:`cfmest.app.batch`). So one trial gives the same forces
 and the same files whichever way it is run.
@@ -418,12 +417,6 @@ def write_job(result: JobResult) -> list[Path]:
 
     return write_outputs(result.run, result.job.output, measured=result.measured, plots=result.job.options.plots,
                          mask=result.mask)
-
-
-def run_job(job: TrialJob, model=None, progress: bool = False) -> tuple[JobResult, list[Path]]:
-    """:func:`compute_job` then :func:`write_job`: ``(result, paths written)``."""
-    result = compute_job(job, model=model, progress=progress)
-    return result, write_job(result)
 
 
 def job_record(job: TrialJob, label: str = "") -> dict:

@@ -200,7 +200,7 @@ def write_outputs(run: EstimationRun, outdir, measured=None, plots: bool = True,
         measured = read_measured_loads(measured)
         raw, matched = measured_raw_and_matched(run.model, measured, run.state.time, run.spec, q=run.state.q)
         report = compare(run, measured, "raw", mask=mask, measured=raw)
-        report_m = compare(run, measured, "matched", mask=mask, measured=matched)
+        report_m = compare(run, measured, "matched", mask=mask, measured=matched, residual=report.residual)
         meas, meas_cop = raw
     threshold = run.config.support.flight_force
     ev_est = detect_events(run.estimate.time, {s: run.estimate.foot(s)[0] for s in SIDES}, run.model.up,

@@ -346,12 +346,17 @@ def _runs(side: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-def compare(run: EstimationRun, loads, comparison: str = "raw", mask=None, measured=None):
+#: :func:`compare`'s ``residual`` when not given: computed from the loads
+_COMPUTE = object()
+
+
+def compare(run: EstimationRun, loads, comparison: str = "raw", mask=None, measured=None, residual=_COMPUTE):
     """Validation report of a run against measured loads (METHOD.md evaluation conventions).
 
     Args:
         loads: a :class:`~cfmest.osim.loads.MeasuredLoads` (or its path).
         measured: ``measured_at_frames(...)`` for this comparison when already computed.
+        residual: the loads' root residual when already computed (the same for "raw" and "matched").
 
     The report carries the root residual of the measured loads on the run's kinematics
     (:func:`cfmest.app.inverse_dynamics.measured_residual`), as given (misfitting frames included).
@@ -368,4 +373,6 @@ def compare(run: EstimationRun, loads, comparison: str = "raw", mask=None, measu
     ef = {s: e.foot(s)[0] for s in SIDES}
     ec = {s: e.foot(s)[1] for s in SIDES}
     report = validation_report(ef, ec, mf, mc, run.model.total_mass, mask=mask, comparison=comparison)
-    return replace(report, residual=measured_residual(run.model, run.state, loads))
+    if residual is _COMPUTE:
+        residual = measured_residual(run.model, run.state, loads)
+    return replace(report, residual=residual)

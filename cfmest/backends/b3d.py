@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import InputError
+from ..osim.grf import LOADED_N
 from ..extras import require
 from ..model.feet import SIDES
 
@@ -46,8 +47,8 @@ if TYPE_CHECKING:
 
 #: m; a plate's centre of pressure farther than this from both sole segments is not assigned to a foot.
 MAX_PLATE_DISTANCE = 0.10
-#: N; a plate below this vertical force is unloaded.
-PLATE_THRESHOLD = 20.0
+#: N; a plate below this vertical force is unloaded (the force plates' noise floor of every measured-loads reader)
+PLATE_THRESHOLD = LOADED_N
 
 
 def _nimble():

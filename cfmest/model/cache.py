@@ -23,10 +23,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import secrets
 import warnings
 from pathlib import Path
 from typing import Callable
+
+from ..errors import InputError
+from ..osim.storage import atomic_write_text
 
 #: version of an entry's layout (part of the key)
 ENTRY_FORMAT = "cfmest-model-cache/1"
@@ -114,20 +116,11 @@ def write_entry(folder: Path, key: str, urdf: str, sidecar: dict, notes: list) -
     """Store an entry atomically; whether it was stored (a cache that cannot be written is skipped)."""
     text = json.dumps({"entry": ENTRY_FORMAT, "key": key, "urdf": urdf, "sidecar": sidecar, "warnings": notes,
                        "digest": _digest(urdf, sidecar, notes)})
-    tmp = folder / f".{key}.{secrets.token_hex(4)}.tmp"
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, folder / f"{key}.json")
+        atomic_write_text(folder / f"{key}.json", text)
         return True
-    except OSError:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
+    except (OSError, InputError):  # atomic_write_text reports an OSError as an InputError
         return False
 
 

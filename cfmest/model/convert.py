@@ -104,7 +104,7 @@ class Conversion:
                 for j in self.moving_joints
             ],
             "multibody_order": list(m.multibody_order()),
-            **({"spherical": [list(names) for names in spherical_coordinates(m)]} if spherical_coordinates(m) else {}),
+            **({"spherical": [list(names) for names in sph]} if (sph := spherical_coordinates(m)) else {}),
             "feet": {side: g.to_dict() for side, g in self.feet.items()},
             **({"feet_note": self.feet_note} if self.feet_note else {}),
             **({"feet_from_bodies": list(self.feet_from_bodies)} if self.feet_from_bodies else {}),

@@ -329,11 +329,6 @@ class CoordinateMap:
         except ValueError:
             raise InputError(f"no coordinate {name!r} (coordinates: {', '.join(self.coordinates)})") from None
 
-    def joints_of(self, coordinate: str) -> list[int]:
-        """Indices in ``q`` of the joints driven by ``coordinate``."""
-        k = self.index(coordinate)
-        return [int(j) for j in np.flatnonzero(self.source == k)]
-
     def map(self, c, cd=None, cdd=None):
         """Joint positions, velocities, accelerations from coordinates (eq. C2).
 

@@ -336,12 +336,6 @@ class Model:
             return np.asarray(tau, float)
         return self.cmap.mobility_forces(c, tau)
 
-    def coordinate_jacobian_T(self, c) -> np.ndarray:
-        """``Φ'(c)ᵀ`` (nc × nv) for one frame; identity for free-flyer models."""
-        if self.cmap is None:
-            return np.eye(self.nv)
-        return self.cmap.jacobian(c).T
-
     def velocity_index(self, coordinate: str) -> int:
         """Index in ``v`` of a 1-DoF joint named ``coordinate`` (free-flyer models)."""
         if not self.model.existJointName(coordinate):

@@ -13,7 +13,7 @@ as the same numbers in a file are:
   the unit (the ``in_degrees`` argument, if given, must agree with it);
 * a Table: itself (its ``in_degrees`` must agree with an ``in_degrees`` given).
 
-:func:`table_to_pandas` and :func:`table_to_polars` go the other way (``time`` the first column), and
+:func:`table_to_pandas` goes the other way (``time`` the first column), and
 :func:`write_mot` / :func:`write_sto` write any of them, or an Estimate's tables, as OpenSim files
 under cfmest's output rule.
 pandas and polars are optional (the ``pandas`` and ``polars`` extras): without them these functions
@@ -175,12 +175,6 @@ def table_to_pandas(table: Table):
                          np.zeros((0, len(table.columns) + 1)), columns=["time", *table.columns])
     frame.attrs.update({**dict(table.header), "name": table.name, "inDegrees": "yes" if table.in_degrees else "no"})
     return frame
-
-
-def table_to_polars(table: Table):
-    """A :class:`Table` as a polars DataFrame (``time`` then the data columns)."""
-    pl = polars("Table.to_polars")
-    return pl.DataFrame({"time": np.asarray(table.time), **{c: table.data[:, j] for j, c in enumerate(table.columns)}})
 
 
 def columns_to_pandas(columns: dict, feature: str, attrs: dict | None = None):
