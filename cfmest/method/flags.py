@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .contact import foot_placements
+from .contact import foot_placements, foot_points
 from .support import hull_distances
 from .support import Support, ground_basis
 
@@ -119,12 +119,7 @@ class FrameFlags:
 
 def sole_points(model, placement: np.ndarray) -> np.ndarray:
     """World sole points (N, 2, K, 3) of both feet from foot joint placements (N, 2, 4, 4)."""
-    local = []
-    for side in ("left", "right"):
-        ft = model.feet[side]
-        local.append(np.asarray(ft.geometry.sole, float) @ ft.placement.rotation.T + ft.placement.translation)
-    K = max(len(p) for p in local)
-    pts = np.stack([np.vstack([p, np.repeat(p[-1:], K - len(p), 0)]) for p in local])  # (2, K, 3)
+    pts = foot_points(model)[0][:, 2:]  # (2, K, 3): the sole rows (after heel and toe), padded as the kernel's
     R, t = placement[..., :3, :3], placement[..., :3, 3]
     return np.swapaxes(R @ np.swapaxes(pts, 1, 2), -1, -2) + t[:, :, None, :]  # R p + t
 
